@@ -1,0 +1,30 @@
+"""ament_python package pack_msgs_py; also pip-installable (console scripts land in bin/)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "pack_msgs_py"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/launch", glob("launch/*launch.py")),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Packing Cell Team",
+    maintainer_email="dev@packing-cell.local",
+    description="Interface contract of the packing cell: topic and frame names, QoS profiles, PointCloud2/pose codecs and versioned JSON payloads.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+
+        ],
+    },
+)

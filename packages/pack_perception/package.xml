@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<package format="3">
+  <name>pack_perception</name>
+  <version>0.1.0</version>
+  <description>Real point clouds for the packing cell: bag replay, camera drivers, conditioning into the box frame.</description>
+  <maintainer email="dev@packing-cell.local">Packing Cell Team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>pack_msgs_py</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

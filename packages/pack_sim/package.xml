@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<package format="3">
+  <name>pack_sim</name>
+  <version>0.1.0</version>
+  <description>SAPIEN 3 packing world: carton box, item catalogue, top-down camera, placement trials and scene generation.</description>
+  <maintainer email="dev@packing-cell.local">Packing Cell Team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>pack_msgs_py</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
