@@ -1,0 +1,1 @@
+"""Learned object-object affordance for placement: model, training, inference, packing, evaluation."""

@@ -1,0 +1,102 @@
+"""QoS profiles of the packing cell, so publishers and subscribers agree by construction.
+
+Matching rules that drive these choices (a publisher *offers*, a subscription *requests*):
+
+* reliability: a RELIABLE publisher matches both RELIABLE and BEST_EFFORT subscriptions;
+  a BEST_EFFORT publisher matches only BEST_EFFORT subscriptions.
+* durability: a TRANSIENT_LOCAL publisher matches both TRANSIENT_LOCAL and VOLATILE
+  subscriptions, but only a TRANSIENT_LOCAL subscription receives the stored last sample;
+  a VOLATILE publisher does not match a TRANSIENT_LOCAL subscription at all.
+
+rclpy is imported inside the functions so that ``import pack_msgs_py`` works without ROS.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+__all__ = [
+    "cloud_subscription_qos",
+    "latched_qos",
+    "reliability_from_string",
+    "sensor_data_qos",
+]
+
+SENSOR_DATA_DEPTH = 5
+"""History depth of the sensor-data profile (rclpy's qos_profile_sensor_data uses 5 too)."""
+
+
+def sensor_data_qos(depth: int = SENSOR_DATA_DEPTH) -> QoSProfile:
+    """Best effort, volatile, keep last ``depth``: for streams where only the newest sample matters.
+
+    As a subscription it matches every publisher (reliable or not, latched or not), which is why
+    camera clouds are subscribed with it. As a publisher it only reaches best-effort subscribers.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    if depth < 1:
+        raise ValueError(f"depth must be >= 1, got {depth}")
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def latched_qos() -> QoSProfile:
+    """Reliable, transient local, keep last 1: the last sample is kept for late subscribers.
+
+    Use it to publish data that changes rarely (the scene and item clouds, the best placement)
+    and to subscribe when the node must get that last sample even if it starts later.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def reliability_from_string(value: str) -> ReliabilityPolicy:
+    """Parse a ``reliability`` node parameter ("reliable" or "best_effort", any case).
+
+    Raises ValueError on anything else, so a typo in a YAML file fails at start-up instead of
+    quietly falling back to a profile that never matches.
+    """
+    from rclpy.qos import ReliabilityPolicy
+
+    key = str(value).strip().lower()
+    if key == "reliable":
+        return ReliabilityPolicy.RELIABLE
+    if key == "best_effort":
+        return ReliabilityPolicy.BEST_EFFORT
+    raise ValueError(f"reliability must be 'reliable' or 'best_effort', got {value!r}")
+
+
+def cloud_subscription_qos(
+    reliability: str = "best_effort", *, depth: int = SENSOR_DATA_DEPTH, transient_local: bool = False
+) -> QoSProfile:
+    """Profile for subscribing to point clouds: the sensor-data shape with a chosen reliability.
+
+    "best_effort" (default) matches a realsense2_camera driver (reliable or best effort) and a
+    latched publisher alike; "reliable" matches only reliable publishers but never drops a cloud.
+    ``transient_local=True`` additionally fetches a latched publisher's last cloud on start-up,
+    at the price of not matching volatile publishers (the camera driver) any more.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
+
+    policy = reliability_from_string(reliability)
+    if depth < 1:
+        raise ValueError(f"depth must be >= 1, got {depth}")
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=policy,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE,
+    )

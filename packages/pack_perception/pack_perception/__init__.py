@@ -1,0 +1,1 @@
+"""Real point clouds for the packing cell: bag replay, camera drivers, conditioning into the box frame."""

@@ -1,0 +1,262 @@
+"""The SAPIEN packing world: an open carton box on the ground and the items inside it.
+
+Box frame = world frame: origin at the inner floor centre, z up, x/y along the walls. An item
+actor's pose is the pose of its bottom centre (the meshes are built that way), so positions read off
+the world are directly the placement positions the model predicts.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+import sapien
+
+from pack_sim.catalogue import ItemSpec
+from pack_sim.item_library import ItemLibrary
+
+
+class PositionOutsideBoxError(ValueError):
+    """A requested placement position that is not inside the box's inner floor."""
+
+
+@dataclass(frozen=True)
+class BoxConfig:
+    """The open carton: inner size, wall and floor thickness, cardboard colour."""
+
+    inner_x: float = 0.4
+    inner_y: float = 0.4
+    inner_z: float = 0.3
+    wall: float = 0.005
+    floor: float = 0.005
+    color: tuple[float, float, float] = (0.72, 0.55, 0.36)
+
+    @property
+    def half_x(self) -> float:
+        return self.inner_x / 2
+
+    @property
+    def half_y(self) -> float:
+        return self.inner_y / 2
+
+    def contains_xy(self, x: float, y: float, margin: float = 0.0) -> bool:
+        return abs(x) <= self.half_x - margin and abs(y) <= self.half_y - margin
+
+    def check_inside(self, x: float, y: float) -> None:
+        if not (np.isfinite(x) and np.isfinite(y)) or not self.contains_xy(x, y):
+            raise PositionOutsideBoxError(
+                f"position ({x:.3f}, {y:.3f}) is outside the box floor "
+                f"(|x| <= {self.half_x:.3f}, |y| <= {self.half_y:.3f} m in the box frame)")
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Simulation settings; friction is per item (catalogue), restitution near zero like cardboard."""
+
+    timestep: float = 1 / 240
+    position_iterations: int = 12
+    velocity_iterations: int = 2
+    box_friction: float = 0.6
+    restitution: float = 0.0
+
+
+@dataclass
+class PlacedItem:
+    """An item instance in the world: its catalogue entry and its SAPIEN entity."""
+
+    instance: str
+    spec: ItemSpec
+    entity: sapien.Entity
+    body: sapien.physx.PhysxRigidDynamicComponent = field(repr=False)
+
+    @property
+    def pose(self) -> sapien.Pose:
+        return self.entity.pose
+
+    @property
+    def position(self) -> np.ndarray:
+        return np.asarray(self.entity.pose.p, dtype=float)
+
+    @property
+    def quaternion_wxyz(self) -> np.ndarray:
+        return np.asarray(self.entity.pose.q, dtype=float)
+
+
+def quaternion_angle_deg(q0: np.ndarray, q1: np.ndarray) -> float:
+    """Angle of the rotation between two unit quaternions (any convention, the same for both)."""
+    d = abs(float(np.dot(q0, q1)) / (np.linalg.norm(q0) * np.linalg.norm(q1)))
+    return float(np.degrees(2.0 * np.arccos(min(1.0, d))))
+
+
+def yaw_quaternion(yaw: float) -> np.ndarray:
+    """SAPIEN (w, x, y, z) quaternion of a rotation about z."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+class PackingWorld:
+    """A SAPIEN scene with the carton box; add, remove, settle items; save and restore exact state."""
+
+    def __init__(self, library: ItemLibrary | None = None, box: BoxConfig | None = None,
+                 physics: PhysicsConfig | None = None) -> None:
+        self.library = library or ItemLibrary()
+        self.box = box or BoxConfig()
+        self.physics = physics or PhysicsConfig()
+        scene_config = sapien.physx.PhysxSceneConfig()
+        scene_config.enable_enhanced_determinism = True
+        sapien.physx.set_scene_config(scene_config)
+        body_config = sapien.physx.PhysxBodyConfig()
+        body_config.solver_position_iterations = self.physics.position_iterations
+        body_config.solver_velocity_iterations = self.physics.velocity_iterations
+        sapien.physx.set_body_config(body_config)
+        self.scene = sapien.Scene()
+        self.scene.set_timestep(self.physics.timestep)
+        self.scene.set_ambient_light([0.45, 0.45, 0.45])
+        self.scene.add_directional_light([0.2, 0.3, -1.0], [0.75, 0.75, 0.72])
+        self.items: dict[str, PlacedItem] = {}
+        self._counter = itertools.count()
+        self._materials: dict[float, sapien.physx.PhysxMaterial] = {}
+        self.static_names: dict[int, str] = {}
+        self._build_box()
+
+    # --- construction -------------------------------------------------------------------------
+    def material(self, friction: float) -> sapien.physx.PhysxMaterial:
+        if friction not in self._materials:
+            self._materials[friction] = self.scene.create_physical_material(friction, friction,
+                                                                            self.physics.restitution)
+        return self._materials[friction]
+
+    def _build_box(self) -> None:
+        """Floor and four walls as separate static bodies, so contacts say which one was touched."""
+        b = self.box
+        mat = self.material(self.physics.box_friction)
+        color = sapien.render.RenderMaterial(base_color=[*b.color, 1.0], roughness=0.9)
+        wall_h = (b.inner_z + b.floor) / 2
+        wall_zc = b.inner_z / 2 - b.floor / 2
+        pieces = {
+            "floor": ((0, 0, -b.floor / 2), (b.half_x + b.wall, b.half_y + b.wall, b.floor / 2)),
+            "wall_+x": ((b.half_x + b.wall / 2, 0, wall_zc), (b.wall / 2, b.half_y + b.wall, wall_h)),
+            "wall_-x": ((-b.half_x - b.wall / 2, 0, wall_zc), (b.wall / 2, b.half_y + b.wall, wall_h)),
+            "wall_+y": ((0, b.half_y + b.wall / 2, wall_zc), (b.half_x, b.wall / 2, wall_h)),
+            "wall_-y": ((0, -b.half_y - b.wall / 2, wall_zc), (b.half_x, b.wall / 2, wall_h)),
+        }
+        for name, (center, half) in pieces.items():
+            builder = self.scene.create_actor_builder()
+            builder.add_box_collision(half_size=half, material=mat)
+            builder.add_box_visual(half_size=half, material=color)
+            entity = builder.build_static(name=f"box_{name}")
+            entity.set_pose(sapien.Pose(center))
+            self.static_names[entity.per_scene_id] = "floor" if name == "floor" else "wall"
+        ground = self.scene.add_ground(altitude=-b.floor, render_half_size=[2, 2],
+                                       render_material=sapien.render.RenderMaterial(base_color=[0.35, 0.35, 0.38, 1]))
+        self.static_names[ground.per_scene_id] = "ground"
+
+    def add_item(self, name: str, position: tuple[float, float, float] | np.ndarray, yaw: float = 0.0,
+                 instance: str | None = None) -> PlacedItem:
+        """Spawn a dynamic item with its bottom centre at `position` (box frame) and the given yaw."""
+        spec = self.library.spec(name)
+        asset = self.library.asset(name)
+        instance = instance or f"{name}#{next(self._counter)}"
+        if instance in self.items:
+            raise ValueError(f"item instance {instance!r} already exists")
+        density = spec.mass / asset.collision_volume
+        builder = self.scene.create_actor_builder()
+        mat = self.material(spec.friction)
+        for path in asset.collision_paths:
+            builder.add_convex_collision_from_file(str(path), material=mat, density=density)
+        builder.add_visual_from_file(str(asset.visual_path))
+        entity = builder.build(name=instance)
+        entity.set_pose(sapien.Pose(np.asarray(position, dtype=float), yaw_quaternion(yaw)))
+        body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        placed = PlacedItem(instance, spec, entity, body)
+        self.items[instance] = placed
+        return placed
+
+    def remove_item(self, instance: str) -> None:
+        placed = self.items.pop(instance)
+        self.scene.remove_entity(placed.entity)
+
+    def clear_items(self) -> None:
+        for instance in list(self.items):
+            self.remove_item(instance)
+
+    # --- simulation ---------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.scene.step()
+
+    def settle(self, max_time: float = 3.0, hold_time: float = 0.15, pos_tol: float = 0.001,
+               rot_tol_deg: float = 0.5, items: list[PlacedItem] | None = None) -> tuple[bool, float]:
+        """Step until no item moves more than pos_tol / rot_tol_deg over a hold_time window.
+
+        Rest is judged on pose change over a window rather than on instantaneous velocity, because
+        PhysX contacts on flat convex bases can buzz at a few cm/s while the item stays put.
+        Returns (at rest, simulated time).
+        """
+        dt = self.physics.timestep
+        window = max(1, int(round(hold_time / dt)))
+        watched = list(items if items is not None else self.items.values())
+        before = [(p.position, p.quaternion_wxyz) for p in watched]
+        steps = int(round(max_time / dt))
+        for k in range(1, steps + 1):
+            self.scene.step()
+            if k % window:
+                continue
+            now = [(p.position, p.quaternion_wxyz) for p in watched]
+            if all(np.linalg.norm(p1 - p0) < pos_tol and quaternion_angle_deg(q0, q1) < rot_tol_deg
+                   for (p0, q0), (p1, q1) in zip(before, now)):
+                return True, k * dt
+            before = now
+        return False, steps * dt
+
+    def save_state(self) -> bytes:
+        """Exact physics state (poses and velocities of every body) for cheap restores between trials."""
+        return self.scene.physx_system.pack()
+
+    def restore_state(self, state: bytes) -> None:
+        self.scene.physx_system.unpack(state)
+
+    # --- queries ------------------------------------------------------------------------------
+    def body_name(self, entity: sapien.Entity) -> str:
+        """'floor', 'wall', 'ground' or an item instance name."""
+        return self.static_names.get(entity.per_scene_id, entity.name)
+
+    def surface_height(self, x: float, y: float, top: float = 2.0) -> tuple[float, str]:
+        """Height of the highest surface under (x, y) and the name of what it belongs to."""
+        hit = self.scene.physx_system.raycast(np.array([x, y, top], np.float32),
+                                              np.array([0, 0, -1], np.float32), top + 1.0)
+        if hit is None:
+            return -self.box.floor, "none"
+        return float(hit.position[2]), self.body_name(hit.component.entity)
+
+    def footprint_height(self, spec_size: tuple[float, float, float], x: float, y: float, yaw: float,
+                         samples: int = 7) -> tuple[float, str]:
+        """Highest surface under an item's (yawed) rectangular footprint centred at (x, y)."""
+        hx, hy = spec_size[0] / 2, spec_size[1] / 2
+        u, v = np.meshgrid(np.linspace(-hx, hx, samples), np.linspace(-hy, hy, samples))
+        c, s = np.cos(yaw), np.sin(yaw)
+        best = (-np.inf, "none")
+        for du, dv in zip(u.ravel(), v.ravel()):
+            h = self.surface_height(x + c * du - s * dv, y + s * du + c * dv)
+            if h[0] > best[0]:
+                best = h
+        return best
+
+    def contacts_with(self, placed: PlacedItem) -> dict[str, dict[str, float]]:
+        """Per contact partner: total impulse and the impulse-weighted mean contact height."""
+        out: dict[str, dict[str, float]] = {}
+        for contact in self.scene.get_contacts():
+            entities = [b.entity for b in contact.bodies]
+            if placed.entity not in entities:
+                continue
+            other = entities[1] if entities[0] is placed.entity else entities[0]
+            name = self.body_name(other)
+            rec = out.setdefault(name, {"impulse": 0.0, "z_weighted": 0.0, "min_separation": np.inf})
+            for point in contact.points:
+                imp = float(np.linalg.norm(point.impulse))
+                rec["impulse"] += imp
+                rec["z_weighted"] += imp * float(point.position[2])
+                rec["min_separation"] = min(rec["min_separation"], float(point.separation))
+        for rec in out.values():
+            rec["mean_z"] = rec["z_weighted"] / rec["impulse"] if rec["impulse"] > 0 else np.nan
+        return out
