@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from std_msgs.msg import String
-
 from pack_msgs_py.payloads import (
     Order,
     Payload,
@@ -24,6 +22,7 @@ from pack_msgs_py.payloads import (
     spec,
     to_string_msg,
 )
+from std_msgs.msg import String
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1] / "packages" / "pack_msgs_py"
 
@@ -90,10 +89,17 @@ def test_string_msg_round_trip(payload: Payload) -> None:
 
 
 def test_envelope_and_defaults() -> None:
-    cmd = PlacementCommand.from_json('{"type": "placement_command", "version": 1, "item": "tea", "x": 1, "y": 2}')
+    cmd = PlacementCommand.from_json(
+        '{"type": "placement_command", "version": 1, "item": "tea", "x": 1, "y": 2}'
+    )
     assert cmd == PlacementCommand(item="tea", x=1.0, y=2.0, yaw=0.0, request_id="")
     assert isinstance(cmd.x, float)
-    assert json.loads(Order(items=("a",)).to_json()) == {"type": "order", "version": 1, "items": ["a"], "order_id": ""}
+    assert json.loads(Order(items=("a",)).to_json()) == {
+        "type": "order",
+        "version": 1,
+        "items": ["a"],
+        "order_id": "",
+    }
 
 
 def test_python_construction_is_validated_and_normalised() -> None:
@@ -134,11 +140,31 @@ DELETE = object()
 @pytest.mark.parametrize(
     ("path", "value", "message"),
     [
-        (["items", 2, "position"], [0.1, 0.2], r"^scene_state\.items\[2\]\.position: expected 3 finite numbers, got 2$"),
-        (["items", 1, "position", 1], float("nan"), r"^scene_state\.items\[1\]\.position\[1\]: expected a finite number, got nan$"),
-        (["items", 0, "size", 2], float("inf"), r"^scene_state\.items\[0\]\.size\[2\]: expected a finite number, got inf$"),
-        (["items", 0, "quaternion_wxyz"], [1, 0, 0], r"^scene_state\.items\[0\]\.quaternion_wxyz: expected 4 finite numbers, got 3$"),
-        (["items", 0, "position"], "0,0,0", r"^scene_state\.items\[0\]\.position: expected 3 finite numbers, got string '0,0,0'$"),
+        (
+            ["items", 2, "position"],
+            [0.1, 0.2],
+            r"^scene_state\.items\[2\]\.position: expected 3 finite numbers, got 2$",
+        ),
+        (
+            ["items", 1, "position", 1],
+            float("nan"),
+            r"^scene_state\.items\[1\]\.position\[1\]: expected a finite number, got nan$",
+        ),
+        (
+            ["items", 0, "size", 2],
+            float("inf"),
+            r"^scene_state\.items\[0\]\.size\[2\]: expected a finite number, got inf$",
+        ),
+        (
+            ["items", 0, "quaternion_wxyz"],
+            [1, 0, 0],
+            r"^scene_state\.items\[0\]\.quaternion_wxyz: expected 4 finite numbers, got 3$",
+        ),
+        (
+            ["items", 0, "position"],
+            "0,0,0",
+            r"^scene_state\.items\[0\]\.position: expected 3 finite numbers, got string '0,0,0'$",
+        ),
         (["items", 1, "hard"], 1, r"^scene_state\.items\[1\]\.hard: expected true or false, got 1$"),
         (["items", 2, "name"], "", r"^scene_state\.items\[2\]\.name: expected a non-empty string$"),
         (["items", 2, "instance"], 5, r"^scene_state\.items\[2\]\.instance: expected a string, got 5$"),
@@ -173,11 +199,26 @@ def test_seed_may_be_null() -> None:
         (b"\xff\xfe{", r"^order: malformed JSON: "),
         ("[1, 2]", r"^order: expected a JSON object, got list of 2$"),
         ('"order"', r"^order: expected a JSON object, got string 'order'$"),
-        ('{"type": "order", "version": 1, "items": []}', r"^order\.items: expected at least 1 item\(s\), got 0$"),
-        ('{"type": "order", "version": 1, "items": ["a", ""]}', r"^order\.items\[1\]: expected a non-empty string$"),
-        ('{"type": "order", "version": 1, "items": ["a", 3]}', r"^order\.items\[1\]: expected a string, got 3$"),
-        ('{"type": "order", "version": 1, "items": "apple"}', r"^order\.items: expected a list, got string 'apple'$"),
-        ('{"type": "order", "version": 1, "items": ["a"], "order_id": null}', r"^order\.order_id: expected a string, got null$"),
+        (
+            '{"type": "order", "version": 1, "items": []}',
+            r"^order\.items: expected at least 1 item\(s\), got 0$",
+        ),
+        (
+            '{"type": "order", "version": 1, "items": ["a", ""]}',
+            r"^order\.items\[1\]: expected a non-empty string$",
+        ),
+        (
+            '{"type": "order", "version": 1, "items": ["a", 3]}',
+            r"^order\.items\[1\]: expected a string, got 3$",
+        ),
+        (
+            '{"type": "order", "version": 1, "items": "apple"}',
+            r"^order\.items: expected a list, got string 'apple'$",
+        ),
+        (
+            '{"type": "order", "version": 1, "items": ["a"], "order_id": null}',
+            r"^order\.order_id: expected a string, got null$",
+        ),
     ],
 )
 def test_order_errors(text: str | bytes, message: str) -> None:
@@ -203,14 +244,18 @@ def test_placement_command_errors(fields: dict, message: str) -> None:
 
 def test_nan_literal_in_json_is_rejected_with_path() -> None:
     text = _result().to_json().replace('"drift_xy": 0.0014', '"drift_xy": NaN')
-    with pytest.raises(PayloadError, match=r"^placement_result\.drift_xy: expected a finite number, got nan$"):
+    with pytest.raises(
+        PayloadError, match=r"^placement_result\.drift_xy: expected a finite number, got nan$"
+    ):
         PlacementResult.from_json(text)
 
 
 def test_placement_result_bad_final_pose() -> None:
     data = json.loads(_result().to_json())
     data["final_quaternion_wxyz"] = [1, 0, 0, 0, 0]
-    with pytest.raises(PayloadError, match=r"^placement_result\.final_quaternion_wxyz: expected 4 finite numbers, got 5$"):
+    with pytest.raises(
+        PayloadError, match=r"^placement_result\.final_quaternion_wxyz: expected 4 finite numbers, got 5$"
+    ):
         PlacementResult.from_json(json.dumps(data))
 
 
@@ -224,7 +269,9 @@ def test_parse_payload_rejects_unknown_type() -> None:
 def test_from_string_msg_checks_the_message_and_payload_type() -> None:
     with pytest.raises(PayloadError, match=r"^order: expected a std_msgs/String, got int$"):
         from_string_msg(3, Order)
-    with pytest.raises(PayloadError, match=r"^order\.type: expected 'order', got string 'placement_command'$"):
+    with pytest.raises(
+        PayloadError, match=r"^order\.type: expected 'order', got string 'placement_command'$"
+    ):
         from_string_msg(to_string_msg(PlacementCommand(item="a", x=0.0, y=0.0)), Order)
 
 
@@ -238,7 +285,9 @@ def test_new_payloads_take_a_few_lines() -> None:
     assert payload_types()["test_ping_payload"] is Ping
     ping = Ping(sender="me", pose=(1, 2), tags=("a",))
     assert Ping.from_json(ping.to_json()) == ping
-    with pytest.raises(PayloadError, match=r"^test_ping_payload\.pose\[0\]: expected a finite number, got string 'a'$"):
+    with pytest.raises(
+        PayloadError, match=r"^test_ping_payload\.pose\[0\]: expected a finite number, got string 'a'$"
+    ):
         Ping.from_json('{"type": "test_ping_payload", "version": 1, "sender": "me", "pose": ["a", 1]}')
     with pytest.raises(ValueError, match="already defined"):
 

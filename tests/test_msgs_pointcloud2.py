@@ -10,10 +10,6 @@ import time
 
 import numpy as np
 import pytest
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import Header
-
 from pack_msgs_py import (
     BOX_FRAME,
     CloudFormatError,
@@ -25,8 +21,17 @@ from pack_msgs_py import (
     pack_rgb,
     unpack_rgb,
 )
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
 
-F32, F64, U32, I16, U8 = PointField.FLOAT32, PointField.FLOAT64, PointField.UINT32, PointField.INT16, PointField.UINT8
+F32, F64, U32, I16, U8 = (
+    PointField.FLOAT32,
+    PointField.FLOAT64,
+    PointField.UINT32,
+    PointField.INT16,
+    PointField.UINT8,
+)
 
 
 def _random_cloud(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,7 +146,9 @@ def test_empty_cloud_round_trips() -> None:
     msg = cloud_to_msg(np.empty((0, 3)), np.empty((0, 3), np.uint8), {"affordance": np.empty(0)})
     assert msg.width == 0 and len(msg.data) == 0 and msg.is_dense
     cloud = msg_to_cloud(msg, fields=("affordance",), require_rgb=True)
-    assert cloud.xyz.shape == (0, 3) and cloud.rgb.shape == (0, 3) and cloud.fields["affordance"].shape == (0,)
+    assert (
+        cloud.xyz.shape == (0, 3) and cloud.rgb.shape == (0, 3) and cloud.fields["affordance"].shape == (0,)
+    )
 
 
 def test_encode_cloud_and_decode_cloud_work_without_messages() -> None:
@@ -158,8 +165,14 @@ def test_encode_cloud_and_decode_cloud_work_without_messages() -> None:
 
 def test_realsense_layout_point_step_20_rgb_at_16() -> None:
     xyz, rgb, _ = _random_cloud(40, seed=1)
-    dt = np.dtype({"names": ["x", "y", "z", "rgb"], "formats": ["<f4", "<f4", "<f4", "<u4"],
-                   "offsets": [0, 4, 8, 16], "itemsize": 20})  # fmt: skip
+    dt = np.dtype(
+        {
+            "names": ["x", "y", "z", "rgb"],
+            "formats": ["<f4", "<f4", "<f4", "<u4"],
+            "offsets": [0, 4, 8, 16],
+            "itemsize": 20,
+        }
+    )
     rec = np.zeros(40, dt)
     rec["x"], rec["y"], rec["z"] = xyz.T
     rec["rgb"] = _word(rgb)
@@ -173,8 +186,14 @@ def test_realsense_layout_point_step_20_rgb_at_16() -> None:
 
 def test_pcl_layout_point_step_32_with_rgba_and_alpha_ignored() -> None:
     xyz, rgb, _ = _random_cloud(25, seed=2)
-    dt = np.dtype({"names": ["x", "y", "z", "rgba"], "formats": ["<f4", "<f4", "<f4", "<u4"],
-                   "offsets": [0, 4, 8, 16], "itemsize": 32})  # fmt: skip
+    dt = np.dtype(
+        {
+            "names": ["x", "y", "z", "rgba"],
+            "formats": ["<f4", "<f4", "<f4", "<u4"],
+            "offsets": [0, 4, 8, 16],
+            "itemsize": 32,
+        }
+    )
     rec = np.zeros(25, dt)
     rec["x"], rec["y"], rec["z"] = xyz.T
     rec["rgba"] = _word(rgb, alpha=0xFF)
@@ -187,8 +206,14 @@ def test_pcl_layout_point_step_32_with_rgba_and_alpha_ignored() -> None:
 
 def test_big_endian_cloud_with_shuffled_field_order() -> None:
     xyz, rgb, affordance = _random_cloud(30, seed=4)
-    dt = np.dtype({"names": ["affordance", "rgb", "z", "y", "x"], "formats": [">f4", ">u4", ">f4", ">f4", ">f4"],
-                   "offsets": [0, 4, 8, 12, 16], "itemsize": 24})  # fmt: skip
+    dt = np.dtype(
+        {
+            "names": ["affordance", "rgb", "z", "y", "x"],
+            "formats": [">f4", ">u4", ">f4", ">f4", ">f4"],
+            "offsets": [0, 4, 8, 12, 16],
+            "itemsize": 24,
+        }
+    )
     rec = np.zeros(30, dt)
     rec["x"], rec["y"], rec["z"] = xyz.T
     rec["rgb"] = _word(rgb)
@@ -206,8 +231,14 @@ def test_float64_xyz_and_int16_extra_field_are_read_as_float32() -> None:
     rng = np.random.default_rng(5)
     xyz = rng.uniform(-2, 2, size=(20, 3))
     intensity = rng.integers(-300, 300, size=20).astype(np.int16)
-    dt = np.dtype({"names": ["x", "y", "z", "intensity"], "formats": ["<f8", "<f8", "<f8", "<i2"],
-                   "offsets": [0, 8, 16, 24], "itemsize": 32})  # fmt: skip
+    dt = np.dtype(
+        {
+            "names": ["x", "y", "z", "intensity"],
+            "formats": ["<f8", "<f8", "<f8", "<i2"],
+            "offsets": [0, 8, 16, 24],
+            "itemsize": 32,
+        }
+    )
     rec = np.zeros(20, dt)
     rec["x"], rec["y"], rec["z"] = xyz.T
     rec["intensity"] = intensity
@@ -226,8 +257,14 @@ def test_organized_cloud_with_row_padding_and_nans_is_flattened_and_filtered() -
     xyz[1] = np.nan  # a whole invalid pixel, as an ordered depth cloud has
     xyz[6, 1] = np.nan
     xyz[11, 2] = -np.inf
-    dt = np.dtype({"names": ["x", "y", "z", "rgb", "affordance"], "formats": ["<f4"] * 3 + ["<u4", "<f4"],
-                   "offsets": [0, 4, 8, 16, 20], "itemsize": 24})  # fmt: skip
+    dt = np.dtype(
+        {
+            "names": ["x", "y", "z", "rgb", "affordance"],
+            "formats": ["<f4"] * 3 + ["<u4", "<f4"],
+            "offsets": [0, 4, 8, 16, 20],
+            "itemsize": 24,
+        }
+    )
     rec = np.zeros(height * width, dt)
     rec["x"], rec["y"], rec["z"] = xyz.T
     rec["rgb"] = _word(rgb)
@@ -259,7 +296,9 @@ def test_pack_and_unpack_rgb() -> None:
 
 
 def _xyz_rgb_records(n: int = 3) -> np.ndarray:
-    dt = np.dtype({"names": ["x", "y", "z", "rgb"], "formats": ["<f4"] * 4, "offsets": [0, 4, 8, 12], "itemsize": 16})
+    dt = np.dtype(
+        {"names": ["x", "y", "z", "rgb"], "formats": ["<f4"] * 4, "offsets": [0, 4, 8, 12], "itemsize": 16}
+    )
     return np.zeros(n, dt)
 
 
@@ -307,7 +346,9 @@ def test_unsupported_datatype_is_named() -> None:
 
 def test_point_step_too_small_for_field_offset() -> None:
     msg = _foreign_msg([("x", 0, F32), ("y", 4, F32), ("z", 12, F64)], _xyz_rgb_records())
-    with pytest.raises(CloudFormatError, match=r"point_step 16 too small for field 'z' \(FLOAT64 at offset 12\)"):
+    with pytest.raises(
+        CloudFormatError, match=r"point_step 16 too small for field 'z' \(FLOAT64 at offset 12\)"
+    ):
         msg_to_cloud(msg)
 
 
@@ -324,8 +365,14 @@ def test_rgb_with_wrong_datatype_is_rejected() -> None:
         ({"xyz": np.zeros((4, 3)), "rgb": np.zeros((3, 3), np.uint8)}, r"rgb must have shape \(4, 3\)"),
         ({"xyz": np.zeros((2, 3)), "rgb": np.full((2, 3), 1.5)}, r"float rgb must be finite and in \[0, 1\]"),
         ({"xyz": np.zeros((2, 3)), "rgb": np.full((2, 3), 300)}, r"integer rgb must be in \[0, 255\]"),
-        ({"xyz": np.zeros((2, 3)), "extra_fields": {"rgb": np.zeros(2)}}, r"'rgb' clashes with a standard field"),
-        ({"xyz": np.zeros((2, 3)), "extra_fields": {"affordance": np.zeros(3)}}, r"'affordance' must have shape"),
+        (
+            {"xyz": np.zeros((2, 3)), "extra_fields": {"rgb": np.zeros(2)}},
+            r"'rgb' clashes with a standard field",
+        ),
+        (
+            {"xyz": np.zeros((2, 3)), "extra_fields": {"affordance": np.zeros(3)}},
+            r"'affordance' must have shape",
+        ),
     ],
 )
 def test_encoder_rejects_bad_input(kwargs: dict, message: str) -> None:

@@ -177,8 +177,10 @@ class PackingWorld:
         self.scene.remove_entity(placed.entity)
 
     def clear_items(self) -> None:
+        """Remove every item; instance numbering restarts so a scene's names depend only on its seed."""
         for instance in list(self.items):
             self.remove_item(instance)
+        self._counter = itertools.count()
 
     # --- simulation ---------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
@@ -217,6 +219,15 @@ class PackingWorld:
         self.scene.physx_system.unpack(state)
 
     # --- queries ------------------------------------------------------------------------------
+    def item_states(self) -> list[dict]:
+        """Items with their labels and bottom-centre poses, as plain dicts (JSON-ready)."""
+        return [{
+            "name": p.spec.name, "instance": p.instance, "hard": p.spec.hard, "stackable": p.spec.stackable,
+            "position": [round(float(v), 5) for v in p.position],
+            "quaternion_wxyz": [round(float(v), 5) for v in p.quaternion_wxyz],
+            "size": list(p.spec.size),
+        } for p in self.items.values()]
+
     def body_name(self, entity: sapien.Entity) -> str:
         """'floor', 'wall', 'ground' or an item instance name."""
         return self.static_names.get(entity.per_scene_id, entity.name)

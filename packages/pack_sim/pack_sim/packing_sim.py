@@ -1,0 +1,68 @@
+"""The simulated packing cell in one object: world, camera, scene generation, observation, placement.
+
+This is the ROS-free core that the CLIs, the data generator and the sim node all drive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pack_sim.camera import CameraConfig, CameraFrame, SceneCloud, TopDownCamera, scene_cloud
+from pack_sim.catalogue import TRAINING_ITEMS
+from pack_sim.item_cloud import ItemCloud, item_cloud
+from pack_sim.item_library import ItemLibrary
+from pack_sim.scene_generation import GeneratedScene, SceneMode, generate_scene
+from pack_sim.trial import TrialConfig, TrialOutcome, run_trial
+from pack_sim.world import PackingWorld
+
+
+@dataclass
+class Observation:
+    frame: CameraFrame
+    cloud: SceneCloud
+
+
+class PackingSim:
+    """A packing world with its top-down camera."""
+
+    def __init__(self, camera: CameraConfig | None = None, n_points: int = 10000,
+                 ycb_root: str | Path | None = None, trial: TrialConfig | None = None,
+                 library: ItemLibrary | None = None) -> None:
+        self.library = library or ItemLibrary(ycb_root=ycb_root)
+        self.world = PackingWorld(self.library)
+        self.camera = TopDownCamera(self.world, camera)
+        self.n_points = n_points
+        self.trial_config = trial or TrialConfig()
+        self.scene: GeneratedScene | None = None
+
+    def reset(self, seed: int = 0, items: list[str] | None = None, mode: SceneMode = "semantic",
+              pool: tuple[str, ...] = TRAINING_ITEMS) -> GeneratedScene:
+        """Empty the box and build a scene from a seed (items sampled from `pool` unless given)."""
+        self.scene = generate_scene(self.world, seed, mode, pool, items)
+        return self.scene
+
+    def observe(self, seed: int = 0) -> Observation:
+        """Render the camera and return the frame and the downsampled scene cloud in the box frame."""
+        frame = self.camera.capture()
+        return Observation(frame, scene_cloud(frame, self.world, self.n_points, seed))
+
+    def item_cloud(self, name: str, m: int | None = None, seed: int = 0) -> ItemCloud:
+        return item_cloud(name, m or self.n_points, seed, self.library)
+
+    def trial(self, item: str, x: float, y: float, yaw: float = 0.0) -> TrialOutcome:
+        """A placement trial that leaves the world as it was."""
+        return run_trial(self.world, item, x, y, yaw, self.trial_config)
+
+    def place(self, item: str, x: float, y: float, yaw: float = 0.0) -> TrialOutcome:
+        """Drop the item and keep it where it comes to rest (packing one item of an order)."""
+        return run_trial(self.world, item, x, y, yaw, self.trial_config, keep=True)
+
+    def item_states(self) -> list[dict]:
+        return self.world.item_states()
+
+
+def summary_positions(states: list[dict]) -> np.ndarray:
+    return np.array([s["position"] for s in states]).reshape(-1, 3)

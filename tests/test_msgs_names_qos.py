@@ -1,0 +1,77 @@
+"""Topic/frame names are valid ROS names, and the QoS profiles say what their docstrings promise."""
+
+from __future__ import annotations
+
+import pytest
+from pack_msgs_py import (
+    cloud_subscription_qos,
+    latched_qos,
+    names,
+    reliability_from_string,
+    sensor_data_qos,
+)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+from rclpy.validate_full_topic_name import validate_full_topic_name
+
+TOPICS = [getattr(names, n) for n in names.__all__ if n.endswith("_TOPIC")]
+FRAMES = [getattr(names, n) for n in names.__all__ if n.endswith("_FRAME")]
+
+
+def test_topic_names_are_valid_and_unique() -> None:
+    assert len(TOPICS) == 12 and len(set(TOPICS)) == len(TOPICS)
+    for topic in TOPICS:
+        assert validate_full_topic_name(topic) is True
+
+
+def test_frame_names_have_no_leading_slash() -> None:
+    """tf2 rejects frame ids that start with '/'."""
+    assert names.BOX_FRAME == "box" and len(FRAMES) == 3
+    assert all(frame and not frame.startswith("/") for frame in FRAMES)
+
+
+def test_sensor_data_qos() -> None:
+    qos = sensor_data_qos()
+    assert qos.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert qos.durability == DurabilityPolicy.VOLATILE
+    assert qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 5
+    assert sensor_data_qos(depth=2).depth == 2
+    with pytest.raises(ValueError, match="depth must be >= 1"):
+        sensor_data_qos(0)
+
+
+def test_latched_qos() -> None:
+    qos = latched_qos()
+    assert qos.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 1
+
+
+@pytest.mark.parametrize(
+    ("text", "policy"),
+    [
+        ("reliable", ReliabilityPolicy.RELIABLE),
+        ("best_effort", ReliabilityPolicy.BEST_EFFORT),
+        (" Best_Effort ", ReliabilityPolicy.BEST_EFFORT),
+    ],
+)
+def test_reliability_from_string(text: str, policy: ReliabilityPolicy) -> None:
+    assert reliability_from_string(text) == policy
+
+
+@pytest.mark.parametrize("text", ["best-effort", "", "system_default", "1"])
+def test_reliability_from_string_rejects_others(text: str) -> None:
+    with pytest.raises(ValueError, match=r"reliability must be 'reliable' or 'best_effort', got"):
+        reliability_from_string(text)
+
+
+def test_cloud_subscription_qos() -> None:
+    qos = cloud_subscription_qos("reliable")
+    assert qos.reliability == ReliabilityPolicy.RELIABLE and qos.durability == DurabilityPolicy.VOLATILE
+    assert qos.depth == 5 and qos.history == HistoryPolicy.KEEP_LAST
+    assert cloud_subscription_qos().reliability == ReliabilityPolicy.BEST_EFFORT
+    assert (
+        cloud_subscription_qos("best_effort", transient_local=True).durability
+        == DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    with pytest.raises(ValueError, match="reliability must be"):
+        cloud_subscription_qos("fast")
