@@ -15,6 +15,13 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from rclpy.context import Context
+from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSPolicyKind, QoSProfile
+from sensor_msgs.msg import PointCloud2
+
 from pack_msgs_py import (
     SCENE_CLOUD_TOPIC,
     cloud_subscription_qos,
@@ -23,12 +30,6 @@ from pack_msgs_py import (
     msg_to_cloud,
     sensor_data_qos,
 )
-from rclpy.context import Context
-from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import QoSPolicyKind, QoSProfile
-from sensor_msgs.msg import PointCloud2
 
 DEADLINE_S = 10.0
 DOMAIN_ID = 100 + os.getpid() % 101  # 100..200, distinct for concurrent test processes

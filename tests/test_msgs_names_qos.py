@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import pytest
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+from rclpy.validate_full_topic_name import validate_full_topic_name
+
 from pack_msgs_py import (
     cloud_subscription_qos,
     latched_qos,
@@ -10,8 +13,6 @@ from pack_msgs_py import (
     reliability_from_string,
     sensor_data_qos,
 )
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-from rclpy.validate_full_topic_name import validate_full_topic_name
 
 TOPICS = [getattr(names, n) for n in names.__all__ if n.endswith("_TOPIC")]
 FRAMES = [getattr(names, n) for n in names.__all__ if n.endswith("_FRAME")]

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from std_msgs.msg import String
+
 from pack_msgs_py.payloads import (
     Order,
     Payload,
@@ -22,7 +24,6 @@ from pack_msgs_py.payloads import (
     spec,
     to_string_msg,
 )
-from std_msgs.msg import String
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1] / "packages" / "pack_msgs_py"
 

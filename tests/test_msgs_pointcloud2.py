@@ -10,6 +10,10 @@ import time
 
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
+
 from pack_msgs_py import (
     BOX_FRAME,
     CloudFormatError,
@@ -21,9 +25,6 @@ from pack_msgs_py import (
     pack_rgb,
     unpack_rgb,
 )
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import Header
 
 F32, F64, U32, I16, U8 = (
     PointField.FLOAT32,

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseArray, PoseStamped, Quaternion
+from rclpy.serialization import deserialize_message, serialize_message
+
 from pack_msgs_py import (
     BOX_FRAME,
     pose_array,
@@ -18,7 +20,6 @@ from pack_msgs_py import (
     xyzw_to_wxyz,
     yaw_to_quaternion,
 )
-from rclpy.serialization import deserialize_message, serialize_message
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.3, -1.2, math.pi / 2, 3.0, -3.0, math.pi])

@@ -1,4 +1,4 @@
-"""ament_python package pack_affordance; also pip-installable (console scripts land in bin/)."""
+"""ament_python package pack_affordance (also pip-installable: console scripts then land in bin/)."""
 
 from glob import glob
 
@@ -20,11 +20,11 @@ setup(
     zip_safe=True,
     maintainer="Packing Cell Team",
     maintainer_email="dev@packing-cell.local",
-    description="Learned object-object affordance for placement: model, training, inference, packing and evaluation.",
+    description=(
+        "Learned object-object affordance for placement: model, training, inference, packing and evaluation."
+    ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-
-        ],
+        "console_scripts": [],
     },
 )

@@ -1,4 +1,4 @@
-"""ament_python package pack_msgs_py; also pip-installable (console scripts land in bin/)."""
+"""ament_python package pack_msgs_py (also pip-installable: console scripts then land in bin/)."""
 
 from glob import glob
 
@@ -20,11 +20,11 @@ setup(
     zip_safe=True,
     maintainer="Packing Cell Team",
     maintainer_email="dev@packing-cell.local",
-    description="Interface contract of the packing cell: topic and frame names, QoS profiles, PointCloud2/pose codecs and versioned JSON payloads.",
+    description=(
+        "Packing cell interface contract: topic/frame names, QoS, PointCloud2 and pose codecs, JSON payloads."
+    ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-
-        ],
+        "console_scripts": [],
     },
 )

@@ -1,4 +1,4 @@
-"""ament_python package pack_perception; also pip-installable (console scripts land in bin/)."""
+"""ament_python package pack_perception (also pip-installable: console scripts then land in bin/)."""
 
 from glob import glob
 
@@ -20,11 +20,11 @@ setup(
     zip_safe=True,
     maintainer="Packing Cell Team",
     maintainer_email="dev@packing-cell.local",
-    description="Real point clouds for the packing cell: bag replay, camera drivers, conditioning into the box frame.",
+    description=(
+        "Real point clouds for the packing cell: bag replay, camera drivers, conditioning into the box frame."
+    ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-
-        ],
+        "console_scripts": [],
     },
 )

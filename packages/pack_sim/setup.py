@@ -1,4 +1,4 @@
-"""ament_python package pack_sim; also pip-installable (console scripts land in bin/)."""
+"""ament_python package pack_sim (also pip-installable: console scripts then land in bin/)."""
 
 from glob import glob
 
@@ -20,7 +20,9 @@ setup(
     zip_safe=True,
     maintainer="Packing Cell Team",
     maintainer_email="dev@packing-cell.local",
-    description="SAPIEN 3 packing world: carton box, item catalogue, top-down camera, placement trials and scene generation.",
+    description=(
+        "SAPIEN 3 packing world: carton box, item catalogue, camera, placement trials, scene generation."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -84,7 +84,9 @@ def save_cloud(path: str | Path, cloud: CloudFile) -> Path:
     for name, values in cloud.point_fields.items():
         values = np.asarray(values)
         if len(values) != len(xyz):
-            raise CloudFileError(f"{path}: point field {name!r} has {len(values)} values for {len(xyz)} points")
+            raise CloudFileError(
+                f"{path}: point field {name!r} has {len(values)} values for {len(xyz)} points"
+            )
         payload[f"field_{name}"] = values.astype(str) if values.dtype == object else values
     for name, values in cloud.arrays.items():
         payload[f"array_{name}"] = np.asarray(values)
@@ -116,29 +118,35 @@ def load_cloud(path: str | Path) -> CloudFile:
     except json.JSONDecodeError as exc:
         raise CloudFileError(f"cloud file {path}: header is not JSON: {exc}") from exc
     if not isinstance(header, dict) or header.get("version") != CLOUD_FILE_VERSION:
-        raise CloudFileError(f"cloud file {path}: unsupported header {header!r} (expected version "
-                             f"{CLOUD_FILE_VERSION})")
+        raise CloudFileError(
+            f"cloud file {path}: unsupported header {header!r} (expected version {CLOUD_FILE_VERSION})"
+        )
     xyz, rgb = validate_cloud(contents["xyz"], contents["rgb"], str(path))
-    fields = {k[len("field_"):]: v for k, v in contents.items() if k.startswith("field_")}
+    fields = {k[len("field_") :]: v for k, v in contents.items() if k.startswith("field_")}
     for name, values in fields.items():
         if len(values) != len(xyz):
-            raise CloudFileError(f"cloud file {path}: point field {name!r} has {len(values)} values for "
-                                 f"{len(xyz)} points")
-    arrays = {k[len("array_"):]: v for k, v in contents.items() if k.startswith("array_")}
+            raise CloudFileError(
+                f"cloud file {path}: point field {name!r} has {len(values)} values for {len(xyz)} points"
+            )
+    arrays = {k[len("array_") :]: v for k, v in contents.items() if k.startswith("array_")}
     return CloudFile(xyz, rgb, str(header.get("frame_id", BOX_FRAME)), fields, arrays, header.get("meta", {}))
 
 
 def save_ply(path: str | Path, xyz: np.ndarray, rgb: np.ndarray) -> Path:
-    """Binary little-endian PLY with x, y, z float and red, green, blue uchar (opens in CloudCompare, Open3D)."""
+    """Binary little-endian PLY: x, y, z float and red, green, blue uchar (CloudCompare, Open3D read it)."""
     xyz, rgb = validate_cloud(xyz, rgb, str(path))
-    vertex = np.empty(len(xyz), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-                                       ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    vertex = np.empty(
+        len(xyz),
+        dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")],
+    )
     vertex["x"], vertex["y"], vertex["z"] = xyz.T
     vertex["red"], vertex["green"], vertex["blue"] = rgb.T
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {len(xyz)}\n"
-              "property float x\nproperty float y\nproperty float z\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n").encode()
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(xyz)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    ).encode()
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:

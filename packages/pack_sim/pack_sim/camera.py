@@ -43,7 +43,10 @@ class CameraConfig:
 
     @property
     def principal_point(self) -> tuple[float, float]:
-        return (self.width / 2 if self.cx is None else self.cx, self.height / 2 if self.cy is None else self.cy)
+        return (
+            self.width / 2 if self.cx is None else self.cx,
+            self.height / 2 if self.cy is None else self.cy,
+        )
 
     def intrinsic_matrix(self) -> np.ndarray:
         cx, cy = self.principal_point
@@ -121,13 +124,19 @@ class TopDownCamera:
         )
 
 
-def crop_to_box(frame: CameraFrame, world: PackingWorld, wall_margin: float = 0.003,
-                max_above_rim: float = 0.3) -> np.ndarray:
+def crop_to_box(
+    frame: CameraFrame, world: PackingWorld, wall_margin: float = 0.003, max_above_rim: float = 0.3
+) -> np.ndarray:
     """Mask of pixels inside the box's inner walls (walls themselves excluded), floor up to above the rim."""
     b = world.box
     x, y, z = frame.xyz_box[..., 0], frame.xyz_box[..., 1], frame.xyz_box[..., 2]
-    return (frame.valid & (np.abs(x) < b.half_x - wall_margin) & (np.abs(y) < b.half_y - wall_margin)
-            & (z > -0.01) & (z < b.inner_z + max_above_rim))
+    return (
+        frame.valid
+        & (np.abs(x) < b.half_x - wall_margin)
+        & (np.abs(y) < b.half_y - wall_margin)
+        & (z > -0.01)
+        & (z < b.inner_z + max_above_rim)
+    )
 
 
 def scene_cloud(frame: CameraFrame, world: PackingWorld, n_points: int = 10000, seed: int = 0) -> SceneCloud:

@@ -48,8 +48,12 @@ def _generator_version() -> str:
 class ItemLibrary:
     """Meshes and SAPIEN assets for catalogue items, from YCB models when configured, else generated."""
 
-    def __init__(self, catalogue: dict[str, ItemSpec] | None = None, ycb_root: str | Path | None = None,
-                 asset_dir: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        catalogue: dict[str, ItemSpec] | None = None,
+        ycb_root: str | Path | None = None,
+        asset_dir: str | Path | None = None,
+    ) -> None:
         self.catalogue = dict(CATALOGUE if catalogue is None else catalogue)
         self.ycb_root = Path(ycb_root) if ycb_root else None
         self.asset_dir = Path(asset_dir) if asset_dir else default_asset_dir()

@@ -28,9 +28,14 @@ class Observation:
 class PackingSim:
     """A packing world with its top-down camera."""
 
-    def __init__(self, camera: CameraConfig | None = None, n_points: int = 10000,
-                 ycb_root: str | Path | None = None, trial: TrialConfig | None = None,
-                 library: ItemLibrary | None = None) -> None:
+    def __init__(
+        self,
+        camera: CameraConfig | None = None,
+        n_points: int = 10000,
+        ycb_root: str | Path | None = None,
+        trial: TrialConfig | None = None,
+        library: ItemLibrary | None = None,
+    ) -> None:
         self.library = library or ItemLibrary(ycb_root=ycb_root)
         self.world = PackingWorld(self.library)
         self.camera = TopDownCamera(self.world, camera)
@@ -38,8 +43,13 @@ class PackingSim:
         self.trial_config = trial or TrialConfig()
         self.scene: GeneratedScene | None = None
 
-    def reset(self, seed: int = 0, items: list[str] | None = None, mode: SceneMode = "semantic",
-              pool: tuple[str, ...] = TRAINING_ITEMS) -> GeneratedScene:
+    def reset(
+        self,
+        seed: int = 0,
+        items: list[str] | None = None,
+        mode: SceneMode = "semantic",
+        pool: tuple[str, ...] = TRAINING_ITEMS,
+    ) -> GeneratedScene:
         """Empty the box and build a scene from a seed (items sampled from `pool` unless given)."""
         self.scene = generate_scene(self.world, seed, mode, pool, items)
         return self.scene

@@ -38,8 +38,9 @@ def item_rng(name: str) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "little"))
 
 
-def grid_mesh(points: np.ndarray, uv_rect: tuple[float, float, float, float] = (0, 0, 1, 1)
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def grid_mesh(
+    points: np.ndarray, uv_rect: tuple[float, float, float, float] = (0, 0, 1, 1)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Triangulate a (rows, cols, 3) grid of points; uv spans uv_rect = (u0, v0, u1, v1).
 
     Rows run along v (bottom to top), columns along u; a closed seam repeats its first column.
@@ -55,7 +56,9 @@ def grid_mesh(points: np.ndarray, uv_rect: tuple[float, float, float, float] = (
 
 
 def textured(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, image: np.ndarray) -> trimesh.Trimesh:
-    material = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(image), diffuse=[255, 255, 255, 255])
+    material = trimesh.visual.material.SimpleMaterial(
+        image=Image.fromarray(image), diffuse=[255, 255, 255, 255]
+    )
     visual = trimesh.visual.TextureVisuals(uv=uv, material=material)
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, visual=visual, process=False)
     if mesh.volume < 0:  # keep normals pointing outward whatever the parametrisation's handedness
@@ -63,8 +66,9 @@ def textured(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, image: np.
     return mesh
 
 
-def revolution_grid(profile_r: np.ndarray, profile_z: np.ndarray, scale_xy: tuple[float, float],
-                    segments: int = 48) -> np.ndarray:
+def revolution_grid(
+    profile_r: np.ndarray, profile_z: np.ndarray, scale_xy: tuple[float, float], segments: int = 48
+) -> np.ndarray:
     """Points of a surface of revolution (elliptic cross-sections) as a (rows, segments + 1, 3) grid."""
     theta = np.linspace(0, 2 * np.pi, segments + 1)
     theta[-1] = 0.0  # exact seam
@@ -91,10 +95,10 @@ def smooth_profile(knots: list[tuple[float, float]], rows: int = 40) -> tuple[np
 
 
 def convex_bands(grid: np.ndarray, splits: list[float]) -> list[np.ndarray]:
-    """Split a grid's rows at fractions `splits` of its height and return one convex hull point set per band."""
+    """Split a grid's rows at fractions `splits` of its height: one convex hull point set per band."""
     rows = grid.shape[0]
     cuts = [0] + [int(round(s * (rows - 1))) for s in splits] + [rows - 1]
-    return [grid[lo:hi + 1].reshape(-1, 3) for lo, hi in zip(cuts[:-1], cuts[1:])]
+    return [grid[lo : hi + 1].reshape(-1, 3) for lo, hi in zip(cuts[:-1], cuts[1:])]
 
 
 def box_mesh(spec: ItemSpec) -> ItemMesh:
@@ -123,8 +127,9 @@ def box_mesh(spec: ItemSpec) -> ItemMesh:
     return ItemMesh(spec.name, mesh, [np.array(verts)])
 
 
-def revolution_mesh(spec: ItemSpec, knots: list[tuple[float, float]], image: np.ndarray,
-                    splits: list[float] | None = None) -> ItemMesh:
+def revolution_mesh(
+    spec: ItemSpec, knots: list[tuple[float, float]], image: np.ndarray, splits: list[float] | None = None
+) -> ItemMesh:
     """A surface of revolution sized to the item's extents; `splits` cuts it into convex bands."""
     r, z = smooth_profile(knots)
     z = (z - z.min()) / (z.max() - z.min())  # a dimple may have moved the top pole
@@ -152,13 +157,32 @@ def fruit_mesh(spec: ItemSpec) -> ItemMesh:
         image = textures.fruit_skin(spec.colors, rng, top_color=(90, 70, 30), top_from=0.97)
         return revolution_mesh(spec, knots, image)
     if spec.shape == "pear":
-        knots = [(0, 0), (0.01, 0.45), (0.06, 0.85), (0.2, 1.0), (0.38, 0.93), (0.55, 0.68),
-                 (0.72, 0.5), (0.88, 0.4), (0.97, 0.22), (1.0, 0)]
+        knots = [
+            (0, 0),
+            (0.01, 0.45),
+            (0.06, 0.85),
+            (0.2, 1.0),
+            (0.38, 0.93),
+            (0.55, 0.68),
+            (0.72, 0.5),
+            (0.88, 0.4),
+            (0.97, 0.22),
+            (1.0, 0),
+        ]
         image = textures.fruit_skin(spec.colors, rng, top_color=(90, 70, 30), top_from=0.97)
         return revolution_mesh(spec, knots, image, splits=[0.45])  # bulb and neck: the waist is concave
     if spec.shape == "strawberry":
         # Broad calyx end down (its stable resting side), tip up.
-        knots = [(0, 0), (0.02, 0.6), (0.08, 0.9), (0.25, 1.0), (0.5, 0.85), (0.75, 0.55), (0.93, 0.2), (1.0, 0)]
+        knots = [
+            (0, 0),
+            (0.02, 0.6),
+            (0.08, 0.9),
+            (0.25, 1.0),
+            (0.5, 0.85),
+            (0.75, 0.55),
+            (0.93, 0.2),
+            (1.0, 0),
+        ]
         image = textures.fruit_skin(spec.colors, rng, seeds=True, bottom_color=spec.colors[1], bottom_to=0.1)
         return revolution_mesh(spec, knots, image)
     if spec.shape == "ellipsoid":
@@ -191,7 +215,9 @@ def banana_mesh(spec: ItemSpec, segments: int = 6) -> ItemMesh:
     half_angle = np.arcsin(chord / 2 / arc_r)
     rows, cols = 48, 24
     t = np.linspace(-half_angle, half_angle, rows)
-    centre = np.stack([arc_r * np.sin(t), arc_r * np.cos(t) - arc_r * np.cos(half_angle), np.full(rows, radius)], 1)
+    centre = np.stack(
+        [arc_r * np.sin(t), arc_r * np.cos(t) - arc_r * np.cos(half_angle), np.full(rows, radius)], 1
+    )
     tangent = np.stack([np.cos(t), -np.sin(t), np.zeros(rows)], 1)
     normal = np.stack([np.sin(t), np.cos(t), np.zeros(rows)], 1)  # in-plane, outward from the arc
     up = np.array([0, 0, 1.0])
@@ -199,7 +225,7 @@ def banana_mesh(spec: ItemSpec, segments: int = 6) -> ItemMesh:
     taper = np.clip(1 - np.abs(s) ** 6, 0.05, 1) ** 0.5
     theta = np.linspace(0, 2 * np.pi, cols + 1)
     theta[-1] = 0.0
-    ring = (np.cos(theta)[None, :, None] * normal[:, None] + np.sin(theta)[None, :, None] * up)
+    ring = np.cos(theta)[None, :, None] * normal[:, None] + np.sin(theta)[None, :, None] * up
     pts = centre[:, None] + radius * taper[:, None, None] * ring
     # Close the tips: collapse the end rings onto the centreline, nudged outward along the tangent.
     pts[0] = centre[0] - tangent[0] * radius * 0.3
@@ -207,17 +233,22 @@ def banana_mesh(spec: ItemSpec, segments: int = 6) -> ItemMesh:
     pts[..., :2] -= (pts[..., :2].reshape(-1, 2).max(0) + pts[..., :2].reshape(-1, 2).min(0)) / 2
     pts[..., 2] -= pts[..., 2].min()
     v, f, uv = grid_mesh(pts)
-    image = textures.fruit_skin(spec.colors[:1] + spec.colors[:1], item_rng(spec.name),
-                                top_color=spec.colors[1], top_from=0.96,
-                                bottom_color=spec.colors[1], bottom_to=0.04)
+    image = textures.fruit_skin(
+        spec.colors[:1] + spec.colors[:1],
+        item_rng(spec.name),
+        top_color=spec.colors[1],
+        top_from=0.96,
+        bottom_color=spec.colors[1],
+        bottom_to=0.04,
+    )
     mesh = textured(v, f, uv, image)
     bands = np.array_split(np.arange(rows), segments)
-    parts = [pts[max(b[0] - 1, 0):b[-1] + 1].reshape(-1, 3) for b in bands]
+    parts = [pts[max(b[0] - 1, 0) : b[-1] + 1].reshape(-1, 3) for b in bands]
     return ItemMesh(spec.name, mesh, parts)
 
 
 def fit_to_size(mesh: ItemMesh, size: tuple[float, float, float]) -> ItemMesh:
-    """Scale a generated mesh (and its collision parts) to exactly the catalogue extents, bottom centre at 0."""
+    """Scale a generated mesh and its collision parts to the catalogue extents, bottom centre at 0."""
     lo, hi = mesh.visual.bounds
     scale = np.asarray(size) / (hi - lo)
     shift = -np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
@@ -241,8 +272,17 @@ def _generate_shape(spec: ItemSpec) -> ItemMesh:
     if spec.shape == "bottle":
         neck = spec.extra.get("neck_ratio", 0.35)
         shoulder = spec.extra.get("shoulder", 0.72)
-        knots = [(0, 0), (0, 0.95), (0.02, 1.0), (shoulder, 1.0), (shoulder + 0.1, 0.6), (0.88, neck),
-                 (0.97, neck), (1.0, neck * 0.9), (1.0, 0)]
+        knots = [
+            (0, 0),
+            (0, 0.95),
+            (0.02, 1.0),
+            (shoulder, 1.0),
+            (shoulder + 0.1, 0.6),
+            (0.88, neck),
+            (0.97, neck),
+            (1.0, neck * 0.9),
+            (1.0, 0),
+        ]
         image = textures.label_wrap(spec.colors, rng, label_range=(0.15, shoulder - 0.05), cap_from=0.88)
         return revolution_mesh(spec, knots, image, splits=[shoulder])
     if spec.shape == "banana":

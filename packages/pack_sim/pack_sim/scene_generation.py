@@ -44,12 +44,17 @@ class GeneratedScene:
     settled: bool
 
     def to_dict(self) -> dict:
-        return {"seed": self.seed, "mode": self.mode, "settled": self.settled,
-                "placements": [asdict(p) for p in self.placements]}
+        return {
+            "seed": self.seed,
+            "mode": self.mode,
+            "settled": self.settled,
+            "placements": [asdict(p) for p in self.placements],
+        }
 
 
-def sample_scene_items(rng: np.random.Generator, pool: tuple[str, ...] = TRAINING_ITEMS,
-                       min_items: int = 1, max_items: int = 5) -> list[str]:
+def sample_scene_items(
+    rng: np.random.Generator, pool: tuple[str, ...] = TRAINING_ITEMS, min_items: int = 1, max_items: int = 5
+) -> list[str]:
     """1-5 items drawn uniformly (with replacement) from the pool."""
     n = int(rng.integers(min_items, max_items + 1))
     return [str(pool[i]) for i in rng.integers(0, len(pool), n)]
@@ -75,8 +80,15 @@ def placed_rect(placed: PlacedItem) -> np.ndarray:
 class ScenePlanner:
     """Chooses drop positions for scene items by the thesis's rules, on a grid over the floor."""
 
-    def __init__(self, world: PackingWorld, rng: np.random.Generator, grid_step: float = 0.005,
-                 wall_margin: float = 0.004, gap: float = 0.006, near_tolerance: float = 0.01) -> None:
+    def __init__(
+        self,
+        world: PackingWorld,
+        rng: np.random.Generator,
+        grid_step: float = 0.005,
+        wall_margin: float = 0.004,
+        gap: float = 0.006,
+        near_tolerance: float = 0.01,
+    ) -> None:
         self.world = world
         self.rng = rng
         self.wall_margin = wall_margin
@@ -99,12 +111,17 @@ class ScenePlanner:
         hx, hy = rect[2], rect[3]
         b = self.world.box
         pts = self.grid
-        ok = ((np.abs(pts[:, 0]) <= b.half_x - hx - self.wall_margin)
-              & (np.abs(pts[:, 1]) <= b.half_y - hy - self.wall_margin))
+        ok = (np.abs(pts[:, 0]) <= b.half_x - hx - self.wall_margin) & (
+            np.abs(pts[:, 1]) <= b.half_y - hy - self.wall_margin
+        )
         for placed in self.world.items.values():
             r = placed_rect(placed)
-            overlap = ((pts[:, 0] - hx < r[2] + self.gap) & (pts[:, 0] + hx > r[0] - self.gap)
-                       & (pts[:, 1] - hy < r[3] + self.gap) & (pts[:, 1] + hy > r[1] - self.gap))
+            overlap = (
+                (pts[:, 0] - hx < r[2] + self.gap)
+                & (pts[:, 0] + hx > r[0] - self.gap)
+                & (pts[:, 1] - hy < r[3] + self.gap)
+                & (pts[:, 1] + hy > r[1] - self.gap)
+            )
             ok &= ~overlap
         return pts[ok]
 
@@ -136,7 +153,12 @@ class ScenePlanner:
                 base = same[int(self.rng.integers(len(same)))]
                 jitter = self.rng.uniform(-0.005, 0.005, 2)
                 yaw = float(self._yaw_of(base))
-                return "stack_same", float(base.position[0] + jitter[0]), float(base.position[1] + jitter[1]), yaw
+                return (
+                    "stack_same",
+                    float(base.position[0] + jitter[0]),
+                    float(base.position[1] + jitter[1]),
+                    yaw,
+                )
         same_class = np.array([p.position[:2] for p in placed if p.spec.hard == spec.hard]).reshape(-1, 2)
         other = np.array([p.position[:2] for p in placed if p.spec.hard != spec.hard]).reshape(-1, 2)
         for yaw in self.yaw_choices(spec):
@@ -154,7 +176,12 @@ class ScenePlanner:
             hard_stackable = [p for p in placed if p.spec.hard and p.spec.stackable and self.free_top(p)]
             if hard_stackable:
                 base = hard_stackable[int(self.rng.integers(len(hard_stackable)))]
-                return "on_hard_stackable", float(base.position[0]), float(base.position[1]), self._yaw_of(base)
+                return (
+                    "on_hard_stackable",
+                    float(base.position[0]),
+                    float(base.position[1]),
+                    self._yaw_of(base),
+                )
         return "skipped", 0.0, 0.0, 0.0
 
     def _corner(self, spec: ItemSpec) -> tuple[str, float, float, float]:
@@ -181,8 +208,15 @@ class ScenePlanner:
         return "random", float(x), float(y), yaw
 
 
-def drop_item(world: PackingWorld, name: str, x: float, y: float, yaw: float, gap: float = 0.005,
-              settle_time: float = 2.0) -> tuple[PlacedItem, bool]:
+def drop_item(
+    world: PackingWorld,
+    name: str,
+    x: float,
+    y: float,
+    yaw: float,
+    gap: float = 0.005,
+    settle_time: float = 2.0,
+) -> tuple[PlacedItem, bool]:
     """Drop an item straight down onto whatever is under its footprint and let the world settle."""
     spec = world.library.spec(name)
     z, _below = world.footprint_height(spec.size, x, y, yaw)
@@ -191,8 +225,13 @@ def drop_item(world: PackingWorld, name: str, x: float, y: float, yaw: float, ga
     return placed, at_rest
 
 
-def build_scene(world: PackingWorld, items: list[str], rng: np.random.Generator, mode: SceneMode = "semantic",
-                seed: int | None = None) -> GeneratedScene:
+def build_scene(
+    world: PackingWorld,
+    items: list[str],
+    rng: np.random.Generator,
+    mode: SceneMode = "semantic",
+    seed: int | None = None,
+) -> GeneratedScene:
     """Place `items` into an empty world by the thesis's rules (or randomly) and settle it."""
     if world.items:
         raise ValueError("build_scene expects a world without items; call world.clear_items() first")
@@ -211,14 +250,22 @@ def build_scene(world: PackingWorld, items: list[str], rng: np.random.Generator,
             continue
         placed, at_rest = drop_item(world, spec.name, x, y, yaw)
         settled &= at_rest
-        placements.append(ScenePlacement(spec.name, placed.instance, rule, x, y, yaw,
-                                         tuple(float(v) for v in placed.position)))
+        placements.append(
+            ScenePlacement(
+                spec.name, placed.instance, rule, x, y, yaw, tuple(float(v) for v in placed.position)
+            )
+        )
     at_rest, _t = world.settle(3.0)
     return GeneratedScene(seed, mode, placements, settled and at_rest)
 
 
-def generate_scene(world: PackingWorld, seed: int, mode: SceneMode = "semantic",
-                   pool: tuple[str, ...] = TRAINING_ITEMS, items: list[str] | None = None) -> GeneratedScene:
+def generate_scene(
+    world: PackingWorld,
+    seed: int,
+    mode: SceneMode = "semantic",
+    pool: tuple[str, ...] = TRAINING_ITEMS,
+    items: list[str] | None = None,
+) -> GeneratedScene:
     """A scene from a seed: sample 1-5 items from the pool (unless given) and build it."""
     rng = np.random.default_rng(seed)
     chosen = list(items) if items is not None else sample_scene_items(rng, pool)

@@ -52,8 +52,13 @@ def box_atlas(colors: tuple[RGB, ...], rng: np.random.Generator, tile: int = 128
     return np.concatenate(rows, axis=0)
 
 
-def label_wrap(colors: tuple[RGB, ...], rng: np.random.Generator, size: int = 256,
-               label_range: tuple[float, float] = (0.25, 0.75), cap_from: float = 0.95) -> np.ndarray:
+def label_wrap(
+    colors: tuple[RGB, ...],
+    rng: np.random.Generator,
+    size: int = 256,
+    label_range: tuple[float, float] = (0.25, 0.75),
+    cap_from: float = 0.95,
+) -> np.ndarray:
     """A wrap-around texture for cans and bottles: body colour, a printed label band, a cap colour.
 
     v (image rows, bottom row = bottom of the item) runs along the profile, u around the axis.
@@ -63,16 +68,23 @@ def label_wrap(colors: tuple[RGB, ...], rng: np.random.Generator, size: int = 25
     img[:] = base
     lo, hi = int(label_range[0] * size), int(label_range[1] * size)
     if hi > lo:
-        img[size - hi:size - lo] = printed_panel(hi - lo, size, colors[1:] + colors[:1], rng)
+        img[size - hi : size - lo] = printed_panel(hi - lo, size, colors[1:] + colors[:1], rng)
     cap = int(cap_from * size)
     img[: size - cap] = np.asarray(colors[-1], float)
     img += rng.normal(0, 3, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def fruit_skin(colors: tuple[RGB, ...], rng: np.random.Generator, size: int = 256,
-               seeds: bool = False, top_color: RGB | None = None, top_from: float = 0.93,
-               bottom_color: RGB | None = None, bottom_to: float = 0.0) -> np.ndarray:
+def fruit_skin(
+    colors: tuple[RGB, ...],
+    rng: np.random.Generator,
+    size: int = 256,
+    seeds: bool = False,
+    top_color: RGB | None = None,
+    top_from: float = 0.93,
+    bottom_color: RGB | None = None,
+    bottom_to: float = 0.0,
+) -> np.ndarray:
     """A fruit skin: base colour, soft blush patches of the second colour, speckles, optional seeds."""
     base = _jitter(colors[0], rng, 4)
     blush = np.asarray(colors[1 % len(colors)], float)
@@ -97,5 +109,5 @@ def fruit_skin(colors: tuple[RGB, ...], rng: np.random.Generator, size: int = 25
     if top_color is not None:
         img[: int((1 - top_from) * size) + 1] = np.asarray(top_color, float)
     if bottom_color is not None and bottom_to > 0:
-        img[size - int(bottom_to * size) - 1:] = np.asarray(bottom_color, float)
+        img[size - int(bottom_to * size) - 1 :] = np.asarray(bottom_color, float)
     return np.clip(img, 0, 255).astype(np.uint8)

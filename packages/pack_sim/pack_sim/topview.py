@@ -19,8 +19,15 @@ def draw_box_outline(ax, box: BoxConfig) -> None:
     ax.plot([-hx, hx, hx, -hx, -hx], [-hy, -hy, hy, hy, -hy], color="saddlebrown", lw=1.5)
 
 
-def save_topview_png(path: str | Path, image: np.ndarray, xyz: np.ndarray, rgb: np.ndarray,
-                     items: list[dict], box: BoxConfig, title: str = "") -> Path:
+def save_topview_png(
+    path: str | Path,
+    image: np.ndarray,
+    xyz: np.ndarray,
+    rgb: np.ndarray,
+    items: list[dict],
+    box: BoxConfig,
+    title: str = "",
+) -> Path:
     """Camera image (left) and the scene cloud from above in the box frame (right), items labelled.
 
     `items` are item-state dicts (instance, hard, stackable, position) as PackingWorld.item_states gives.
@@ -35,10 +42,19 @@ def save_topview_png(path: str | Path, image: np.ndarray, xyz: np.ndarray, rgb: 
     for item in items:
         x, y = item["position"][:2]
         cls = "hard" if item["hard"] else "soft"
-        ax_cloud.annotate(f"{item['instance']}\n{cls}{' stack' if item['stackable'] else ''}", (x, y),
-                          ha="center", va="center", fontsize=7,
-                          bbox=dict(boxstyle="round,pad=0.2", fc="white", alpha=0.75,
-                                    ec="tab:blue" if item["hard"] else "tab:green"))
+        ax_cloud.annotate(
+            f"{item['instance']}\n{cls}{' stack' if item['stackable'] else ''}",
+            (x, y),
+            ha="center",
+            va="center",
+            fontsize=7,
+            bbox=dict(
+                boxstyle="round,pad=0.2",
+                fc="white",
+                alpha=0.75,
+                ec="tab:blue" if item["hard"] else "tab:green",
+            ),
+        )
     ax_cloud.set_aspect("equal")
     margin = 0.02
     ax_cloud.set_xlim(-box.half_x - margin, box.half_x + margin)

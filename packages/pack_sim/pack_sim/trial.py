@@ -66,8 +66,15 @@ def main_support(contacts: dict[str, dict[str, float]], item_bottom_z: float, it
     return best
 
 
-def run_trial(world: PackingWorld, item: str, x: float, y: float, yaw: float = 0.0,
-              config: TrialConfig | None = None, keep: bool = False) -> TrialOutcome:
+def run_trial(
+    world: PackingWorld,
+    item: str,
+    x: float,
+    y: float,
+    yaw: float = 0.0,
+    config: TrialConfig | None = None,
+    keep: bool = False,
+) -> TrialOutcome:
     """Drop `item` at (x, y) in the box frame and report the outcome.
 
     The world is restored to its exact prior state afterwards unless `keep` is set (then the item
@@ -85,23 +92,38 @@ def run_trial(world: PackingWorld, item: str, x: float, y: float, yaw: float = 0
         world.step()
         first = world.contacts_with(placed)
         start_penetration = any(rec["min_separation"] < -cfg.penetration_tol for rec in first.values())
-        at_rest, elapsed = world.settle(cfg.max_time, cfg.hold_time, cfg.rest_move, cfg.rest_turn_deg, [placed])
+        at_rest, elapsed = world.settle(
+            cfg.max_time, cfg.hold_time, cfg.rest_move, cfg.rest_turn_deg, [placed]
+        )
         elapsed += world.physics.timestep
         pos = placed.position
         quat = placed.quaternion_wxyz
         rotation = quaternion_angle_deg(q0, quat)
         contacts = world.contacts_with(placed)
         support = main_support(contacts, float(pos[2]), spec.height)
-        inside = (world.box.contains_xy(pos[0], pos[1]) and pos[2] > -world.box.floor
-                  and support not in ("wall", "ground"))
+        inside = (
+            world.box.contains_xy(pos[0], pos[1])
+            and pos[2] > -world.box.floor
+            and support not in ("wall", "ground")
+        )
         stable = at_rest and inside and not start_penetration and rotation < cfg.max_rotation_deg
         outcome = TrialOutcome(
-            item=item, x=float(x), y=float(y), yaw=float(yaw), spawn_z=float(spawn_z),
-            stable=bool(stable), at_rest=bool(at_rest), inside_box=bool(inside),
+            item=item,
+            x=float(x),
+            y=float(y),
+            yaw=float(yaw),
+            spawn_z=float(spawn_z),
+            stable=bool(stable),
+            at_rest=bool(at_rest),
+            inside_box=bool(inside),
             start_penetration=bool(start_penetration),
-            final_position=tuple(float(v) for v in pos), final_quaternion_wxyz=tuple(float(v) for v in quat),
-            drift_xy=float(np.hypot(pos[0] - x, pos[1] - y)), rotation_change_deg=float(rotation),
-            support=support, contacts=tuple(sorted(contacts)), sim_time=float(elapsed),
+            final_position=tuple(float(v) for v in pos),
+            final_quaternion_wxyz=tuple(float(v) for v in quat),
+            drift_xy=float(np.hypot(pos[0] - x, pos[1] - y)),
+            rotation_change_deg=float(rotation),
+            support=support,
+            contacts=tuple(sorted(contacts)),
+            sim_time=float(elapsed),
         )
     finally:
         if not keep:

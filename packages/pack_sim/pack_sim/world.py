@@ -47,7 +47,8 @@ class BoxConfig:
         if not (np.isfinite(x) and np.isfinite(y)) or not self.contains_xy(x, y):
             raise PositionOutsideBoxError(
                 f"position ({x:.3f}, {y:.3f}) is outside the box floor "
-                f"(|x| <= {self.half_x:.3f}, |y| <= {self.half_y:.3f} m in the box frame)")
+                f"(|x| <= {self.half_x:.3f}, |y| <= {self.half_y:.3f} m in the box frame)"
+            )
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,12 @@ def yaw_quaternion(yaw: float) -> np.ndarray:
 class PackingWorld:
     """A SAPIEN scene with the carton box; add, remove, settle items; save and restore exact state."""
 
-    def __init__(self, library: ItemLibrary | None = None, box: BoxConfig | None = None,
-                 physics: PhysicsConfig | None = None) -> None:
+    def __init__(
+        self,
+        library: ItemLibrary | None = None,
+        box: BoxConfig | None = None,
+        physics: PhysicsConfig | None = None,
+    ) -> None:
         self.library = library or ItemLibrary()
         self.box = box or BoxConfig()
         self.physics = physics or PhysicsConfig()
@@ -122,8 +127,9 @@ class PackingWorld:
     # --- construction -------------------------------------------------------------------------
     def material(self, friction: float) -> sapien.physx.PhysxMaterial:
         if friction not in self._materials:
-            self._materials[friction] = self.scene.create_physical_material(friction, friction,
-                                                                            self.physics.restitution)
+            self._materials[friction] = self.scene.create_physical_material(
+                friction, friction, self.physics.restitution
+            )
         return self._materials[friction]
 
     def _build_box(self) -> None:
@@ -147,12 +153,20 @@ class PackingWorld:
             entity = builder.build_static(name=f"box_{name}")
             entity.set_pose(sapien.Pose(center))
             self.static_names[entity.per_scene_id] = "floor" if name == "floor" else "wall"
-        ground = self.scene.add_ground(altitude=-b.floor, render_half_size=[2, 2],
-                                       render_material=sapien.render.RenderMaterial(base_color=[0.35, 0.35, 0.38, 1]))
+        ground = self.scene.add_ground(
+            altitude=-b.floor,
+            render_half_size=[2, 2],
+            render_material=sapien.render.RenderMaterial(base_color=[0.35, 0.35, 0.38, 1]),
+        )
         self.static_names[ground.per_scene_id] = "ground"
 
-    def add_item(self, name: str, position: tuple[float, float, float] | np.ndarray, yaw: float = 0.0,
-                 instance: str | None = None) -> PlacedItem:
+    def add_item(
+        self,
+        name: str,
+        position: tuple[float, float, float] | np.ndarray,
+        yaw: float = 0.0,
+        instance: str | None = None,
+    ) -> PlacedItem:
         """Spawn a dynamic item with its bottom centre at `position` (box frame) and the given yaw."""
         spec = self.library.spec(name)
         asset = self.library.asset(name)
@@ -187,8 +201,14 @@ class PackingWorld:
         for _ in range(n):
             self.scene.step()
 
-    def settle(self, max_time: float = 3.0, hold_time: float = 0.15, pos_tol: float = 0.001,
-               rot_tol_deg: float = 0.5, items: list[PlacedItem] | None = None) -> tuple[bool, float]:
+    def settle(
+        self,
+        max_time: float = 3.0,
+        hold_time: float = 0.15,
+        pos_tol: float = 0.001,
+        rot_tol_deg: float = 0.5,
+        items: list[PlacedItem] | None = None,
+    ) -> tuple[bool, float]:
         """Step until no item moves more than pos_tol / rot_tol_deg over a hold_time window.
 
         Rest is judged on pose change over a window rather than on instantaneous velocity, because
@@ -205,8 +225,10 @@ class PackingWorld:
             if k % window:
                 continue
             now = [(p.position, p.quaternion_wxyz) for p in watched]
-            if all(np.linalg.norm(p1 - p0) < pos_tol and quaternion_angle_deg(q0, q1) < rot_tol_deg
-                   for (p0, q0), (p1, q1) in zip(before, now)):
+            if all(
+                np.linalg.norm(p1 - p0) < pos_tol and quaternion_angle_deg(q0, q1) < rot_tol_deg
+                for (p0, q0), (p1, q1) in zip(before, now)
+            ):
                 return True, k * dt
             before = now
         return False, steps * dt
@@ -221,12 +243,18 @@ class PackingWorld:
     # --- queries ------------------------------------------------------------------------------
     def item_states(self) -> list[dict]:
         """Items with their labels and bottom-centre poses, as plain dicts (JSON-ready)."""
-        return [{
-            "name": p.spec.name, "instance": p.instance, "hard": p.spec.hard, "stackable": p.spec.stackable,
-            "position": [round(float(v), 5) for v in p.position],
-            "quaternion_wxyz": [round(float(v), 5) for v in p.quaternion_wxyz],
-            "size": list(p.spec.size),
-        } for p in self.items.values()]
+        return [
+            {
+                "name": p.spec.name,
+                "instance": p.instance,
+                "hard": p.spec.hard,
+                "stackable": p.spec.stackable,
+                "position": [round(float(v), 5) for v in p.position],
+                "quaternion_wxyz": [round(float(v), 5) for v in p.quaternion_wxyz],
+                "size": list(p.spec.size),
+            }
+            for p in self.items.values()
+        ]
 
     def body_name(self, entity: sapien.Entity) -> str:
         """'floor', 'wall', 'ground' or an item instance name."""
@@ -234,14 +262,16 @@ class PackingWorld:
 
     def surface_height(self, x: float, y: float, top: float = 2.0) -> tuple[float, str]:
         """Height of the highest surface under (x, y) and the name of what it belongs to."""
-        hit = self.scene.physx_system.raycast(np.array([x, y, top], np.float32),
-                                              np.array([0, 0, -1], np.float32), top + 1.0)
+        hit = self.scene.physx_system.raycast(
+            np.array([x, y, top], np.float32), np.array([0, 0, -1], np.float32), top + 1.0
+        )
         if hit is None:
             return -self.box.floor, "none"
         return float(hit.position[2]), self.body_name(hit.component.entity)
 
-    def footprint_height(self, spec_size: tuple[float, float, float], x: float, y: float, yaw: float,
-                         samples: int = 7) -> tuple[float, str]:
+    def footprint_height(
+        self, spec_size: tuple[float, float, float], x: float, y: float, yaw: float, samples: int = 7
+    ) -> tuple[float, str]:
         """Highest surface under an item's (yawed) rectangular footprint centred at (x, y)."""
         hx, hy = spec_size[0] / 2, spec_size[1] / 2
         u, v = np.meshgrid(np.linspace(-hx, hx, samples), np.linspace(-hy, hy, samples))

@@ -29,13 +29,16 @@ def ycb_mesh_paths(folder: str | Path) -> tuple[Path, Path]:
     tex = folder / "google_16k" / "texture_map.png"
     for path in (obj, tex):
         if not path.is_file():
-            raise YCBFormatError(f"YCB folder {folder}: missing {path.relative_to(folder)} "
-                                 "(expected NNN_name/google_16k/textured.obj + texture_map.png)")
+            raise YCBFormatError(
+                f"YCB folder {folder}: missing {path.relative_to(folder)} "
+                "(expected NNN_name/google_16k/textured.obj + texture_map.png)"
+            )
     return obj, tex
 
 
-def load_ycb_mesh(folder: str | Path, name: str, decompose_threshold: float = 0.08,
-                  max_parts: int = 16) -> ItemMesh:
+def load_ycb_mesh(
+    folder: str | Path, name: str, decompose_threshold: float = 0.08, max_parts: int = 16
+) -> ItemMesh:
     """Load a YCB object as an ItemMesh: bottom centre at the origin, convex parts from CoACD."""
     obj, _tex = ycb_mesh_paths(folder)
     try:
@@ -52,11 +55,17 @@ def load_ycb_mesh(folder: str | Path, name: str, decompose_threshold: float = 0.
     return ItemMesh(name, mesh, convex_decomposition(mesh, decompose_threshold, max_parts))
 
 
-def convex_decomposition(mesh: trimesh.Trimesh, threshold: float = 0.08, max_parts: int = 16) -> list[np.ndarray]:
+def convex_decomposition(
+    mesh: trimesh.Trimesh, threshold: float = 0.08, max_parts: int = 16
+) -> list[np.ndarray]:
     """Approximate convex decomposition with CoACD; returns each part's vertices."""
     import coacd
 
     coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
-                            threshold=threshold, max_convex_hull=max_parts, seed=0)
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+        threshold=threshold,
+        max_convex_hull=max_parts,
+        seed=0,
+    )
     return [np.asarray(v, dtype=float) for v, _f in parts if len(v) >= 4]

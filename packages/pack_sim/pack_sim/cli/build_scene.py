@@ -30,29 +30,59 @@ def build_and_save(args: argparse.Namespace) -> dict:
     states = sim.item_states()
     cloud = obs.cloud
     meta = {"scene": scene.to_dict(), "items": states, "camera": vars(camera_config(args))}
-    save_cloud(out / "scene.npz", CloudFile(
-        cloud.xyz, cloud.rgb, "box", point_fields={"instance": cloud.instance},
-        arrays={"box_from_optical": cloud.box_from_optical}, meta=meta))
+    save_cloud(
+        out / "scene.npz",
+        CloudFile(
+            cloud.xyz,
+            cloud.rgb,
+            "box",
+            point_fields={"instance": cloud.instance},
+            arrays={"box_from_optical": cloud.box_from_optical},
+            meta=meta,
+        ),
+    )
     save_ply(out / "scene.ply", cloud.xyz, cloud.rgb)
-    save_topview_png(out / "topview.png", obs.frame.color, cloud.xyz, cloud.rgb, states, sim.world.box,
-                     title=f"seed {args.seed}, {args.mode} scene")
+    save_topview_png(
+        out / "topview.png",
+        obs.frame.color,
+        cloud.xyz,
+        cloud.rgb,
+        states,
+        sim.world.box,
+        title=f"seed {args.seed}, {args.mode} scene",
+    )
     t_end = time.perf_counter()
     return {
-        "seed": args.seed, "mode": args.mode, "settled": scene.settled,
-        "items": [{**s, "label": f"{'hard' if s['hard'] else 'soft'} "
-                                  f"{'stackable' if s['stackable'] else 'nonstackable'}"} for s in states],
+        "seed": args.seed,
+        "mode": args.mode,
+        "settled": scene.settled,
+        "items": [
+            {
+                **s,
+                "label": f"{'hard' if s['hard'] else 'soft'} "
+                f"{'stackable' if s['stackable'] else 'nonstackable'}",
+            }
+            for s in states
+        ],
         "placements": scene.to_dict()["placements"],
         "points": len(cloud),
-        "files": {k: str(out / f) for k, f in (("cloud", "scene.npz"), ("ply", "scene.ply"),
-                                                ("topview", "topview.png"))},
-        "timings_s": {"world": round(t_world - t0, 3), "scene_build_settle": round(t_scene - t_world, 3),
-                      "render_and_cloud": round(t_render - t_scene, 3), "write": round(t_end - t_render, 3)},
+        "files": {
+            k: str(out / f)
+            for k, f in (("cloud", "scene.npz"), ("ply", "scene.ply"), ("topview", "topview.png"))
+        },
+        "timings_s": {
+            "world": round(t_world - t0, 3),
+            "scene_build_settle": round(t_scene - t_world, 3),
+            "render_and_cloud": round(t_render - t_scene, 3),
+            "write": round(t_end - t_render, 3),
+        },
     }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="build_scene", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="build_scene", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     add_scene_arguments(parser)
     parser.add_argument("--out", default="out/scene", help="output folder")
     args = parser.parse_args(argv)

@@ -17,27 +17,46 @@ USER_ERRORS = (UnknownItemError, PositionOutsideBoxError, YCBFormatError, ValueE
 
 def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("scene")
-    g.add_argument("--seed", type=int, default=0, help="scene seed (items are sampled from it unless --items)")
-    g.add_argument("--items", type=str, default=None,
-                   help="comma-separated scene items, e.g. sugar_box,apple (default: 1-5 sampled from the seed)")
-    g.add_argument("--mode", choices=["semantic", "random"], default="semantic",
-                   help="semantic: thesis 2.2 rules; random: uniformly random drops (baseline data)")
-    g.add_argument("--ycb-root", type=str, default=None,
-                   help="folder with real YCB models (NNN_name/google_16k/textured.obj); default: generated meshes")
+    g.add_argument(
+        "--seed", type=int, default=0, help="scene seed (items are sampled from it unless --items)"
+    )
+    g.add_argument(
+        "--items",
+        type=str,
+        default=None,
+        help="comma-separated scene items, e.g. sugar_box,apple (default: 1-5 sampled from the seed)",
+    )
+    g.add_argument(
+        "--mode",
+        choices=["semantic", "random"],
+        default="semantic",
+        help="semantic: thesis 2.2 rules; random: uniformly random drops (baseline data)",
+    )
+    g.add_argument(
+        "--ycb-root",
+        type=str,
+        default=None,
+        help="folder with real YCB models (NNN_name/google_16k/textured.obj); default: generated meshes",
+    )
     c = parser.add_argument_group("camera")
     d = CameraConfig()
     c.add_argument("--width", type=int, default=d.width)
     c.add_argument("--height", type=int, default=d.height)
     c.add_argument("--fx", type=float, default=d.fx)
     c.add_argument("--fy", type=float, default=d.fy)
-    c.add_argument("--camera-height", type=float, default=d.height_above_floor,
-                   help="camera height above the box floor (m)")
+    c.add_argument(
+        "--camera-height",
+        type=float,
+        default=d.height_above_floor,
+        help="camera height above the box floor (m)",
+    )
     c.add_argument("--points", type=int, default=10000, help="scene cloud size n")
 
 
 def camera_config(args: argparse.Namespace) -> CameraConfig:
-    return CameraConfig(width=args.width, height=args.height, fx=args.fx, fy=args.fy,
-                        height_above_floor=args.camera_height)
+    return CameraConfig(
+        width=args.width, height=args.height, fx=args.fx, fy=args.fy, height_above_floor=args.camera_height
+    )
 
 
 def parse_items(text: str | None) -> list[str] | None:

@@ -1,7 +1,7 @@
 """run_trial: build a scene and run one placement trial; print its outcome as JSON.
 
-    run_trial --seed 3 --item apple --x 0.05 --y -0.1
-    run_trial --items cracker_box --item sugar_box --x -0.1 --y -0.1 --yaw 1.57
+run_trial --seed 3 --item apple --x 0.05 --y -0.1
+run_trial --items cracker_box --item sugar_box --x -0.1 --y -0.1 --yaw 1.57
 """
 
 from __future__ import annotations
@@ -18,13 +18,17 @@ def trial(args: argparse.Namespace) -> dict:
     sim.world.box.check_inside(args.x, args.y)
     scene = sim.reset(args.seed, parse_items(args.items), args.mode)
     outcome = sim.trial(args.item, args.x, args.y, args.yaw)
-    return {"scene": {"seed": args.seed, "items": sim.item_states()}, "outcome": outcome.to_dict(),
-            "scene_settled": scene.settled}
+    return {
+        "scene": {"seed": args.seed, "items": sim.item_states()},
+        "outcome": outcome.to_dict(),
+        "scene_settled": scene.settled,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="run_trial", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="run_trial", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     add_scene_arguments(parser)
     parser.add_argument("--item", required=True, help="acting item to drop")
     parser.add_argument("--x", type=float, required=True, help="drop position x in the box frame (m)")
