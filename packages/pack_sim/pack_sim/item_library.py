@@ -11,7 +11,7 @@ import hashlib
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,16 +56,25 @@ class ItemLibrary:
     ) -> None:
         self.catalogue = dict(CATALOGUE if catalogue is None else catalogue)
         self.ycb_root = Path(ycb_root) if ycb_root else None
+        if self.ycb_root is not None and not self.ycb_root.is_dir():
+            from pack_sim.ycb import YCBFormatError
+
+            raise YCBFormatError(f"YCB root {self.ycb_root} does not exist or is not a folder")
         self.asset_dir = Path(asset_dir) if asset_dir else default_asset_dir()
         self._meshes: dict[str, ItemMesh] = {}
         self._assets: dict[str, ItemAsset] = {}
 
     def spec(self, name: str) -> ItemSpec:
-        return get_item(name, self.catalogue)
+        """The catalogue entry; for a real YCB model its size is the model's measured extents."""
+        spec = get_item(name, self.catalogue)
+        if self._ycb_folder(spec) is None:
+            return spec
+        extents = tuple(float(e) for e in self.mesh(name).extents)
+        return replace(spec, size=extents)
 
     def mesh(self, name: str) -> ItemMesh:
         if name not in self._meshes:
-            spec = self.spec(name)
+            spec = get_item(name, self.catalogue)
             ycb_folder = self._ycb_folder(spec)
             if ycb_folder is not None:
                 from pack_sim.ycb import load_ycb_mesh  # coacd is only needed on this path
@@ -82,7 +91,7 @@ class ItemLibrary:
         return folder if folder.exists() else None
 
     def _cache_key(self, name: str) -> str:
-        spec = self.spec(name)
+        spec = get_item(name, self.catalogue)
         source = f"ycb:{self._ycb_folder(spec).resolve()}" if self._ycb_folder(spec) else _generator_version()
         return hashlib.sha256(f"{spec!r}|{source}".encode()).hexdigest()[:16]
 

@@ -152,13 +152,9 @@ class ScenePlanner:
             if same:
                 base = same[int(self.rng.integers(len(same)))]
                 jitter = self.rng.uniform(-0.005, 0.005, 2)
-                yaw = float(self._yaw_of(base))
-                return (
-                    "stack_same",
-                    float(base.position[0] + jitter[0]),
-                    float(base.position[1] + jitter[1]),
-                    yaw,
-                )
+                yaw = self._yaw_of(base)
+                x, y = self.clamp_inside(spec, yaw, base.position[:2] + jitter)
+                return "stack_same", x, y, yaw
         same_class = np.array([p.position[:2] for p in placed if p.spec.hard == spec.hard]).reshape(-1, 2)
         other = np.array([p.position[:2] for p in placed if p.spec.hard != spec.hard]).reshape(-1, 2)
         for yaw in self.yaw_choices(spec):
@@ -183,6 +179,14 @@ class ScenePlanner:
                     self._yaw_of(base),
                 )
         return "skipped", 0.0, 0.0, 0.0
+
+    def clamp_inside(self, spec: ItemSpec, yaw: float, xy: np.ndarray) -> tuple[float, float]:
+        """Move a position just enough that the item's footprint stays clear of the walls."""
+        rect = footprint_rect(np.zeros(2), spec.size, yaw)
+        b = self.world.box
+        lim = np.array([b.half_x - rect[2], b.half_y - rect[3]]) - self.wall_margin
+        x, y = np.clip(xy, -lim, lim)
+        return float(x), float(y)
 
     def _corner(self, spec: ItemSpec) -> tuple[str, float, float, float]:
         yaw = self.yaw_choices(spec)[0]

@@ -1,0 +1,117 @@
+"""Every package is a valid ament_python package: colcon builds it into the tree `ros2 run` resolves."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ["pack_msgs_py", "pack_sim", "pack_perception", "pack_affordance"]
+EXECUTABLES = {"pack_sim": ["build_scene", "run_trial"]}
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_package_layout_follows_ament_python(pkg):
+    d = ROOT / "packages" / pkg
+    manifest = ET.parse(d / "package.xml").getroot()
+    assert manifest.get("format") == "3"
+    assert manifest.findtext("name") == pkg
+    for tag in ("version", "description", "maintainer", "license"):
+        assert manifest.findtext(tag), tag
+    assert manifest.find("export/build_type").text == "ament_python"
+    assert (d / "resource" / pkg).is_file()
+    assert (d / pkg / "__init__.py").is_file()
+    cfg = (d / "setup.cfg").read_text()
+    assert f"script_dir=$base/lib/{pkg}" in cfg and f"install_scripts=$base/lib/{pkg}" in cfg
+
+
+@pytest.fixture(scope="module")
+def colcon_install(tmp_path_factory) -> Path:
+    colcon = shutil.which("colcon", path=str(Path(sys.executable).parent))
+    assert colcon, "colcon is not installed in the venv (scripts/setup.sh installs it)"
+    work = tmp_path_factory.mktemp("colcon")
+    res = subprocess.run(
+        [
+            colcon,
+            "--log-base",
+            str(work / "log"),
+            "build",
+            "--base-paths",
+            str(ROOT / "packages"),
+            "--build-base",
+            str(work / "build"),
+            "--install-base",
+            str(work / "install"),
+        ],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    return work / "install"
+
+
+def test_colcon_install_tree_has_ament_index_and_executables(colcon_install):
+    for pkg in PACKAGES:
+        prefix = colcon_install / pkg
+        assert (prefix / "share/ament_index/resource_index/packages" / pkg).is_file()
+        assert (prefix / "share" / pkg / "package.xml").is_file()
+        for exe in EXECUTABLES.get(pkg, []):
+            path = prefix / "lib" / pkg / exe
+            assert path.is_file() and os.access(path, os.X_OK), path
+
+
+def test_executable_resolves_and_runs_like_ros2_run(colcon_install, monkeypatch):
+    """Like `ros2 run pack_sim run_trial`: prefix from the ament index, then <prefix>/lib/pack_sim/<exe>."""
+    from ament_index_python.packages import get_package_prefix
+
+    monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join(str(colcon_install / p) for p in PACKAGES))
+    prefix = Path(get_package_prefix("pack_sim"))
+    assert prefix == colcon_install / "pack_sim"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        str(p) for pkg in PACKAGES for p in (colcon_install / pkg / "lib").glob("python3*/site-packages")
+    )
+    res = subprocess.run(
+        [
+            str(prefix / "lib" / "pack_sim" / "run_trial"),
+            "--item",
+            "plum",
+            "--x",
+            "0.05",
+            "--y",
+            "0.05",
+            "--items",
+            "sugar_box",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=colcon_install,
+    )
+    assert res.returncode == 0, res.stderr
+    assert '"item": "plum"' in res.stdout
+    # The code that ran is the installed copy, not the source tree.
+    probe = subprocess.run(
+        [sys.executable, "-c", "import pack_sim; print(pack_sim.__file__)"],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=colcon_install,
+    )
+    assert str(colcon_install) in probe.stdout
+
+
+def test_pip_install_provides_the_same_console_scripts():
+    bindir = Path(sys.executable).parent
+    for pkg, exes in EXECUTABLES.items():
+        for exe in exes:
+            assert (bindir / exe).is_file(), f"{exe} of {pkg} is not a console script in {bindir}"

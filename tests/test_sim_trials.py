@@ -1,0 +1,67 @@
+"""Placement trials in real SAPIEN physics: containment, stacking, tipping, exact restores."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pack_sim.catalogue import UnknownItemError
+from pack_sim.scene_generation import drop_item
+from pack_sim.trial import run_trial
+from pack_sim.world import PositionOutsideBoxError
+
+
+def test_item_dropped_at_centre_rests_inside_on_the_floor(world):
+    out = run_trial(world, "sugar_box", 0.0, 0.0)
+    assert out.stable and out.at_rest and out.inside_box and not out.start_penetration
+    assert out.support == "floor"
+    assert abs(out.final_position[2]) < 2e-3 and out.drift_xy < 5e-3
+    assert not world.items  # the trial left the world as it was
+
+
+def test_item_dropped_over_a_stackable_box_rests_on_it(world):
+    base, _ = drop_item(world, "cracker_box", -0.05, 0.0, 0.0)
+    out = run_trial(world, "sugar_box", -0.05, 0.0)
+    assert out.stable and out.support == base.instance
+    assert out.final_position[2] == pytest.approx(0.060, abs=2e-3)  # on the cracker box's top face
+
+
+def test_sphere_on_flat_floor_is_stable(world):
+    out = run_trial(world, "orange", 0.08, -0.05)
+    assert out.stable and out.support == "floor" and out.rotation_change_deg < 5
+
+
+def test_tall_bottle_on_the_edge_of_an_item_tips_and_is_unstable(world):
+    drop_item(world, "cracker_box", -0.1, 0.0, 0.0)  # top face spans x in [-0.179, -0.021]
+    out = run_trial(world, "bleach_cleanser", -0.025, 0.0)
+    assert not out.stable
+    assert out.rotation_change_deg > 10
+
+
+def test_trials_restore_the_world_exactly_and_are_independent(world):
+    drop_item(world, "cracker_box", -0.1, -0.08, 0.0)
+    drop_item(world, "apple", 0.1, 0.1, 0.0)
+    before = world.save_state()
+    alone = run_trial(world, "pear", 0.05, -0.05)
+    run_trial(world, "bleach_cleanser", -0.02, -0.08)  # tips over, touches the box
+    run_trial(world, "orange", 0.1, 0.1)
+    again = run_trial(world, "pear", 0.05, -0.05)
+    assert world.save_state() == before
+    assert again == alone
+
+
+def test_keep_leaves_the_item_in_place(world):
+    out = run_trial(world, "plum", 0.1, 0.1, keep=True)
+    assert out.stable and len(world.items) == 1
+    placed = next(iter(world.items.values()))
+    np.testing.assert_allclose(placed.position, out.final_position, atol=1e-6)
+
+
+def test_bad_trial_input_gets_clear_errors(world):
+    with pytest.raises(PositionOutsideBoxError, match=r"outside the box"):
+        run_trial(world, "apple", 0.35, 0.0)
+    with pytest.raises(PositionOutsideBoxError):
+        run_trial(world, "apple", float("nan"), 0.0)
+    with pytest.raises(UnknownItemError, match="durian"):
+        run_trial(world, "durian", 0.0, 0.0)
+    assert not world.items
