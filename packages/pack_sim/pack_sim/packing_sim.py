@@ -8,8 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
+from pack_msgs_py.payloads import PlacementResult, SceneItemState, SceneState
 from pack_sim.camera import CameraConfig, CameraFrame, SceneCloud, TopDownCamera, scene_cloud
 from pack_sim.catalogue import TRAINING_ITEMS
 from pack_sim.item_cloud import ItemCloud, item_cloud
@@ -73,6 +72,15 @@ class PackingSim:
     def item_states(self) -> list[dict]:
         return self.world.item_states()
 
+    def scene_state(self, stamp: float = 0.0) -> SceneState:
+        """The box contents as the suite's SceneState payload (what the sim node publishes)."""
+        seed = self.scene.seed if self.scene is not None else None
+        return SceneState(
+            items=tuple(SceneItemState(**s) for s in self.item_states()), seed=seed, stamp=stamp
+        )
 
-def summary_positions(states: list[dict]) -> np.ndarray:
-    return np.array([s["position"] for s in states]).reshape(-1, 3)
+
+def placement_result(outcome: TrialOutcome, request_id: str = "", error: str = "") -> PlacementResult:
+    """A trial outcome as the suite's PlacementResult payload."""
+    fields = {f: getattr(outcome, f) for f in PlacementResult.__dataclass_fields__ if hasattr(outcome, f)}
+    return PlacementResult(request_id=request_id, error=error, **fields)
