@@ -95,9 +95,8 @@ def main() -> None:
     )
     print(f"| PointCloud2 encode, 10k xyz+rgb+affordance | {codec['encode_ms']:.3f} |")
     print(f"| PointCloud2 decode, 10k | {codec['decode_ms']:.3f} |")
-    print(
-        f"| rclpy serialize / deserialize, 10k | {codec['serialize_ms']:.3f} / {codec['deserialize_ms']:.3f} |"
-    )
+    ser, deser = codec["serialize_ms"], codec["deserialize_ms"]
+    print(f"| rclpy serialize / deserialize, 10k | {ser:.3f} / {deser:.3f} |")
 
 
 if __name__ == "__main__":
