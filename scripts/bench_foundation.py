@@ -64,7 +64,7 @@ def main() -> None:
         t = time.perf_counter()
         frame = sim.camera.capture()
         t_cap = time.perf_counter()
-        scene_cloud(frame, sim.world, 10000, seed=k)
+        scene_cloud(frame, sim.view, 10000, seed=k)
         render.append(t_cap - t)
         cloud.append(time.perf_counter() - t_cap)
 

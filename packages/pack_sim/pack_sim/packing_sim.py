@@ -25,7 +25,14 @@ class Observation:
 
 
 class PackingSim:
-    """A packing world with its top-down camera."""
+    """A packing world with its top-down camera.
+
+    Physics and rendering live in two SAPIEN scenes. Every reset builds a fresh physics world, so
+    a scene's simulation depends on its seed alone, never on what this process simulated before
+    (PhysX results drift in the last bits with an actor's history); the camera stays in a
+    long-lived view world that mirrors the physics world's items before each render, because a
+    new camera costs seconds of renderer warm-up.
+    """
 
     def __init__(
         self,
@@ -37,7 +44,8 @@ class PackingSim:
     ) -> None:
         self.library = library or ItemLibrary(ycb_root=ycb_root)
         self.world = PackingWorld(self.library)
-        self.camera = TopDownCamera(self.world, camera)
+        self.view = PackingWorld(self.library)
+        self.camera = TopDownCamera(self.view, camera)
         self.n_points = n_points
         self.trial_config = trial or TrialConfig()
         self.scene: GeneratedScene | None = None
@@ -50,13 +58,15 @@ class PackingSim:
         pool: tuple[str, ...] = TRAINING_ITEMS,
     ) -> GeneratedScene:
         """Empty the box and build a scene from a seed (items sampled from `pool` unless given)."""
+        self.world = PackingWorld(self.library, self.world.box, self.world.physics)
         self.scene = generate_scene(self.world, seed, mode, pool, items)
         return self.scene
 
     def observe(self, seed: int = 0) -> Observation:
         """Render the camera and return the frame and the downsampled scene cloud in the box frame."""
+        self.view.mirror(self.world)
         frame = self.camera.capture()
-        return Observation(frame, scene_cloud(frame, self.world, self.n_points, seed))
+        return Observation(frame, scene_cloud(frame, self.view, self.n_points, seed))
 
     def item_cloud(self, name: str, m: int | None = None, seed: int = 0) -> ItemCloud:
         return item_cloud(name, m or self.n_points, seed, self.library)

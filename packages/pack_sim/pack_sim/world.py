@@ -69,7 +69,7 @@ class PlacedItem:
     instance: str
     spec: ItemSpec
     entity: sapien.Entity
-    body: sapien.physx.PhysxRigidDynamicComponent = field(repr=False)
+    body: sapien.physx.PhysxRigidDynamicComponent | None = field(repr=False)  # None: visual-only mirror
 
     @property
     def pose(self) -> sapien.Pose:
@@ -185,6 +185,31 @@ class PackingWorld:
         placed = PlacedItem(instance, spec, entity, body)
         self.items[instance] = placed
         return placed
+
+    def add_visual_item(self, name: str, pose: sapien.Pose, instance: str) -> PlacedItem:
+        """A visual-only (kinematic, collision-free) copy of an item, for a rendering mirror."""
+        spec = self.library.spec(name)
+        builder = self.scene.create_actor_builder()
+        builder.add_visual_from_file(str(self.library.asset(name).visual_path))
+        entity = builder.build_kinematic(name=instance)
+        entity.set_pose(pose)
+        placed = PlacedItem(instance, spec, entity, None)
+        self.items[instance] = placed
+        return placed
+
+    def mirror(self, source: PackingWorld) -> None:
+        """Make this world's items visual copies of `source`'s, at their current poses."""
+        for instance in list(self.items):
+            if (
+                instance not in source.items
+                or source.items[instance].spec.name != self.items[instance].spec.name
+            ):
+                self.remove_item(instance)
+        for instance, placed in source.items.items():
+            if instance in self.items:
+                self.items[instance].entity.set_pose(placed.pose)
+            else:
+                self.add_visual_item(placed.spec.name, placed.pose, instance)
 
     def remove_item(self, instance: str) -> None:
         placed = self.items.pop(instance)

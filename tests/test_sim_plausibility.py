@@ -1,0 +1,92 @@
+"""The plausibility rule on hand-made scenes, one test per clause of thesis 2.2-2.3."""
+
+from __future__ import annotations
+
+import pytest
+
+from pack_sim.catalogue import get_item
+from pack_sim.plausibility import ActingItem, SceneItem, is_plausible
+
+
+def acting(name: str) -> ActingItem:
+    s = get_item(name)
+    return ActingItem(s.name, s.hard, s.stackable, s.size)
+
+
+def item(name: str, k: int, x: float, y: float, z: float = 0.0) -> SceneItem:
+    s = get_item(name)
+    return SceneItem(s.name, f"{name}#{k}", s.hard, s.stackable, (x, y, z), s.size)
+
+
+# --- 1. empty box: the corner -------------------------------------------------------------
+def test_first_item_in_an_empty_box_belongs_in_a_corner():
+    sugar = acting("sugar_box")  # 89 x 175 footprint
+    corner = (0.2 - 0.0445 - 0.005, -(0.2 - 0.0875 - 0.005), 0.0)
+    assert is_plausible(sugar, corner, "floor", []).plausible
+    assert is_plausible(sugar, corner, "floor", []).clause == "corner"
+    assert not is_plausible(sugar, (0.0, 0.0, 0.0), "floor", []).plausible  # centre
+    assert not is_plausible(sugar, (0.2 - 0.05, 0.0, 0.0), "floor", []).plausible  # one wall only
+    # Turned by 90 degrees the long side lies along x: the same position no longer touches the y wall.
+    assert not is_plausible(sugar, corner, "floor", [], yaw=1.5708).plausible
+
+
+# --- 2. resting on items ----------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("acting_name", "base_name", "expected"),
+    [
+        ("sugar_box", "cracker_box", True),  # hard stackable on hard stackable (same class)
+        ("sugar_box", "sugar_box", True),  # same item type
+        ("pudding_box", "gelatin_box", True),  # soft stackable on soft stackable (same class)
+        ("sugar_box", "pudding_box", False),  # hard on soft: nothing rests on soft items
+        ("pudding_box", "cracker_box", True),  # soft item on a hard stackable item
+        ("apple", "cracker_box", True),  # soft item on a hard stackable item
+        ("apple", "pudding_box", False),  # fruit on a soft box: nothing rests on soft items
+        ("apple", "orange", False),  # on a soft nonstackable item
+        ("sugar_box", "chips_can", False),  # on a nonstackable item
+        ("chips_can", "cracker_box", False),  # hard nonstackable on a hard stackable: no clause allows it
+        ("bleach_cleanser", "sugar_box", False),
+    ],
+)
+def test_what_may_rest_on_what(acting_name, base_name, expected):
+    scene = [item(base_name, 0, -0.1, -0.1)]
+    verdict = is_plausible(acting(acting_name), (-0.1, -0.1, 0.06), f"{base_name}#0", scene)
+    assert verdict.plausible is expected, verdict.reason
+    assert verdict.clause == "on_item"
+
+
+# --- 3. on the floor, same class present ---------------------------------------------------
+def test_on_the_floor_near_its_own_class_and_away_from_the_other():
+    scene = [item("chips_can", 0, -0.12, -0.12), item("apple", 1, 0.12, 0.12)]
+    near_hard = is_plausible(acting("bleach_cleanser"), (-0.12, -0.03, 0.0), "floor", scene)
+    assert near_hard.plausible and near_hard.clause == "near_same"
+    assert near_hard.ms < near_hard.md
+    near_soft = is_plausible(acting("bleach_cleanser"), (0.12, 0.03, 0.0), "floor", scene)
+    assert not near_soft.plausible and near_soft.ms > near_soft.md
+    # The soft item, symmetrically, belongs by the apple.
+    assert is_plausible(acting("orange"), (0.04, 0.12, 0.0), "floor", scene).plausible
+
+
+def test_same_class_but_too_far_is_not_near():
+    scene = [item("plum", 0, -0.15, -0.15), item("chips_can", 1, 0.17, 0.17)]
+    # MS < MD, but across half the box from the plum: outside the size-scaled neighbourhood.
+    verdict = is_plausible(acting("plum"), (0.05, -0.15, 0.0), "floor", scene)
+    assert verdict.ms < verdict.md and not verdict.plausible
+    assert is_plausible(acting("plum"), (-0.09, -0.15, 0.0), "floor", scene).plausible
+
+
+# --- 4. on the floor, only the other class present -----------------------------------------
+def test_with_only_the_other_class_it_belongs_far_away():
+    scene = [item("cracker_box", 0, -0.12, -0.1)]
+    far = is_plausible(acting("apple"), (0.16, 0.16, 0.0), "floor", scene)
+    assert far.plausible and far.clause == "far_from_other"
+    close = is_plausible(acting("apple"), (0.0, -0.05, 0.0), "floor", scene)
+    assert not close.plausible
+    # Soft on top of the hard stackable box is the other plausible option.
+    assert is_plausible(acting("apple"), (-0.12, -0.1, 0.06), "cracker_box#0", scene).plausible
+
+
+# --- 5. supports that are never plausible --------------------------------------------------
+@pytest.mark.parametrize("support", ["wall", "ground", "none"])
+def test_walls_ground_and_nothing_are_implausible(support):
+    verdict = is_plausible(acting("apple"), (0.0, 0.0, 0.3), support, [item("orange", 0, 0.1, 0.1)])
+    assert not verdict.plausible and verdict.clause == "support"
