@@ -28,6 +28,8 @@ setup(
         "console_scripts": [
             "build_scene = pack_sim.cli.build_scene:main",
             "run_trial = pack_sim.cli.run_trial:main",
+            "generate_data = pack_sim.cli.generate_data:main",
+            "dataset_stats = pack_sim.cli.dataset_stats:main",
         ],
     },
 )

@@ -14,6 +14,7 @@ import multiprocessing as mp
 import queue
 import subprocess
 import time
+import warnings
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -265,6 +266,10 @@ def open_manifest(out: Path, config: DatasetConfig) -> Manifest:
     out.mkdir(parents=True, exist_ok=True)
     if (out / "manifest.json").exists():
         manifest = Manifest.load(out)
+        current = code_version()
+        if manifest.code_version.split("+")[0] != current.split("+")[0]:
+            warnings.warn(f"{out} was started by code version {manifest.code_version}, this is {current}: "
+                          "shards of both versions will be mixed", stacklevel=2)
         if manifest.config != config:
             raise DatasetError(
                 f"{out} holds a dataset with a different config ({manifest.config.digest()} vs "
@@ -276,9 +281,24 @@ def open_manifest(out: Path, config: DatasetConfig) -> Manifest:
     return manifest
 
 
+def valid_shard_on_disk(out: Path, config: DatasetConfig, index: int) -> ShardRecord | None:
+    """The record of a complete shard file of this dataset, or None (missing, foreign or broken)."""
+    path = out / shard_name(index)
+    if not path.is_file():
+        return None
+    try:
+        header, arrays = read_shard_file(path)
+        if header.get("config_digest") != config.digest() or header.get("shard") != index:
+            return None
+        validate_shard_arrays(arrays, str(path), config.n_points, config.m_points)
+    except DatasetError:
+        return None
+    return shard_record(index, arrays, file_sha256(path))
+
+
 def recover_shards(out: Path, manifest: Manifest) -> list[int]:
-    """Keep finished shards (checksum-verified), adopt complete shards a killed run had not recorded,
-    delete temporaries and anything broken; return the shard indices still to generate."""
+    """Keep finished shards (checksum-verified), adopt complete shards the manifest does not list
+    yet (a killed run, or cluster tasks), delete temporaries and broken files; return what is left."""
     for tmp in out.glob(".shard_*"):
         tmp.unlink(missing_ok=True)
     todo = []
@@ -288,48 +308,36 @@ def recover_shards(out: Path, manifest: Manifest) -> list[int]:
         if record is not None and path.is_file() and file_sha256(path) == record.sha256:
             continue
         manifest.shards.pop(index, None)
-        if path.is_file():
-            try:
-                header, arrays = read_shard_file(path)
-                if header.get("config_digest") == manifest.config.digest() and header.get("shard") == index:
-                    validate_shard_arrays(
-                        arrays, str(path), manifest.config.n_points, manifest.config.m_points
-                    )
-                    manifest.shards[index] = shard_record(index, arrays, file_sha256(path))
-                    continue
-            except DatasetError:
-                pass
-            path.unlink()
+        adopted = valid_shard_on_disk(out, manifest.config, index)
+        if adopted is not None:
+            manifest.shards[index] = adopted
+            continue
+        path.unlink(missing_ok=True)
         todo.append(index)
     manifest.save(out)
     return todo
 
 
-def generate_dataset(
-    config: DatasetConfig,
-    out: str | Path,
-    workers: int = 1,
-    progress: bool = True,
-    shards: list[int] | None = None,
-) -> Manifest:
-    """Generate (or finish) the dataset in `out`; `shards` restricts the job to some shard indices
-    (one cluster task each). Returns the manifest after the run."""
+def generate_dataset(config: DatasetConfig, out: str | Path, workers: int = 1, progress: bool = True,
+                     shards: list[int] | None = None) -> Manifest:
+    """Generate (or finish) the dataset in `out` and return its manifest.
+
+    With `shards`, this is one task of a cluster job: it writes only those shard files (skipping
+    ones already complete) and leaves the manifest alone, so many tasks can share one folder; a
+    final run without `shards` adopts them all into the manifest and generates whatever is missing.
+    """
     out = Path(out)
     manifest = open_manifest(out, config)
-    todo = recover_shards(out, manifest)
     if shards is not None:
         bad = [s for s in shards if not 0 <= s < config.num_shards]
         if bad:
             raise DatasetError(f"shard indices {bad} outside 0..{config.num_shards - 1}")
-        todo = [s for s in todo if s in set(shards)]
+        todo = [s for s in sorted(set(shards)) if valid_shard_on_disk(out, config, s) is None]
+    else:
+        todo = recover_shards(out, manifest)
     total_scenes = sum(len(config.shard_scenes(s)) for s in todo)
-    bar = tqdm(
-        total=total_scenes,
-        unit="scene",
-        disable=not progress,
-        dynamic_ncols=True,
-        desc=f"{config.labels} data",
-    )
+    bar = tqdm(total=total_scenes, unit="scene", disable=not progress, dynamic_ncols=True,
+               desc=f"{config.labels} data")
     counts = {"trials": 0, "positives": 0}
     t0 = time.perf_counter()
 
@@ -337,17 +345,14 @@ def generate_dataset(
         counts["trials"] += n
         counts["positives"] += pos
         elapsed = max(time.perf_counter() - t0, 1e-9)
-        bar.set_postfix(
-            scenes_s=f"{bar.n / elapsed:.2f}",
-            trials_s=f"{counts['trials'] / elapsed:.1f}",
-            pos_rate=f"{counts['positives'] / max(counts['trials'], 1):.2f}",
-            refresh=False,
-        )
+        bar.set_postfix(scenes_s=f"{(bar.n + 1) / elapsed:.2f}", trials_s=f"{counts['trials'] / elapsed:.1f}",
+                        pos_rate=f"{counts['positives'] / max(counts['trials'], 1):.2f}", refresh=False)
         bar.update(1)
 
     def record(rec: ShardRecord) -> None:
-        manifest.shards[rec.index] = rec
-        manifest.save(out)
+        if shards is None:
+            manifest.shards[rec.index] = rec
+            manifest.save(out)
 
     try:
         if workers <= 1 or len(todo) <= 1:
@@ -358,12 +363,8 @@ def generate_dataset(
             ctx = mp.get_context("spawn")  # SAPIEN and PhysX do not survive fork
             with ctx.Manager() as mgr:
                 progress_q = mgr.Queue()
-                with ProcessPoolExecutor(
-                    max_workers=min(workers, len(todo)),
-                    mp_context=ctx,
-                    initializer=_init_worker,
-                    initargs=(config, progress_q),
-                ) as pool:
+                with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
+                                         initializer=_init_worker, initargs=(config, progress_q)) as pool:
                     pending = {pool.submit(_worker_shard, str(out), s) for s in todo}
                     while pending:
                         done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)

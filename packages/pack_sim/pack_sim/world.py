@@ -295,15 +295,25 @@ class PackingWorld:
         return float(hit.position[2]), self.body_name(hit.component.entity)
 
     def footprint_height(
-        self, spec_size: tuple[float, float, float], x: float, y: float, yaw: float, samples: int = 7
+        self, spec_size: tuple[float, float, float], x: float, y: float, yaw: float, spacing: float = 0.01
     ) -> tuple[float, str]:
-        """Highest surface under an item's (yawed) rectangular footprint centred at (x, y)."""
+        """Highest surface under an item's (yawed) rectangular footprint centred at (x, y).
+
+        Raycasts a grid no coarser than `spacing` (so a small item under a big one is not missed)
+        and treats a footprint that reaches past the inner walls as resting on the rim: the walls
+        are thinner than any grid would reliably hit.
+        """
         hx, hy = spec_size[0] / 2, spec_size[1] / 2
-        u, v = np.meshgrid(np.linspace(-hx, hx, samples), np.linspace(-hy, hy, samples))
+        nu = max(3, int(np.ceil(2 * hx / spacing)) + 1)
+        nv = max(3, int(np.ceil(2 * hy / spacing)) + 1)
+        u, v = np.meshgrid(np.linspace(-hx, hx, nu), np.linspace(-hy, hy, nv))
         c, s = np.cos(yaw), np.sin(yaw)
+        px, py = x + c * u - s * v, y + s * u + c * v
+        if np.abs(px).max() > self.box.half_x or np.abs(py).max() > self.box.half_y:
+            return self.box.inner_z, "wall"
         best = (-np.inf, "none")
-        for du, dv in zip(u.ravel(), v.ravel()):
-            h = self.surface_height(x + c * du - s * dv, y + s * du + c * dv)
+        for qx, qy in zip(px.ravel(), py.ravel()):
+            h = self.surface_height(float(qx), float(qy))
             if h[0] > best[0]:
                 best = h
         return best
