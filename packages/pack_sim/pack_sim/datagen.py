@@ -268,8 +268,11 @@ def open_manifest(out: Path, config: DatasetConfig) -> Manifest:
         manifest = Manifest.load(out)
         current = code_version()
         if manifest.code_version.split("+")[0] != current.split("+")[0]:
-            warnings.warn(f"{out} was started by code version {manifest.code_version}, this is {current}: "
-                          "shards of both versions will be mixed", stacklevel=2)
+            warnings.warn(
+                f"{out} was started by code version {manifest.code_version}, this is {current}: "
+                "shards of both versions will be mixed",
+                stacklevel=2,
+            )
         if manifest.config != config:
             raise DatasetError(
                 f"{out} holds a dataset with a different config ({manifest.config.digest()} vs "
@@ -318,8 +321,13 @@ def recover_shards(out: Path, manifest: Manifest) -> list[int]:
     return todo
 
 
-def generate_dataset(config: DatasetConfig, out: str | Path, workers: int = 1, progress: bool = True,
-                     shards: list[int] | None = None) -> Manifest:
+def generate_dataset(
+    config: DatasetConfig,
+    out: str | Path,
+    workers: int = 1,
+    progress: bool = True,
+    shards: list[int] | None = None,
+) -> Manifest:
     """Generate (or finish) the dataset in `out` and return its manifest.
 
     With `shards`, this is one task of a cluster job: it writes only those shard files (skipping
@@ -336,8 +344,13 @@ def generate_dataset(config: DatasetConfig, out: str | Path, workers: int = 1, p
     else:
         todo = recover_shards(out, manifest)
     total_scenes = sum(len(config.shard_scenes(s)) for s in todo)
-    bar = tqdm(total=total_scenes, unit="scene", disable=not progress, dynamic_ncols=True,
-               desc=f"{config.labels} data")
+    bar = tqdm(
+        total=total_scenes,
+        unit="scene",
+        disable=not progress,
+        dynamic_ncols=True,
+        desc=f"{config.labels} data",
+    )
     counts = {"trials": 0, "positives": 0}
     t0 = time.perf_counter()
 
@@ -345,8 +358,12 @@ def generate_dataset(config: DatasetConfig, out: str | Path, workers: int = 1, p
         counts["trials"] += n
         counts["positives"] += pos
         elapsed = max(time.perf_counter() - t0, 1e-9)
-        bar.set_postfix(scenes_s=f"{(bar.n + 1) / elapsed:.2f}", trials_s=f"{counts['trials'] / elapsed:.1f}",
-                        pos_rate=f"{counts['positives'] / max(counts['trials'], 1):.2f}", refresh=False)
+        bar.set_postfix(
+            scenes_s=f"{(bar.n + 1) / elapsed:.2f}",
+            trials_s=f"{counts['trials'] / elapsed:.1f}",
+            pos_rate=f"{counts['positives'] / max(counts['trials'], 1):.2f}",
+            refresh=False,
+        )
         bar.update(1)
 
     def record(rec: ShardRecord) -> None:
@@ -363,8 +380,12 @@ def generate_dataset(config: DatasetConfig, out: str | Path, workers: int = 1, p
             ctx = mp.get_context("spawn")  # SAPIEN and PhysX do not survive fork
             with ctx.Manager() as mgr:
                 progress_q = mgr.Queue()
-                with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
-                                         initializer=_init_worker, initargs=(config, progress_q)) as pool:
+                with ProcessPoolExecutor(
+                    max_workers=min(workers, len(todo)),
+                    mp_context=ctx,
+                    initializer=_init_worker,
+                    initargs=(config, progress_q),
+                ) as pool:
                     pending = {pool.submit(_worker_shard, str(out), s) for s in todo}
                     while pending:
                         done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)

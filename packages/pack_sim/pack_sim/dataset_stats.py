@@ -35,7 +35,12 @@ def dataset_stats(reader: DatasetReader) -> dict:
             scene_sizes[items_json.count('"instance"')] += 1
         acting = arrays["acting"][arrays["trial_scene"]]
         for name, stable, plausible, label, clause, support in zip(
-            acting, arrays["stable"], arrays["plausible"], arrays["label"], arrays["clause"], arrays["support"]
+            acting,
+            arrays["stable"],
+            arrays["plausible"],
+            arrays["label"],
+            arrays["clause"],
+            arrays["support"],
         ):
             c = per_item[str(name)]
             c["trials"] += 1
@@ -54,9 +59,13 @@ def dataset_stats(reader: DatasetReader) -> dict:
         "positives": positives,
         "positive_rate": positives / trials if trials else 0.0,
         "scene_item_counts": dict(sorted(scene_sizes.items())),
-        "per_item": {k: dict(v) | {"positive_rate": v["positives"] / v["trials"]} for k, v in sorted(per_item.items())},
+        "per_item": {
+            k: dict(v) | {"positive_rate": v["positives"] / v["trials"]} for k, v in sorted(per_item.items())
+        },
         "outcomes": {f"{a} & {b}": n for (a, b), n in sorted(combos.items())},
-        "clauses": {f"{c} ({'plausible' if p else 'implausible'})": n for (c, p), n in sorted(clauses.items())},
+        "clauses": {
+            f"{c} ({'plausible' if p else 'implausible'})": n for (c, p), n in sorted(clauses.items())
+        },
         "supports": dict(supports),
     }
 
@@ -95,9 +104,14 @@ def save_stats_png(path: str | Path, reader: DatasetReader, stats: dict) -> Path
     fig, axes = plt.subplots(1, 3, figsize=(17, 5.2), gridspec_kw={"width_ratios": [1, 1.6, 1.2]})
     ax_bal, ax_items, ax_scene = axes
     outcomes = stats["outcomes"]
-    ax_bal.bar(range(len(outcomes)), list(outcomes.values()),
-               color=["tab:red" if "unstable" in k else ("tab:green" if "& plausible" in k else "tab:orange")
-                      for k in outcomes])
+    ax_bal.bar(
+        range(len(outcomes)),
+        list(outcomes.values()),
+        color=[
+            "tab:red" if "unstable" in k else ("tab:green" if "& plausible" in k else "tab:orange")
+            for k in outcomes
+        ],
+    )
     ax_bal.set_xticks(range(len(outcomes)), [k.replace(" & ", "\n") for k in outcomes], fontsize=8)
     ax_bal.set_title(f"class balance ({stats['labels']} labels: {stats['positive_rate']:.1%} positive)")
     ax_bal.set_ylabel("trials")
@@ -117,15 +131,29 @@ def save_stats_png(path: str | Path, reader: DatasetReader, stats: dict) -> Path
     k = example_scene_index(arrays)
     xyz, rgb = arrays["scene_xyz"][k], arrays["scene_rgb"][k]
     order = np.argsort(xyz[:, 2])
-    ax_scene.scatter(xyz[order, 0], xyz[order, 1], c=rgb[order] / 255.0, s=3, marker="s", linewidths=0, alpha=0.6)
+    ax_scene.scatter(
+        xyz[order, 0], xyz[order, 1], c=rgb[order] / 255.0, s=3, marker="s", linewidths=0, alpha=0.6
+    )
     sel = arrays["trial_scene"] == k
     t_xyz, t_label = arrays["trial_xyz"][sel], arrays["label"][sel]
-    ax_scene.scatter(t_xyz[t_label, 0], t_xyz[t_label, 1], marker="o", s=60, facecolors="none",
-                     edgecolors="lime", linewidths=2, label="positive trial")
-    ax_scene.scatter(t_xyz[~t_label, 0], t_xyz[~t_label, 1], marker="x", s=50, c="red", label="negative trial")
+    ax_scene.scatter(
+        t_xyz[t_label, 0],
+        t_xyz[t_label, 1],
+        marker="o",
+        s=60,
+        facecolors="none",
+        edgecolors="lime",
+        linewidths=2,
+        label="positive trial",
+    )
+    ax_scene.scatter(
+        t_xyz[~t_label, 0], t_xyz[~t_label, 1], marker="x", s=50, c="red", label="negative trial"
+    )
     draw_box_outline(ax_scene, BoxConfig())
     ax_scene.set_aspect("equal")
-    ax_scene.set_title(f"scene {int(arrays['scene_index'][k])}: acting item {arrays['acting'][k]}", fontsize=10)
+    ax_scene.set_title(
+        f"scene {int(arrays['scene_index'][k])}: acting item {arrays['acting'][k]}", fontsize=10
+    )
     ax_scene.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
 

@@ -1,7 +1,7 @@
 """dataset_stats: per-item and per-label counts of a generated dataset, and a PNG of them.
 
-    dataset_stats data/semantic                      # prints the tables, writes data/semantic/stats.png
-    dataset_stats data/semantic --png /tmp/s.png --json
+dataset_stats data/semantic                      # prints the tables, writes data/semantic/stats.png
+dataset_stats data/semantic --png /tmp/s.png --json
 """
 
 from __future__ import annotations
@@ -16,12 +16,15 @@ from pack_sim.dataset_stats import dataset_stats, format_stats, save_stats_png
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="dataset_stats", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="dataset_stats", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("dataset", help="dataset folder (with manifest.json)")
     parser.add_argument("--png", default=None, help="figure path (default: <dataset>/stats.png)")
     parser.add_argument("--json", action="store_true", help="print the statistics as JSON")
-    parser.add_argument("--allow-incomplete", action="store_true", help="report on a dataset still being made")
+    parser.add_argument(
+        "--allow-incomplete", action="store_true", help="report on a dataset still being made"
+    )
     args = parser.parse_args(argv)
     try:
         reader = DatasetReader(args.dataset, require_complete=not args.allow_incomplete)

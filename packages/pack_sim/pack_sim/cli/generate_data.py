@@ -31,39 +31,61 @@ def parse_shards(text: str | None) -> list[int] | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="generate_data", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="generate_data", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     d = DatasetConfig()
     parser.add_argument("--labels", choices=["semantic", "stability"], required=True)
     parser.add_argument("--out", required=True, help="dataset folder (created; resumed if it exists)")
     parser.add_argument("--scenes", type=int, default=d.scenes)
-    parser.add_argument("--trials", type=int, default=d.trials_per_scene, help="placement trials per scene (K)")
-    parser.add_argument("--workers", type=int, default=1, help="parallel worker processes, one SAPIEN scene each")
+    parser.add_argument(
+        "--trials", type=int, default=d.trials_per_scene, help="placement trials per scene (K)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=1, help="parallel worker processes, one SAPIEN scene each"
+    )
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--shard-size", type=int, default=d.shard_size, help="scenes per shard")
     parser.add_argument("--points", type=int, default=d.n_points, help="scene cloud size n")
     parser.add_argument("--item-points", type=int, default=d.m_points, help="item cloud size m")
-    parser.add_argument("--empty-fraction", type=float, default=d.empty_fraction,
-                        help="share of empty-box scenes (first item of an order)")
+    parser.add_argument(
+        "--empty-fraction",
+        type=float,
+        default=d.empty_fraction,
+        help="share of empty-box scenes (first item of an order)",
+    )
     parser.add_argument("--shards", default=None, help="cluster task: only these shards, e.g. 3 or 0-7,12")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
         from pack_sim.datagen import generate_dataset
 
-        config = DatasetConfig(labels=args.labels, scenes=args.scenes, trials_per_scene=args.trials,
-                               shard_size=args.shard_size, n_points=args.points, m_points=args.item_points,
-                               seed=args.seed, empty_fraction=args.empty_fraction)
+        config = DatasetConfig(
+            labels=args.labels,
+            scenes=args.scenes,
+            trials_per_scene=args.trials,
+            shard_size=args.shard_size,
+            n_points=args.points,
+            m_points=args.item_points,
+            seed=args.seed,
+            empty_fraction=args.empty_fraction,
+        )
         t0 = time.perf_counter()
-        manifest = generate_dataset(config, args.out, args.workers, not args.no_progress,
-                                    parse_shards(args.shards))
+        manifest = generate_dataset(
+            config, args.out, args.workers, not args.no_progress, parse_shards(args.shards)
+        )
         elapsed = time.perf_counter() - t0
     except (DatasetError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     summary = manifest.to_dict()
-    report = {"out": args.out, "complete": summary["complete"], "totals": summary["totals"],
-              "wall_time_s": round(elapsed, 1), "code_version": summary["code_version"]}
+    report = {
+        "out": args.out,
+        "complete": summary["complete"],
+        "totals": summary["totals"],
+        "wall_time_s": round(elapsed, 1),
+        "code_version": summary["code_version"],
+    }
     print(json.dumps(report, indent=2))
     return 0
 

@@ -1,0 +1,151 @@
+"""Interaction data generation for real: tiny datasets end to end, determinism across worker
+counts, resume after a kill, and refusal of corrupt or foreign shards."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pack_sim.datagen import acting_item_for, generate_dataset
+from pack_sim.dataset import DatasetConfig, DatasetError, DatasetReader, shard_name
+
+TINY = DatasetConfig(labels="semantic", scenes=4, trials_per_scene=4, shard_size=1, n_points=1500,
+                     m_points=400, seed=7, empty_fraction=0.25)
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("data") / "one"
+    generate_dataset(TINY, out, workers=1, progress=False)
+    return out
+
+
+def load_all(folder: Path) -> list[dict[str, np.ndarray]]:
+    return list(DatasetReader(folder))
+
+
+def assert_same_shards(a: Path, b: Path) -> None:
+    ma = json.loads((a / "manifest.json").read_text())
+    mb = json.loads((b / "manifest.json").read_text())
+    assert [s["sha256"] for s in ma["shards"]] == [s["sha256"] for s in mb["shards"]]
+    for x, y in zip(load_all(a), load_all(b)):
+        assert x.keys() == y.keys()
+        for key in x:
+            np.testing.assert_array_equal(x[key], y[key], err_msg=key)
+
+
+def test_tiny_generation_end_to_end(one_worker):
+    reader = DatasetReader(one_worker)
+    manifest = json.loads((one_worker / "manifest.json").read_text())
+    assert manifest["complete"] and manifest["totals"]["scenes"] == 4 and manifest["totals"]["trials"] == 16
+    assert manifest["config"]["labels"] == "semantic" and manifest["code_version"]
+    shards = load_all(one_worker)
+    assert len(shards) == 4
+    for arrays in shards:
+        assert arrays["scene_xyz"].shape == (1, 1500, 3) and arrays["item_xyz"].shape[1:] == (400, 3)
+        np.testing.assert_array_equal(arrays["label"], arrays["stable"] & arrays["plausible"])
+        assert set(arrays["clause"]) <= {"corner", "on_item", "near_same", "far_from_other", "support"}
+        # Every trial's query point is a point of its scene's cloud.
+        cloud = arrays["scene_xyz"][arrays["trial_scene"], arrays["trial_point"]]
+        np.testing.assert_allclose(cloud[:, 2], arrays["trial_xyz"][:, 2])
+        # Raw outcomes are there to recompute labels without re-simulating.
+        assert arrays["final_position"].shape == (4, 3) and arrays["support"].dtype.kind == "U"
+    acting = [str(a["acting"][0]) for a in shards]
+    assert acting == [acting_item_for(TINY, i) for i in range(4)]
+    assert not set(acting) & {"choco_pie_box", "cleanser_bottle"}
+
+
+def test_acting_items_are_sampled_evenly():
+    config = DatasetConfig(scenes=140)
+    counts = {name: 0 for name in config.pool}
+    for i in range(140):
+        counts[acting_item_for(config, i)] += 1
+    assert set(counts.values()) == {10}
+
+
+def test_same_seed_one_or_two_workers_identical_shards(one_worker, tmp_path):
+    generate_dataset(TINY, tmp_path / "two", workers=2, progress=False)
+    assert_same_shards(one_worker, tmp_path / "two")
+
+
+def test_resume_after_a_kill_mid_run(one_worker, tmp_path):
+    out = tmp_path / "killed"
+    cmd = [str(BIN / "generate_data"), "--labels", "semantic", "--scenes", "4", "--trials", "4",
+           "--shard-size", "1", "--points", "1500", "--item-points", "400", "--seed", "7",
+           "--empty-fraction", "0.25", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline and not (out / shard_name(1)).exists():
+            time.sleep(0.05)
+        assert (out / shard_name(1)).exists(), "generation never wrote its second shard"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    # Whatever a kill left behind, nothing half-written passes for a shard.
+    with pytest.raises(DatasetError, match="incomplete"):
+        DatasetReader(out)
+    partial = DatasetReader(out, require_complete=False)
+    for index in partial.shard_indices:
+        partial.load_shard(index)
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["complete"]
+    assert_same_shards(one_worker, out)
+
+
+def test_corrupt_foreign_and_mismatched_data_is_refused(one_worker, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(one_worker, out)
+    path = out / shard_name(2)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2: len(data) // 2 + 64] = b"\x00" * 64
+    path.write_bytes(bytes(data))
+    reader = DatasetReader(out)
+    with pytest.raises(DatasetError, match=r"shard_00002.*checksum"):
+        reader.load_shard(2)
+    path.write_bytes(b"not a zip file at all")
+    with pytest.raises(DatasetError, match=r"shard_00002.*corrupt"):
+        reader.load_shard(2, verify_checksum=False)
+    shutil.copy(one_worker / shard_name(3), out / shard_name(1))  # a shard in the wrong place
+    with pytest.raises(DatasetError, match="another dataset or shard"):
+        reader.load_shard(1, verify_checksum=False)
+    reader.load_shard(0)  # the intact ones still load
+    # Resuming with other settings into the same folder is refused, not mixed.
+    with pytest.raises(DatasetError, match="different config"):
+        generate_dataset(DatasetConfig(**{**TINY.to_dict(), "trials_per_scene": 5}), out, progress=False)
+    (out / "manifest.json").write_text("{ not json")
+    with pytest.raises(DatasetError, match="malformed"):
+        DatasetReader(out)
+
+
+def test_generation_resumes_by_regenerating_broken_shards(one_worker, tmp_path):
+    out = tmp_path / "repair"
+    shutil.copytree(one_worker, out)
+    (out / shard_name(0)).write_bytes(b"garbage")
+    (out / ".shard_00003.npz.tmp123.npz").write_bytes(b"half")
+    generate_dataset(TINY, out, progress=False)
+    assert not list(out.glob(".shard_*"))
+    assert_same_shards(one_worker, out)
+
+
+def test_stats_cli_prints_counts_and_draws_png(one_worker, tmp_path):
+    png = tmp_path / "stats.png"
+    res = subprocess.run([str(BIN / "dataset_stats"), str(one_worker), "--png", str(png), "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    stats = json.loads(res.stdout[: res.stdout.rindex("}") + 1])
+    assert stats["trials"] == 16 and sum(v["trials"] for v in stats["per_item"].values()) == 16
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = subprocess.run([str(BIN / "dataset_stats"), str(tmp_path)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "no manifest.json" in bad.stderr
