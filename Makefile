@@ -5,7 +5,11 @@ OUT ?= out/demo
 # The thesis's packing order (section 3.6).
 DEMO_ITEMS ?= sugar_box,apple,bleach_cleanser,pudding_box,chips_can,peach,orange
 
-.PHONY: setup demo test bench lint colcon clean
+# Training data (issue: interaction data at scale): scenes per dataset, 16 trials each, 2 workers.
+DATA_SCENES ?= 2000
+WORKERS ?= 2
+
+.PHONY: setup demo test bench data lint colcon clean
 
 setup:
 	bash scripts/setup.sh
@@ -19,6 +23,13 @@ test: setup
 
 bench: setup
 	$(PY) scripts/bench_foundation.py
+	$(PY) scripts/bench_datagen.py
+
+data: setup
+	$(VENV)/bin/generate_data --labels semantic --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out data/semantic
+	$(VENV)/bin/generate_data --labels stability --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out data/stability
+	$(VENV)/bin/dataset_stats data/semantic
+	$(VENV)/bin/dataset_stats data/stability
 
 lint: setup
 	$(VENV)/bin/ruff check packages tests scripts

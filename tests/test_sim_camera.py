@@ -65,3 +65,16 @@ def test_cloud_downsampling_is_seeded(sim, observed):
     np.testing.assert_array_equal(again.xyz, observed.cloud.xyz)
     other = sim.observe(seed=1).cloud
     assert not np.array_equal(other.xyz, observed.cloud.xyz)
+
+
+def test_the_camera_sees_items_placed_after_a_reset(sim):
+    sim.reset(seed=0, items=["cracker_box"])
+    before = set(sim.observe().cloud.instance)
+    outcome = sim.place("apple", 0.12, 0.12)
+    after = sim.observe().cloud
+    new = set(after.instance) - before
+    assert outcome.stable and new == {"apple#1"}
+    apple = after.xyz[after.instance == "apple#1"]
+    np.testing.assert_allclose(np.median(apple[:, :2], axis=0), outcome.final_position[:2], atol=0.01)
+    sim.reset(seed=0, items=["sugar_box"])  # a reset empties the view as well
+    assert "apple#1" not in set(sim.observe().cloud.instance)
