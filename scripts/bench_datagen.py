@@ -34,15 +34,21 @@ def steady_state(config: DatasetConfig, scenes: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--scenes", type=int, default=64)
     parser.add_argument("--labels", choices=["semantic", "stability"], default="semantic")
     args = parser.parse_args()
     config = DatasetConfig(labels=args.labels, scenes=args.scenes, shard_size=4)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"{args.labels} labels, {args.scenes} scenes x {config.trials_per_scene} trials, "
-          f"n = m = {config.n_points}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+        f"{args.labels} labels, {args.scenes} scenes x {config.trials_per_scene} trials, "
+        f"n = m = {config.n_points}"
+    )
     rates = {}
+    print("| workers | wall s | labelled trials/s | per worker | scenes/s |")
+    print("|---|---|---|---|---|")
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
@@ -50,8 +56,8 @@ def main() -> None:
             wall = time.perf_counter() - t
         trials = manifest.to_dict()["totals"]["trials"]
         rates[workers] = trials / wall
-        print(f"| {workers} worker{'s' if workers > 1 else ''} | {wall:.1f} s wall | {trials / wall:.1f} trials/s | "
-              f"{trials / wall / workers:.1f} trials/s per worker | {args.scenes / wall:.2f} scenes/s |")
+        rate = trials / wall
+        print(f"| {workers} | {wall:.1f} | {rate:.1f} | {rate / workers:.1f} | {args.scenes / wall:.2f} |")
     print(f"scaling 1 -> 2 workers: {rates[2] / rates[1]:.2f}x (wall clock, including start-up)")
     print(f"steady state, one worker: {steady_state(config, 16):.1f} labelled trials/s")
 

@@ -18,8 +18,16 @@ import pytest
 from pack_sim.datagen import acting_item_for, generate_dataset
 from pack_sim.dataset import DatasetConfig, DatasetError, DatasetReader, shard_name
 
-TINY = DatasetConfig(labels="semantic", scenes=4, trials_per_scene=4, shard_size=1, n_points=1500,
-                     m_points=400, seed=7, empty_fraction=0.25)
+TINY = DatasetConfig(
+    labels="semantic",
+    scenes=4,
+    trials_per_scene=4,
+    shard_size=1,
+    n_points=1500,
+    m_points=400,
+    seed=7,
+    empty_fraction=0.25,
+)
 BIN = Path(sys.executable).parent
 
 
@@ -45,7 +53,7 @@ def assert_same_shards(a: Path, b: Path) -> None:
 
 
 def test_tiny_generation_end_to_end(one_worker):
-    reader = DatasetReader(one_worker)
+    assert DatasetReader(one_worker).config == TINY
     manifest = json.loads((one_worker / "manifest.json").read_text())
     assert manifest["complete"] and manifest["totals"]["scenes"] == 4 and manifest["totals"]["trials"] == 16
     assert manifest["config"]["labels"] == "semantic" and manifest["code_version"]
@@ -80,9 +88,28 @@ def test_same_seed_one_or_two_workers_identical_shards(one_worker, tmp_path):
 
 def test_resume_after_a_kill_mid_run(one_worker, tmp_path):
     out = tmp_path / "killed"
-    cmd = [str(BIN / "generate_data"), "--labels", "semantic", "--scenes", "4", "--trials", "4",
-           "--shard-size", "1", "--points", "1500", "--item-points", "400", "--seed", "7",
-           "--empty-fraction", "0.25", "--out", str(out), "--no-progress"]
+    cmd = [
+        str(BIN / "generate_data"),
+        "--labels",
+        "semantic",
+        "--scenes",
+        "4",
+        "--trials",
+        "4",
+        "--shard-size",
+        "1",
+        "--points",
+        "1500",
+        "--item-points",
+        "400",
+        "--seed",
+        "7",
+        "--empty-fraction",
+        "0.25",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 120
     try:
@@ -109,7 +136,7 @@ def test_corrupt_foreign_and_mismatched_data_is_refused(one_worker, tmp_path):
     shutil.copytree(one_worker, out)
     path = out / shard_name(2)
     data = bytearray(path.read_bytes())
-    data[len(data) // 2: len(data) // 2 + 64] = b"\x00" * 64
+    data[len(data) // 2 : len(data) // 2 + 64] = b"\x00" * 64
     path.write_bytes(bytes(data))
     reader = DatasetReader(out)
     with pytest.raises(DatasetError, match=r"shard_00002.*checksum"):
@@ -141,8 +168,12 @@ def test_generation_resumes_by_regenerating_broken_shards(one_worker, tmp_path):
 
 def test_stats_cli_prints_counts_and_draws_png(one_worker, tmp_path):
     png = tmp_path / "stats.png"
-    res = subprocess.run([str(BIN / "dataset_stats"), str(one_worker), "--png", str(png), "--json"],
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [str(BIN / "dataset_stats"), str(one_worker), "--png", str(png), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     stats = json.loads(res.stdout[: res.stdout.rindex("}") + 1])
     assert stats["trials"] == 16 and sum(v["trials"] for v in stats["per_item"].values()) == 16
