@@ -180,3 +180,14 @@ def test_stats_cli_prints_counts_and_draws_png(one_worker, tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = subprocess.run([str(BIN / "dataset_stats"), str(tmp_path)], capture_output=True, text=True)
     assert bad.returncode == 2 and "no manifest.json" in bad.stderr
+
+
+def test_labels_can_be_recomputed_from_raw_outcomes(one_worker):
+    from pack_sim.labels import relabel_shard
+
+    for arrays in load_all(one_worker):
+        again = relabel_shard(arrays, "semantic")
+        for key in ("plausible", "clause", "label"):
+            np.testing.assert_array_equal(again[key], arrays[key], err_msg=key)
+        baseline = relabel_shard(arrays, "stability")
+        np.testing.assert_array_equal(baseline["label"], arrays["stable"])

@@ -34,8 +34,9 @@ from pack_sim.dataset import (
     validate_shard_arrays,
     write_shard,
 )
+from pack_sim.labels import judge_trial, label_of
 from pack_sim.packing_sim import PackingSim
-from pack_sim.plausibility import ActingItem, SceneItem, is_plausible
+from pack_sim.plausibility import ActingItem, SceneItem
 from pack_sim.scene_generation import ROUND_SHAPES, sample_scene_items
 
 ITEM_CLOUD_SEED = 0
@@ -85,12 +86,8 @@ class SceneSample:
     rgb: np.ndarray
     instance: np.ndarray  # int16 index into items; -1 floor, -2 anything else
     items: list[dict]
-    acting: str
+    acting: ActingItem
     trials: list[dict]
-
-
-def label_of(config: DatasetConfig, stable: bool, plausible: bool) -> bool:
-    return bool(stable and plausible) if config.labels == "semantic" else bool(stable)
 
 
 def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: int) -> SceneSample:
@@ -123,8 +120,13 @@ def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: i
         y = float(np.clip(y, -box.half_y, box.half_y))
         yaw = trial_yaw(rng, spec.shape)
         outcome = sim.trial(acting, x, y, yaw)
-        verdict = is_plausible(
-            acting_item, outcome.final_position, outcome.support, scene_items, box, yaw=yaw
+        verdict = judge_trial(
+            acting_item,
+            outcome.final_position,
+            outcome.final_quaternion_wxyz,
+            outcome.support,
+            scene_items,
+            box,
         )
         trials.append(
             {
@@ -136,11 +138,11 @@ def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: i
                 "clause": verdict.clause,
                 "ms": verdict.ms,
                 "md": verdict.md,
-                "label": label_of(config, outcome.stable, verdict.plausible),
+                "label": label_of(config.labels, outcome.stable, verdict.plausible),
             }
         )
     return SceneSample(
-        scene_index, scene_seed, obs.cloud.xyz, obs.cloud.rgb, instance, states, acting, trials
+        scene_index, scene_seed, obs.cloud.xyz, obs.cloud.rgb, instance, states, acting_item, trials
     )
 
 
@@ -148,7 +150,7 @@ def shard_arrays(
     samples: list[SceneSample], item_clouds: dict[str, tuple[np.ndarray, np.ndarray]]
 ) -> dict[str, np.ndarray]:
     """Stack scene samples into the shard's arrays (see pack_sim.dataset.SHARD_ARRAYS)."""
-    names = sorted({s.acting for s in samples})
+    names = sorted({s.acting.name for s in samples})
     trials = [(k, t) for k, s in enumerate(samples) for t in s.trials]
     outs = [t["outcome"] for _k, t in trials]
 
@@ -165,8 +167,11 @@ def shard_arrays(
         "scene_rgb": np.stack([s.rgb for s in samples]).astype(np.uint8),
         "scene_instance": np.stack([s.instance for s in samples]).astype(np.int16),
         "scene_items": np.array([json.dumps(s.items) for s in samples], dtype=str),
-        "acting": np.array([s.acting for s in samples], dtype=str),
-        "acting_item_index": np.array([names.index(s.acting) for s in samples], np.int32),
+        "acting": np.array([s.acting.name for s in samples], dtype=str),
+        "acting_hard": np.array([s.acting.hard for s in samples], dtype=bool),
+        "acting_stackable": np.array([s.acting.stackable for s in samples], dtype=bool),
+        "acting_size": np.array([s.acting.size for s in samples], np.float32).reshape(len(samples), 3),
+        "acting_item_index": np.array([names.index(s.acting.name) for s in samples], np.int32),
         "item_names": np.array(names, dtype=str),
         "item_xyz": np.stack([item_clouds[n][0] for n in names]).astype(np.float32).reshape(len(names), m, 3),
         "item_rgb": np.stack([item_clouds[n][1] for n in names]).astype(np.uint8).reshape(len(names), m, 3),
@@ -212,7 +217,7 @@ class ShardGenerator:
             samples.append(sample)
             if on_scene is not None:
                 on_scene(len(sample.trials), sum(t["label"] for t in sample.trials))
-        clouds = {s.acting: self.item_cloud(s.acting) for s in samples}
+        clouds = {s.acting.name: self.item_cloud(s.acting.name) for s in samples}
         arrays = shard_arrays(samples, clouds)
         header = {
             "format_version": FORMAT_VERSION,

@@ -103,6 +103,9 @@ SHARD_ARRAYS: dict[str, tuple[str, tuple]] = {
     "scene_instance": ("i", ("S", "N")),  # index into the scene's item list; -1 floor, -2 other
     "scene_items": ("U", ("S",)),  # JSON list of item states per scene
     "acting": ("U", ("S",)),
+    "acting_hard": ("b", ("S",)),  # the acting item's labels and size when the data was made
+    "acting_stackable": ("b", ("S",)),
+    "acting_size": ("f4", ("S", 3)),
     "acting_item_index": ("i", ("S",)),  # into item_names
     "item_names": ("U", ("I",)),
     "item_xyz": ("f4", ("I", "M", 3)),

@@ -1,0 +1,75 @@
+"""Trial labels from raw outcomes: the one place that turns a simulated drop into a training label.
+
+Data generation labels each trial with `judge_trial` + `label_of`; `relabel_shard` recomputes the
+verdicts and labels of a stored shard from its raw outcomes (rest pose, support, scene items), so
+a changed rule or the other labeling needs no re-simulation.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+
+import numpy as np
+
+from pack_sim.plausibility import ActingItem, RuleConfig, SceneItem, Verdict, is_plausible
+from pack_sim.world import BoxConfig
+
+
+def rest_yaw(quaternion_wxyz: Sequence[float]) -> float:
+    """Yaw of a (nearly upright) rest orientation, quaternion w, x, y, z."""
+    w, _x, _y, z = quaternion_wxyz
+    return float(2 * np.arctan2(z, w))
+
+
+def judge_trial(
+    acting: ActingItem,
+    final_position: Sequence[float],
+    final_quaternion_wxyz: Sequence[float],
+    support: str,
+    scene: Sequence[SceneItem],
+    box: BoxConfig | None = None,
+    rule: RuleConfig | None = None,
+) -> Verdict:
+    """The plausibility verdict of where a trial's item came to rest."""
+    return is_plausible(acting, final_position, support, scene, box, rest_yaw(final_quaternion_wxyz), rule)
+
+
+def label_of(labels: str, stable: bool, plausible: bool) -> bool:
+    """semantic: stable AND plausible (the developed model); stability: stable (the baseline)."""
+    if labels == "semantic":
+        return bool(stable and plausible)
+    if labels == "stability":
+        return bool(stable)
+    raise ValueError(f"labels must be 'semantic' or 'stability', got {labels!r}")
+
+
+def relabel_shard(
+    arrays: dict[str, np.ndarray], labels: str, rule: RuleConfig | None = None, box: BoxConfig | None = None
+) -> dict[str, np.ndarray]:
+    """A copy of the shard's arrays with plausible / clause / ms / md / label recomputed."""
+    scenes = [[SceneItem.from_state(s) for s in json.loads(text)] for text in arrays["scene_items"]]
+    acting = [
+        ActingItem(str(n), bool(h), bool(s), tuple(float(v) for v in size))
+        for n, h, s, size in zip(
+            arrays["acting"], arrays["acting_hard"], arrays["acting_stackable"], arrays["acting_size"]
+        )
+    ]
+    verdicts = [
+        judge_trial(acting[k], pos, quat, str(sup), scenes[k], box, rule)
+        for k, pos, quat, sup in zip(
+            arrays["trial_scene"],
+            arrays["final_position"],
+            arrays["final_quaternion_wxyz"],
+            arrays["support"],
+        )
+    ]
+    out = dict(arrays)
+    out["plausible"] = np.array([v.plausible for v in verdicts], dtype=bool)
+    out["clause"] = np.array([v.clause for v in verdicts] or [""], dtype=str)[: len(verdicts)]
+    out["ms"] = np.array([v.ms for v in verdicts], dtype=np.float32)
+    out["md"] = np.array([v.md for v in verdicts], dtype=np.float32)
+    out["label"] = np.array(
+        [label_of(labels, s, p) for s, p in zip(arrays["stable"], out["plausible"])], dtype=bool
+    )
+    return out
