@@ -6,7 +6,7 @@ scene clouds, 16 trials per scene), first with one worker then with two. Reports
 throughput including start-up (renderer warm-up, about 4 s per worker) and steady state.
 Figures, not a timed test.
 
-    .venv/bin/python scripts/bench_datagen.py [--scenes 64] [--labels semantic]
+    .venv/bin/python scripts/bench_datagen.py [--scenes 192] [--labels semantic]
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--scenes", type=int, default=64)
+    parser.add_argument("--scenes", type=int, default=192)
     parser.add_argument("--labels", choices=["semantic", "stability"], default="semantic")
     args = parser.parse_args()
     config = DatasetConfig(labels=args.labels, scenes=args.scenes, shard_size=4)

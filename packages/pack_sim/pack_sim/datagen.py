@@ -8,9 +8,11 @@ tasks: any number of local workers, or a cluster running one shard per job, prod
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import multiprocessing as mp
+import os
 import queue
 import subprocess
 import time
@@ -383,7 +385,7 @@ def generate_dataset(
                 record(write_generated_shard(out, generator, shard, on_scene))
         else:
             ctx = mp.get_context("spawn")  # SAPIEN and PhysX do not survive fork
-            with ctx.Manager() as mgr:
+            with single_threaded_children(), ctx.Manager() as mgr:
                 progress_q = mgr.Queue()
                 with ProcessPoolExecutor(
                     max_workers=min(workers, len(todo)),
@@ -401,6 +403,27 @@ def generate_dataset(
     finally:
         bar.close()
     return manifest
+
+
+# One worker alone keeps ~1.6 cores busy (lavapipe's render threads, BLAS); with several workers
+# those threads only fight each other, so each worker gets one thread of each kind.
+WORKER_THREAD_VARS = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def single_threaded_children():
+    """Spawned children inherit one-thread settings (the user's own settings win)."""
+    saved = {k: os.environ.get(k) for k in WORKER_THREAD_VARS}
+    for key in WORKER_THREAD_VARS:
+        os.environ.setdefault(key, "1")
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 def _drain(q, on_scene) -> None:
