@@ -54,184 +54,75 @@ class ItemSpec:
         return 0.5 * (self.size[0] ** 2 + self.size[1] ** 2) ** 0.5
 
 
-def _mm(*v: float) -> tuple[float, ...]:
-    return tuple(x / 1000.0 for x in v)
+# Base colour first, then print / accent colours (what the procedural textures are painted with).
+COLOURS: dict[str, tuple[RGB, ...]] = {
+    "cracker_box": ((200, 30, 35), (250, 205, 40), (255, 255, 255)),
+    "sugar_box": ((245, 240, 225), (235, 190, 30), (40, 80, 160)),
+    "chips_can": ((190, 25, 30), (250, 245, 235), (240, 190, 60)),
+    "bleach_cleanser": ((240, 240, 245), (30, 90, 190), (230, 80, 40)),
+    "pudding_box": ((110, 65, 40), (40, 110, 200), (250, 250, 250)),
+    "gelatin_box": ((220, 60, 90), (250, 250, 250), (40, 110, 200)),
+    "banana": ((235, 205, 50), (120, 90, 30)),
+    "apple": ((200, 30, 35), (240, 200, 60)),
+    "orange": ((245, 140, 20), (250, 175, 60)),
+    "lemon": ((245, 225, 50), (220, 200, 40)),
+    "strawberry": ((210, 25, 40), (60, 140, 40), (250, 230, 120)),
+    "peach": ((245, 160, 90), (220, 70, 60)),
+    "pear": ((185, 200, 60), (150, 120, 40)),
+    "plum": ((110, 30, 80), (70, 20, 60)),
+    "choco_pie_box": ((200, 20, 40), (90, 50, 30), (250, 240, 220)),
+    "cleanser_bottle": ((60, 150, 220), (250, 250, 250), (20, 60, 140)),
+}
 
 
+def _item(
+    name: str, labels: str, size_mm: tuple[float, float, float], grams: float, shape: ShapeKind, **kw
+) -> ItemSpec:
+    """One catalogue row: labels as in table 2.1 ('hard stackable'), size in mm, mass in g."""
+    hard, stackable = labels.split()
+    return ItemSpec(
+        name,
+        hard == "hard",
+        stackable == "stackable",
+        tuple(v / 1000.0 for v in size_mm),
+        grams / 1000.0,
+        shape,
+        COLOURS[name],
+        **kw,
+    )
+
+
+# fmt: off
 _ITEMS: tuple[ItemSpec, ...] = (
     # Hard stackable boxes (YCB food set), lying on their largest face.
-    ItemSpec(
-        "cracker_box",
-        True,
-        True,
-        _mm(158, 210, 60),
-        0.411,
-        "box",
-        ((200, 30, 35), (250, 205, 40), (255, 255, 255)),
-        ycb_id="003_cracker_box",
-    ),
-    ItemSpec(
-        "sugar_box",
-        True,
-        True,
-        _mm(89, 175, 38),
-        0.514,
-        "box",
-        ((245, 240, 225), (235, 190, 30), (40, 80, 160)),
-        ycb_id="004_sugar_box",
-    ),
-    # Hard nonstackable: upright can and bottle.
-    ItemSpec(
-        "chips_can",
-        True,
-        False,
-        _mm(75, 75, 250),
-        0.205,
-        "cylinder",
-        ((190, 25, 30), (250, 245, 235), (240, 190, 60)),
-        ycb_id="001_chips_can",
-    ),
-    ItemSpec(
-        "bleach_cleanser",
-        True,
-        False,
-        _mm(98, 65, 250),
-        1.131,
-        "bottle",
-        ((240, 240, 245), (30, 90, 190), (230, 80, 40)),
-        ycb_id="021_bleach_cleanser",
-        extra={"neck_ratio": 0.35, "shoulder": 0.72},
-    ),
+    _item("cracker_box", "hard stackable", (158, 210, 60), 411, "box", ycb_id="003_cracker_box"),
+    _item("sugar_box", "hard stackable", (89, 175, 38), 514, "box", ycb_id="004_sugar_box"),
+    # Hard nonstackable: an upright can and bottle.
+    _item("chips_can", "hard nonstackable", (75, 75, 250), 205, "cylinder", ycb_id="001_chips_can"),
+    _item("bleach_cleanser", "hard nonstackable", (98, 65, 250), 1131, "bottle",
+          ycb_id="021_bleach_cleanser", extra={"neck_ratio": 0.35, "shoulder": 0.72}),
     # Soft stackable boxes.
-    ItemSpec(
-        "pudding_box",
-        False,
-        True,
-        _mm(110, 89, 35),
-        0.187,
-        "box",
-        ((110, 65, 40), (40, 110, 200), (250, 250, 250)),
-        ycb_id="008_pudding_box",
-    ),
-    ItemSpec(
-        "gelatin_box",
-        False,
-        True,
-        _mm(85, 73, 28),
-        0.097,
-        "box",
-        ((220, 60, 90), (250, 250, 250), (40, 110, 200)),
-        ycb_id="009_gelatin_box",
-    ),
-    # Soft nonstackable fruit.
-    ItemSpec(
-        "banana",
-        False,
-        False,
-        _mm(190, 60, 36),
-        0.066,
-        "banana",
-        ((235, 205, 50), (120, 90, 30)),
-        ycb_id="011_banana",
-        extra={"radius": 0.018},
-    ),
-    ItemSpec(
-        "apple",
-        False,
-        False,
-        _mm(75, 75, 72),
-        0.068,
-        "sphere",
-        ((200, 30, 35), (240, 200, 60)),
-        ycb_id="013_apple",
-        extra={"dimple": 0.12},
-    ),
-    ItemSpec(
-        "orange",
-        False,
-        False,
-        _mm(73, 73, 71),
-        0.047,
-        "sphere",
-        ((245, 140, 20), (250, 175, 60)),
-        ycb_id="017_orange",
-        extra={"dimple": 0.02},
-    ),
-    ItemSpec(
-        "lemon",
-        False,
-        False,
-        _mm(68, 54, 54),
-        0.029,
-        "ellipsoid",
-        ((245, 225, 50), (220, 200, 40)),
-        ycb_id="014_lemon",
-    ),
-    ItemSpec(
-        "strawberry",
-        False,
-        False,
-        _mm(44, 44, 55),
-        0.018,
-        "strawberry",
-        ((210, 25, 40), (60, 140, 40), (250, 230, 120)),
-        ycb_id="012_strawberry",
-    ),
-    ItemSpec(
-        "peach",
-        False,
-        False,
-        _mm(59, 59, 57),
-        0.033,
-        "sphere",
-        ((245, 160, 90), (220, 70, 60)),
-        ycb_id="015_peach",
-        extra={"dimple": 0.05},
-    ),
-    ItemSpec(
-        "pear",
-        False,
-        False,
-        _mm(66, 66, 100),
-        0.049,
-        "pear",
-        ((185, 200, 60), (150, 120, 40)),
-        ycb_id="016_pear",
-    ),
-    ItemSpec(
-        "plum",
-        False,
-        False,
-        _mm(52, 52, 50),
-        0.025,
-        "sphere",
-        ((110, 30, 80), (70, 20, 60)),
-        ycb_id="018_plum",
-        extra={"dimple": 0.04},
-    ),
+    _item("pudding_box", "soft stackable", (110, 89, 35), 187, "box", ycb_id="008_pudding_box"),
+    _item("gelatin_box", "soft stackable", (85, 73, 28), 97, "box", ycb_id="009_gelatin_box"),
+    # Soft nonstackable fruit, resting on its side.
+    _item("banana", "soft nonstackable", (190, 60, 36), 66, "banana", ycb_id="011_banana",
+          extra={"radius": 0.018}),
+    _item("apple", "soft nonstackable", (75, 75, 72), 68, "sphere", ycb_id="013_apple",
+          extra={"dimple": 0.12}),
+    _item("orange", "soft nonstackable", (73, 73, 71), 47, "sphere", ycb_id="017_orange",
+          extra={"dimple": 0.02}),
+    _item("lemon", "soft nonstackable", (68, 54, 54), 29, "ellipsoid", ycb_id="014_lemon"),
+    _item("strawberry", "soft nonstackable", (44, 44, 55), 18, "strawberry", ycb_id="012_strawberry"),
+    _item("peach", "soft nonstackable", (59, 59, 57), 33, "sphere", ycb_id="015_peach",
+          extra={"dimple": 0.05}),
+    _item("pear", "soft nonstackable", (66, 66, 100), 49, "pear", ycb_id="016_pear"),
+    _item("plum", "soft nonstackable", (52, 52, 50), 25, "sphere", ycb_id="018_plum", extra={"dimple": 0.04}),
     # Novel items, never in training data: one soft, one hard (thesis 3.4: chocolate pie, cleanser).
-    ItemSpec(
-        "choco_pie_box",
-        False,
-        True,
-        _mm(160, 120, 45),
-        0.230,
-        "box",
-        ((200, 20, 40), (90, 50, 30), (250, 240, 220)),
-        novel=True,
-    ),
-    ItemSpec(
-        "cleanser_bottle",
-        True,
-        False,
-        _mm(80, 80, 210),
-        0.650,
-        "bottle",
-        ((60, 150, 220), (250, 250, 250), (20, 60, 140)),
-        novel=True,
-        extra={"neck_ratio": 0.3, "shoulder": 0.78},
-    ),
+    _item("choco_pie_box", "soft stackable", (160, 120, 45), 230, "box", novel=True),
+    _item("cleanser_bottle", "hard nonstackable", (80, 80, 210), 650, "bottle", novel=True,
+          extra={"neck_ratio": 0.3, "shoulder": 0.78}),
 )
+# fmt: on
 
 CATALOGUE: dict[str, ItemSpec] = {item.name: item for item in _ITEMS}
 TRAINING_ITEMS: tuple[str, ...] = tuple(i.name for i in _ITEMS if not i.novel)

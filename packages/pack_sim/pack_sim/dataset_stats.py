@@ -11,9 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pack_msgs_py.cloud_files import atomic_write  # noqa: E402
 from pack_sim.dataset import DatasetReader  # noqa: E402
-from pack_sim.topview import draw_box_outline  # noqa: E402
+from pack_sim.topview import draw_box_outline, save_figure  # noqa: E402
 from pack_sim.world import BoxConfig  # noqa: E402
 
 
@@ -156,11 +155,4 @@ def save_stats_png(path: str | Path, reader: DatasetReader, stats: dict) -> Path
     )
     ax_scene.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
-
-    def write(tmp: Path) -> None:
-        fig.savefig(tmp, dpi=100, format="png")
-
-    try:
-        return atomic_write(path, write)
-    finally:
-        plt.close(fig)
+    return save_figure(fig, path)

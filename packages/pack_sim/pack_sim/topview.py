@@ -14,6 +14,14 @@ from pack_msgs_py.cloud_files import atomic_write  # noqa: E402
 from pack_sim.world import BoxConfig  # noqa: E402
 
 
+def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
+    """Write a matplotlib figure as PNG atomically (no half-written image), then close it."""
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+    finally:
+        plt.close(fig)
+
+
 def draw_box_outline(ax, box: BoxConfig) -> None:
     hx, hy = box.half_x, box.half_y
     ax.plot([-hx, hx, hx, -hx, -hx], [-hy, -hy, hy, hy, -hy], color="saddlebrown", lw=1.5)
@@ -65,11 +73,4 @@ def save_topview_png(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-
-    def write(tmp: Path) -> None:
-        fig.savefig(tmp, dpi=110, format="png")
-
-    try:
-        return atomic_write(path, write)
-    finally:
-        plt.close(fig)
+    return save_figure(fig, path, dpi=110)
