@@ -117,6 +117,9 @@ class ItemLibrary:
             for k, part in enumerate(mesh.collision_parts):
                 trimesh.convex.convex_hull(np.asarray(part)).export(tmp / f"collision_{k:02d}.obj")
             (tmp / "done").write_text(name)
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o777 & ~mask)  # mkdtemp makes folders private; a cache may be shared
             try:
                 os.rename(tmp, folder)
             except OSError:  # another worker finished first: theirs is identical
