@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ["pack_msgs_py", "pack_sim", "pack_perception", "pack_affordance"]
-EXECUTABLES = {"pack_sim": ["build_scene", "run_trial"]}
+EXECUTABLES = {"pack_sim": ["build_scene", "run_trial", "generate_data", "dataset_stats"]}
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)
