@@ -42,7 +42,7 @@ class ItemSpec:
     @property
     def label(self) -> str:
         """Human-readable labels, e.g. 'hard stackable'."""
-        return f"{'hard' if self.hard else 'soft'} {'stackable' if self.stackable else 'nonstackable'}"
+        return label_text(self.hard, self.stackable)
 
     @property
     def height(self) -> float:
@@ -50,8 +50,17 @@ class ItemSpec:
 
     @property
     def footprint_radius(self) -> float:
-        """Half the footprint diagonal: the largest horizontal reach from the item's centre."""
-        return 0.5 * (self.size[0] ** 2 + self.size[1] ** 2) ** 0.5
+        return footprint_radius(self.size)
+
+
+def label_text(hard: bool, stackable: bool) -> str:
+    """The table 2.1 labels as text, e.g. 'hard stackable'."""
+    return f"{'hard' if hard else 'soft'} {'stackable' if stackable else 'nonstackable'}"
+
+
+def footprint_radius(size: tuple[float, ...]) -> float:
+    """Half the footprint diagonal: the largest horizontal reach from the item's centre."""
+    return 0.5 * (size[0] ** 2 + size[1] ** 2) ** 0.5
 
 
 # Base colour first, then print / accent colours (what the procedural textures are painted with).

@@ -13,13 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pack_sim.plausibility import ActingItem, RuleConfig, SceneItem, Verdict, is_plausible
-from pack_sim.world import BoxConfig
-
-
-def rest_yaw(quaternion_wxyz: Sequence[float]) -> float:
-    """Yaw of a (nearly upright) rest orientation, quaternion w, x, y, z."""
-    w, _x, _y, z = quaternion_wxyz
-    return float(2 * np.arctan2(z, w))
+from pack_sim.world import BoxConfig, quaternion_yaw
 
 
 def judge_trial(
@@ -32,7 +26,9 @@ def judge_trial(
     rule: RuleConfig | None = None,
 ) -> Verdict:
     """The plausibility verdict of where a trial's item came to rest."""
-    return is_plausible(acting, final_position, support, scene, box, rest_yaw(final_quaternion_wxyz), rule)
+    return is_plausible(
+        acting, final_position, support, scene, box, quaternion_yaw(final_quaternion_wxyz), rule
+    )
 
 
 def label_of(labels: str, stable: bool, plausible: bool) -> bool:

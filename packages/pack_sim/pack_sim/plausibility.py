@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pack_sim.world import BoxConfig
+from pack_sim.catalogue import footprint_radius
+from pack_sim.world import BoxConfig, footprint_half_extents, quaternion_yaw
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,6 @@ class SceneItem:
     @classmethod
     def from_state(cls, state: dict) -> SceneItem:
         """From a PackingWorld.item_states() entry."""
-        w, _x, _y, z = state.get("quaternion_wxyz", (1.0, 0.0, 0.0, 0.0))
         return cls(
             state["name"],
             state["instance"],
@@ -53,12 +53,12 @@ class SceneItem:
             bool(state["stackable"]),
             tuple(state["position"]),
             tuple(state["size"]),
-            float(2 * np.arctan2(z, w)),
+            quaternion_yaw(state.get("quaternion_wxyz", (1.0, 0.0, 0.0, 0.0))),
         )
 
     @property
     def footprint_radius(self) -> float:
-        return 0.5 * float(np.hypot(self.size[0], self.size[1]))
+        return footprint_radius(self.size)
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ class ActingItem:
 
     @property
     def footprint_radius(self) -> float:
-        return 0.5 * float(np.hypot(self.size[0], self.size[1]))
+        return footprint_radius(self.size)
 
 
 @dataclass(frozen=True)
@@ -90,11 +90,6 @@ class Verdict:
     reason: str
     ms: float = float("nan")  # min xy distance to same-class centres
     md: float = float("nan")  # min xy distance to other-class centres
-
-
-def footprint_half_extents(size: Sequence[float], yaw: float) -> tuple[float, float]:
-    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
-    return 0.5 * (c * size[0] + s * size[1]), 0.5 * (s * size[0] + c * size[1])
 
 
 def in_corner(

@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 
 from pack_sim.catalogue import TRAINING_ITEMS, ItemSpec
-from pack_sim.world import PackingWorld, PlacedItem
+from pack_sim.world import PackingWorld, PlacedItem, footprint_half_extents, quaternion_yaw
 
 SceneMode = Literal["semantic", "random"]
 ROUND_SHAPES = ("sphere", "ellipsoid", "pear", "strawberry")
@@ -62,9 +62,7 @@ def sample_scene_items(
 
 def footprint_rect(center: np.ndarray, size: tuple[float, float, float], yaw: float) -> np.ndarray:
     """Axis-aligned xy bounds (x0, y0, x1, y1) of an item's footprint rotated by yaw."""
-    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
-    hx = 0.5 * (c * size[0] + s * size[1])
-    hy = 0.5 * (s * size[0] + c * size[1])
+    hx, hy = footprint_half_extents(size, yaw)
     return np.array([center[0] - hx, center[1] - hy, center[0] + hx, center[1] + hy])
 
 
@@ -152,7 +150,7 @@ class ScenePlanner:
             if same:
                 base = same[int(self.rng.integers(len(same)))]
                 jitter = self.rng.uniform(-0.005, 0.005, 2)
-                yaw = self._yaw_of(base)
+                yaw = quaternion_yaw(base.quaternion_wxyz)
                 x, y = self.clamp_inside(spec, yaw, base.position[:2] + jitter)
                 return "stack_same", x, y, yaw
         same_class = np.array([p.position[:2] for p in placed if p.spec.hard == spec.hard]).reshape(-1, 2)
@@ -176,7 +174,7 @@ class ScenePlanner:
                     "on_hard_stackable",
                     float(base.position[0]),
                     float(base.position[1]),
-                    self._yaw_of(base),
+                    quaternion_yaw(base.quaternion_wxyz),
                 )
         return "skipped", 0.0, 0.0, 0.0
 
@@ -196,11 +194,6 @@ class ScenePlanner:
         x = sx * (b.half_x - rect[2] - self.wall_margin)
         y = sy * (b.half_y - rect[3] - self.wall_margin)
         return "corner", float(x), float(y), yaw
-
-    @staticmethod
-    def _yaw_of(placed: PlacedItem) -> float:
-        w, _x, _y, z = placed.quaternion_wxyz
-        return float(2 * np.arctan2(z, w))
 
     def random_position(self, spec: ItemSpec) -> tuple[str, float, float, float]:
         """Uniform over positions whose footprint lies inside the walls (items may land on others)."""

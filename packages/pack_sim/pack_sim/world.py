@@ -90,6 +90,18 @@ def quaternion_angle_deg(q0: np.ndarray, q1: np.ndarray) -> float:
     return float(np.degrees(2.0 * np.arccos(min(1.0, d))))
 
 
+def quaternion_yaw(quaternion_wxyz) -> float:
+    """Yaw of a (nearly upright) orientation given as a SAPIEN (w, x, y, z) quaternion."""
+    w, _x, _y, z = quaternion_wxyz
+    return float(2 * np.arctan2(z, w))
+
+
+def footprint_half_extents(size, yaw: float) -> tuple[float, float]:
+    """Half extents along box x and y of an item's footprint turned by yaw."""
+    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+    return 0.5 * (c * size[0] + s * size[1]), 0.5 * (s * size[0] + c * size[1])
+
+
 def yaw_quaternion(yaw: float) -> np.ndarray:
     """SAPIEN (w, x, y, z) quaternion of a rotation about z."""
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])

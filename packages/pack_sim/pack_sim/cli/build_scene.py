@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from pack_msgs_py.cloud_files import CloudFile, save_cloud, save_ply
+from pack_sim.catalogue import label_text
 from pack_sim.cli.common import add_scene_arguments, camera_config, parse_items, run_cli
 from pack_sim.packing_sim import PackingSim
 from pack_sim.topview import save_topview_png
@@ -59,8 +60,7 @@ def build_and_save(args: argparse.Namespace) -> dict:
         "items": [
             {
                 **s,
-                "label": f"{'hard' if s['hard'] else 'soft'} "
-                f"{'stackable' if s['stackable'] else 'nonstackable'}",
+                "label": label_text(s["hard"], s["stackable"]),
             }
             for s in states
         ],
