@@ -1,0 +1,13 @@
+# The O2O-Afford baseline: xyz only (xyz repeated as features) on the stability dataset, no augmentation
+# (as O2O-Afford). train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml --out out/train/baseline
+model:
+  features: xyz
+train:
+  epochs: 12
+  batch_scenes: 8
+  lr: 0.001
+  lr_decay: 0.85
+  class_balance: sqrt
+  seed: 0
+  augment:
+    enabled: false

@@ -1,0 +1,302 @@
+"""The affordance network: O2O-Afford's item-as-kernel architecture on 6D (xyz + rgb) clouds.
+
+    scene S (n x C) --PointNet++ seg--> F_S (per point, f1)
+    item  O (m x C) --PointNet++ -----> F_O (per kernel point, f2), F_g (global, fg)
+    for a query scene point p and yaw:
+        kernel = the item's kernel points, turned by the yaw, bottom centre moved to p
+        F_S interpolated at every kernel point (three nearest scene points, inverse distance)
+        [that, F_O, kernel offset] --shared MLP, max pool--> F_SO (f3)
+        [F_S(p), F_g, F_SO] --MLP--> one logit; sigmoid -> affordance a(p)
+
+Changes from O2O-Afford, for this CPU (see ModelConfig for the sizes and docs/model_card.md):
+- radii scaled to a 0.4 m box and 5-25 cm items; the scene backbone sees `scene_points` of the
+  cloud and the item backbone `item_points` (farthest point samples); the kernel uses the item's
+  first `kernel_points` farthest point samples (O2O: 1000 item points). The heatmap still covers
+  every scene point (inference.py interpolates the scores back).
+- the item backbone runs once per item; the placement yaw turns the kernel, and the kernel MLP
+  sees each kernel point's turned offset (O2O bakes the yaw into the item cloud and reruns it).
+- first linear layers are applied before grouping/interpolation (exact, see pointnet2.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Literal, NamedTuple
+
+import torch
+from torch import nn
+
+from pack_affordance.point_ops import gather_points, interpolate, three_nn_weights
+from pack_affordance.pointnet2 import (
+    BatchNormLast,
+    FeaturePropagation,
+    GlobalSetAbstraction,
+    SetAbstraction,
+    mlp_tail,
+)
+
+ARCHITECTURE = "o2o-6d/1"  # bump when a change makes old checkpoints meaningless
+Features = Literal["xyzrgb", "xyz"]
+
+
+@dataclass(frozen=True)
+class SALayer:
+    npoint: int
+    radius: float
+    nsample: int
+    widths: tuple[int, ...]
+
+
+def _sa(npoint: int, radius: float, nsample: int, *widths: int) -> SALayer:
+    return SALayer(npoint, radius, nsample, tuple(widths))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything that fixes the network's shape; saved in every checkpoint and checked on load."""
+
+    features: Features = "xyzrgb"
+    f1: int = 64  # scene per-point feature
+    f2: int = 64  # item per-point feature
+    f3: int = 64  # pooled kernel feature
+    fg: int = 64  # item global feature
+    scene_points: int = 4096  # points of the scene cloud the backbone sees
+    item_points: int = 1024  # points of the item cloud the backbone sees
+    kernel_points: int = 128  # item points in the kernel
+    query_points: int = 512  # k: scored scene points in dense inference
+    scene_sa: tuple[SALayer, ...] = (
+        _sa(512, 0.04, 32, 32, 32, 64),
+        _sa(128, 0.08, 32, 64, 64, 128),
+        _sa(32, 0.16, 16, 128, 128, 256),
+        _sa(8, 0.32, 8, 256, 256, 256),
+    )
+    scene_fp: tuple[tuple[int, ...], ...] = ((256, 256), (256, 128), (128, 128), (128, 64))
+    item_sa: tuple[SALayer, ...] = (_sa(256, 0.03, 32, 32, 32, 64), _sa(64, 0.06, 32, 64, 64, 128))
+    item_global: tuple[int, ...] = (128, 128, 256)
+    item_fp: tuple[tuple[int, ...], ...] = ((128, 128), (128, 64), (64, 64))
+    kernel_widths: tuple[int, ...] = (64, 64, 64)
+    critic_hidden: int = 64
+    architecture: str = ARCHITECTURE
+
+    def __post_init__(self) -> None:
+        if self.features not in ("xyzrgb", "xyz"):
+            raise ValueError(f"features must be 'xyzrgb' or 'xyz', got {self.features!r}")
+        object.__setattr__(
+            self, "scene_sa", tuple(s if isinstance(s, SALayer) else SALayer(**s) for s in self.scene_sa)
+        )
+        object.__setattr__(
+            self, "item_sa", tuple(s if isinstance(s, SALayer) else SALayer(**s) for s in self.item_sa)
+        )
+        for s in (*self.scene_sa, *self.item_sa):
+            object.__setattr__(s, "widths", tuple(s.widths))
+        object.__setattr__(self, "scene_fp", tuple(tuple(w) for w in self.scene_fp))
+        object.__setattr__(self, "item_fp", tuple(tuple(w) for w in self.item_fp))
+        for name in ("item_global", "kernel_widths"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        if len(self.scene_fp) != len(self.scene_sa):
+            raise ValueError("scene_fp needs one layer per scene_sa layer")
+        if len(self.item_fp) != len(self.item_sa) + 1:
+            raise ValueError("item_fp needs one layer per item_sa layer plus one for the global layer")
+        if self.kernel_points > self.item_sa[0].npoint:
+            raise ValueError("kernel_points cannot exceed the item's first set-abstraction npoint")
+        if self.kernel_widths[-1] != self.f3:
+            raise ValueError("the last kernel width is f3")
+
+    @property
+    def in_channels(self) -> int:
+        return 6 if self.features == "xyzrgb" else 3
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown model config keys {unknown}")
+        return cls(**d)
+
+
+def input_features(xyz: torch.Tensor, rgb: torch.Tensor | None, features: Features) -> torch.Tensor:
+    """Per-point input channels: xyz (metres) and rgb scaled to [0, 1], or xyz alone (O2O)."""
+    if features == "xyz":
+        return xyz
+    if rgb is None:
+        raise ValueError("the xyzrgb model needs colours")
+    rgb = rgb.to(xyz.dtype)
+    return torch.cat([xyz, rgb / 255.0 if rgb.max() > 1.0 else rgb], -1)
+
+
+class SceneEncoding(NamedTuple):
+    """What the scene backbone keeps for per-point queries: the finest level's propagated features."""
+
+    l1_xyz: torch.Tensor  # (B, S1, 3) first-level centres
+    l1_feats: torch.Tensor  # (B, S1, C)
+    l1_idx: torch.Tensor  # (B, S1) indices of those centres in the backbone's input
+
+
+class SceneBackbone(nn.Module):
+    """PointNet++ segmentation network; F_S is evaluated at any point whose input features are known."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        c = cfg.in_channels
+        self.sa = nn.ModuleList()
+        level_channels = [c]
+        for s in cfg.scene_sa:
+            self.sa.append(SetAbstraction(s.npoint, s.radius, s.nsample, c, list(s.widths)))
+            c = s.widths[-1]
+            level_channels.append(c)
+        self.fp = nn.ModuleList()
+        coarse = level_channels[-1]
+        for depth, widths in zip(range(len(cfg.scene_sa) - 1, -1, -1), cfg.scene_fp):
+            self.fp.append(FeaturePropagation(coarse, level_channels[depth], list(widths)))
+            coarse = widths[-1]
+        self.out = nn.Sequential(nn.Linear(coarse, cfg.f1, bias=False), BatchNormLast(cfg.f1), nn.ReLU())
+
+    def encode(self, xyz: torch.Tensor, feats: torch.Tensor) -> SceneEncoding:
+        levels = [(xyz, feats)]
+        l1_idx = None
+        for sa in self.sa:
+            centres, f, idx = sa(*levels[-1])
+            l1_idx = idx if l1_idx is None else l1_idx
+            levels.append((centres, f))
+        up = levels[-1][1]
+        for fp, depth in zip(self.fp[:-1], range(len(self.sa) - 1, 0, -1)):
+            up = fp(levels[depth][0], levels[depth + 1][0], up, levels[depth][1])
+        return SceneEncoding(levels[1][0], up, l1_idx)
+
+    def point_features(self, enc: SceneEncoding, xyz: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+        """F_S (B, P, f1) at scene points xyz (B, P, 3) with input features feats (B, P, C)."""
+        return self.out(self.fp[-1](xyz, enc.l1_xyz, enc.l1_feats, feats))
+
+
+class ItemEncoding(NamedTuple):
+    kernel_xyz: torch.Tensor  # (B, K, 3) in the item's frame (origin at its bottom centre)
+    kernel_feats: torch.Tensor  # (B, K, f2) F_O
+    global_feat: torch.Tensor  # (B, fg) F_g
+
+
+class ItemBackbone(nn.Module):
+    """PointNet++ with a global layer; per-point features at the kernel points and a global feature."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        c = cfg.in_channels
+        self.kernel_points = cfg.kernel_points
+        self.sa = nn.ModuleList()
+        level_channels = [c]
+        for s in cfg.item_sa:
+            self.sa.append(SetAbstraction(s.npoint, s.radius, s.nsample, c, list(s.widths)))
+            c = s.widths[-1]
+            level_channels.append(c)
+        self.global_sa = GlobalSetAbstraction(c, list(cfg.item_global))
+        coarse = cfg.item_global[-1]
+        self.global_out = nn.Sequential(nn.Linear(coarse, cfg.fg), BatchNormLast(cfg.fg), nn.ReLU())
+        self.fp = nn.ModuleList()
+        for depth, widths in zip(range(len(cfg.item_sa), -1, -1), cfg.item_fp):
+            self.fp.append(FeaturePropagation(coarse, level_channels[depth], list(widths)))
+            coarse = widths[-1]
+        self.out = nn.Sequential(nn.Linear(coarse, cfg.f2, bias=False), BatchNormLast(cfg.f2), nn.ReLU())
+
+    def forward(self, xyz: torch.Tensor, feats: torch.Tensor) -> ItemEncoding:
+        levels = [(xyz, feats)]
+        first_idx = None
+        for sa in self.sa:
+            centres, f, idx = sa(*levels[-1])
+            first_idx = idx if first_idx is None else first_idx
+            levels.append((centres, f))
+        bottleneck = self.global_sa(*levels[-1]).unsqueeze(1)
+        up, up_xyz = bottleneck, torch.zeros_like(xyz[:, :1])
+        # Kernel points: a prefix of the first layer's farthest point sample, itself such a sample.
+        kidx = first_idx[:, : self.kernel_points]
+        kxyz, kfeats = gather_points(xyz, kidx), gather_points(feats, kidx)
+        targets = [(lvl_xyz, lvl_f) for lvl_xyz, lvl_f in levels[1:]][::-1] + [(kxyz, kfeats)]
+        for fp, (t_xyz, t_f) in zip(self.fp, targets):
+            up = fp(t_xyz, up_xyz, up, t_f)
+            up_xyz = t_xyz
+        return ItemEncoding(kxyz, self.out(up), self.global_out(bottleneck.squeeze(1)))
+
+
+def yaw_rotate(xyz: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Turn points (B, K, 3) about z by each yaw (B, Q) -> (B, Q, K, 3)."""
+    c, s = torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]
+    x, y, z = xyz[:, None, :, 0], xyz[:, None, :, 1], xyz[:, None, :, 2]
+    return torch.stack([c * x - s * y, s * x + c * y, z.expand_as(c * x)], -1)
+
+
+class AffordanceNet(nn.Module):
+    """Scores placements of an item at query scene points: one logit per (query point, yaw)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.config = cfg
+        self.scene = SceneBackbone(cfg)
+        self.item = ItemBackbone(cfg)
+        h0 = cfg.kernel_widths[0]
+        self.kernel_scene = nn.Linear(cfg.f1, h0, bias=False)
+        self.kernel_item = nn.Linear(cfg.f2, h0, bias=False)
+        self.kernel_offset = nn.Linear(3, h0, bias=False)
+        self.kernel_tail = mlp_tail(list(cfg.kernel_widths))
+        self.critic = nn.Sequential(
+            nn.Linear(cfg.f1 + cfg.fg + cfg.f3, cfg.critic_hidden),
+            nn.LeakyReLU(0.01),
+            nn.Linear(cfg.critic_hidden, 1),
+        )
+
+    def encode_scene(self, xyz: torch.Tensor, feats: torch.Tensor) -> tuple[SceneEncoding, torch.Tensor]:
+        """Backbone pass; returns the encoding and F_S at the first-level centres (the kernel's support)."""
+        enc = self.scene.encode(xyz, feats)
+        support = self.scene.point_features(enc, enc.l1_xyz, gather_points(feats, enc.l1_idx))
+        return enc, support
+
+    def score(
+        self,
+        enc: SceneEncoding,
+        support_feats: torch.Tensor,
+        item: ItemEncoding,
+        query_xyz: torch.Tensor,
+        query_feats: torch.Tensor,
+        yaw: torch.Tensor,
+    ) -> torch.Tensor:
+        """Logits (B, Q) for the item at query points (B, Q, 3) (input features (B, Q, C)), turned by yaw (B, Q)."""
+        b, q = query_xyz.shape[:2]
+        fs_query = self.scene.point_features(enc, query_xyz, query_feats)
+        offsets = yaw_rotate(item.kernel_xyz, yaw)  # (B, Q, K, 3)
+        k = offsets.shape[2]
+        positions = (query_xyz.unsqueeze(2) + offsets).reshape(b, q * k, 3)
+        idx, w = three_nn_weights(positions, enc.l1_xyz)
+        h = interpolate(self.kernel_scene(support_feats), idx, w).reshape(b, q, k, -1)
+        h = h + self.kernel_item(item.kernel_feats).unsqueeze(1) + self.kernel_offset(offsets)
+        f_so = self.kernel_tail(h).amax(2)
+        f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
+        return self.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
+
+    def forward(
+        self,
+        scene_xyz: torch.Tensor,
+        scene_feats: torch.Tensor,
+        item_xyz: torch.Tensor,
+        item_feats: torch.Tensor,
+        query_xyz: torch.Tensor,
+        query_feats: torch.Tensor,
+        yaw: torch.Tensor,
+    ) -> torch.Tensor:
+        enc, support = self.encode_scene(scene_xyz, scene_feats)
+        item = self.item(item_xyz, item_feats)
+        return self.score(enc, support, item, query_xyz, query_feats, yaw)
+
+
+def parameter_count(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def head_macs(cfg: ModelConfig) -> int:
+    """Multiply-accumulates of the kernel head for one yaw over all query points (for sizing)."""
+    w = cfg.kernel_widths
+    per_point = sum(a * b for a, b in zip(w[:-1], w[1:])) + 3 * w[0]
+    return cfg.query_points * cfg.kernel_points * per_point + cfg.query_points * (
+        (cfg.f1 + cfg.fg + cfg.f3) * cfg.critic_hidden + cfg.critic_hidden
+    )
+

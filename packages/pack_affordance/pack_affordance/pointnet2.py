@@ -1,0 +1,107 @@
+"""PointNet++ layers (single-scale grouping) on channels-last tensors.
+
+Set abstraction groups points around farthest-point centres and max-pools a shared MLP over each
+group; feature propagation interpolates coarse features back to finer points (three nearest
+neighbours) and mixes them with skip features. Both apply their first linear layer per point
+*before* grouping or interpolating: grouping only copies rows and interpolation is a convex
+combination, so this is the same function at a fraction of the cost (the layer runs on N points
+instead of S x nsample groups, or on the coarse set instead of the fine one).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from pack_affordance.point_ops import (
+    ball_query,
+    farthest_point_sample,
+    gather_points,
+    interpolate,
+    three_nn_weights,
+)
+
+
+class BatchNormLast(nn.BatchNorm1d):
+    """BatchNorm over the last (channel) axis of a tensor of any rank."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shape = x.shape
+        return super().forward(x.reshape(-1, shape[-1])).reshape(shape)
+
+
+def mlp_tail(widths: list[int]) -> nn.Sequential:
+    """BN + ReLU after the (separately applied) first linear layer, then Linear-BN-ReLU blocks."""
+    layers: list[nn.Module] = [BatchNormLast(widths[0]), nn.ReLU()]
+    for a, b in zip(widths[:-1], widths[1:]):
+        layers += [nn.Linear(a, b, bias=False), BatchNormLast(b), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+class SetAbstraction(nn.Module):
+    """npoint centres by FPS; around each, up to nsample points within radius; shared MLP; max pool.
+
+    The MLP sees each member's offset from its centre and its features, as in PointNet++.
+    """
+
+    def __init__(self, npoint: int, radius: float, nsample: int, in_channels: int, widths: list[int]):
+        super().__init__()
+        self.npoint, self.radius, self.nsample = npoint, radius, nsample
+        self.first_xyz = nn.Linear(3, widths[0], bias=False)
+        self.first_feat = nn.Linear(in_channels, widths[0], bias=False)
+        self.tail = mlp_tail(widths)
+        self.out_channels = widths[-1]
+
+    def forward(
+        self, xyz: torch.Tensor, feats: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """xyz (B, N, 3), feats (B, N, C) -> centres (B, S, 3), features (B, S, C'), centre indices."""
+        centre_idx = farthest_point_sample(xyz, self.npoint)
+        centres = gather_points(xyz, centre_idx)
+        group = ball_query(centres, xyz, self.radius, self.nsample)
+        per_point = self.first_xyz(xyz) + self.first_feat(feats)
+        h = gather_points(per_point, group) - self.first_xyz(centres).unsqueeze(2)
+        return centres, self.tail(h).amax(2), centre_idx
+
+
+class GlobalSetAbstraction(nn.Module):
+    """One group holding every point (offsets from the origin, the item's bottom centre)."""
+
+    def __init__(self, in_channels: int, widths: list[int]):
+        super().__init__()
+        self.first_xyz = nn.Linear(3, widths[0], bias=False)
+        self.first_feat = nn.Linear(in_channels, widths[0], bias=False)
+        self.tail = mlp_tail(widths)
+        self.out_channels = widths[-1]
+
+    def forward(self, xyz: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3), (B, N, C) -> (B, C')."""
+        return self.tail(self.first_xyz(xyz) + self.first_feat(feats)).amax(1)
+
+
+class FeaturePropagation(nn.Module):
+    """Coarse features interpolated at fine points, concatenated with the fine skip features, MLP."""
+
+    def __init__(self, coarse_channels: int, skip_channels: int, widths: list[int]):
+        super().__init__()
+        self.first_coarse = nn.Linear(coarse_channels, widths[0], bias=False)
+        self.first_skip = nn.Linear(skip_channels, widths[0], bias=False) if skip_channels else None
+        self.tail = mlp_tail(widths)
+        self.out_channels = widths[-1]
+
+    def forward(
+        self,
+        fine_xyz: torch.Tensor,
+        coarse_xyz: torch.Tensor,
+        coarse_feats: torch.Tensor,
+        skip: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """Features (B, F, C') at fine_xyz (B, F, 3)."""
+        if coarse_xyz.shape[1] == 1:  # a global feature: every fine point gets it
+            h = self.first_coarse(coarse_feats).expand(-1, fine_xyz.shape[1], -1)
+        else:
+            idx, w = three_nn_weights(fine_xyz, coarse_xyz)
+            h = interpolate(self.first_coarse(coarse_feats), idx, w)
+        if self.first_skip is not None and skip is not None:
+            h = h + self.first_skip(skip)
+        return self.tail(h)

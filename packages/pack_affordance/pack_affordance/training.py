@@ -1,0 +1,279 @@
+"""Training: BCE on trial outcomes, class balance, validation on held-out scenes, best checkpoint kept.
+
+Output folder:
+    best.pt      the checkpoint with the best validation average precision (what to ship)
+    last.pt      the latest epoch, with optimizer state: `--resume` continues from it
+    log.csv      one row per epoch: loss, throughput, validation metrics
+    curves.png   loss and validation metrics per epoch
+    summary.json the final figures
+Deterministic from the seed: epoch e draws its batches and augmentation from (seed, e), so a
+resumed run continues exactly as an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from pack_affordance.augment import AugmentConfig
+from pack_affordance.checkpoint import read_checkpoint, save_checkpoint
+from pack_affordance.metrics import binary_metrics
+from pack_affordance.model import AffordanceNet, ModelConfig, parameter_count
+from pack_affordance.training_data import TrialSet, make_batch
+from pack_msgs_py.cloud_files import atomic_write
+
+ClassBalance = Literal["none", "sqrt", "balanced"]
+LOG_FIELDS = [
+    "epoch",
+    "lr",
+    "train_loss",
+    "train_trials_per_s",
+    "wall_s",
+    "val_loss",
+    "val_accuracy",
+    "val_precision",
+    "val_recall",
+    "val_f1",
+    "val_ap",
+    "val_best_f1",
+]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 15
+    batch_scenes: int = 8
+    lr: float = 1e-3
+    weight_decay: float = 1e-5
+    lr_decay: float = 0.85  # per epoch
+    class_balance: ClassBalance = "sqrt"  # positive weight: 1, sqrt(neg/pos) or neg/pos
+    seed: int = 0
+    threads: int | None = None  # torch threads (default: torch's choice)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        d = dict(d)
+        aug = d.pop("augment", {})
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown training config keys {unknown}")
+        if not isinstance(aug, dict):
+            raise ValueError("augment must be a mapping")
+        bad = sorted(set(aug) - set(AugmentConfig.__dataclass_fields__))
+        if bad:
+            raise ValueError(f"unknown augment keys {bad}")
+        return cls(**d, augment=AugmentConfig(**aug))
+
+
+def positive_weight(rate: float, balance: ClassBalance) -> float:
+    """Weight of a positive trial in the loss, from the positive rate of the training trials."""
+    if balance == "none" or rate <= 0 or rate >= 1:
+        return 1.0
+    ratio = (1 - rate) / rate
+    return math.sqrt(ratio) if balance == "sqrt" else ratio
+
+
+def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    logits = model(
+        batch.scene_xyz,
+        batch.scene_feats,
+        batch.item_xyz,
+        batch.item_feats,
+        batch.query_xyz,
+        batch.query_feats,
+        batch.yaw,
+    )
+    weight = torch.where(batch.label > 0.5, pos_weight, 1.0) * batch.mask
+    loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
+    return loss / weight.sum().clamp_min(1e-9), logits
+
+
+@torch.no_grad()
+def evaluate(
+    model: AffordanceNet, data: TrialSet, batch_scenes: int, seed: int, pos_weight: float = 1.0, progress=False
+) -> tuple[dict, np.ndarray, np.ndarray]:
+    """Validation metrics over every trial of `data` (no augmentation; fixed point subsets)."""
+    model.eval()
+    rng = np.random.default_rng(seed)
+    scores, labels, losses, counts = [], [], [], []
+    for start in tqdm(range(0, data.num_scenes, batch_scenes), desc="validating", disable=not progress):
+        scenes = np.arange(start, min(start + batch_scenes, data.num_scenes))
+        batch = make_batch(data, scenes, model.config, None, rng)
+        loss, logits = batch_loss(model, batch, pos_weight)
+        m = batch.mask
+        scores.append(torch.sigmoid(logits[m]).numpy())
+        labels.append(batch.label[m].numpy() > 0.5)
+        losses.append(float(loss) * int(m.sum()))
+        counts.append(int(m.sum()))
+    s, y = np.concatenate(scores), np.concatenate(labels)
+    metrics = binary_metrics(s, y)
+    metrics["loss"] = sum(losses) / max(sum(counts), 1)
+    return metrics, s, y
+
+
+def save_curves_png(path: Path, rows: list[dict], title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pack_sim.topview import save_figure
+
+    ep = [int(r["epoch"]) for r in rows]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    a.plot(ep, [float(r["train_loss"]) for r in rows], "o-", label="train (augmented)")
+    a.plot(ep, [float(r["val_loss"]) for r in rows], "o-", label="validation")
+    a.set_xlabel("epoch")
+    a.set_ylabel("weighted BCE")
+    a.legend()
+    a.grid(alpha=0.3)
+    for key in ("val_f1", "val_ap", "val_precision", "val_recall"):
+        b.plot(ep, [float(r[key]) for r in rows], "o-", label=key[4:])
+    b.set_ylim(0, 1)
+    b.set_xlabel("epoch")
+    b.legend()
+    b.grid(alpha=0.3)
+    b.set_title("validation (held-out scenes, threshold 0.5)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def _write_log(path: Path, rows: list[dict]) -> None:
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, LOG_FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+
+    atomic_write(path, write)
+
+
+def train(
+    train_set: TrialSet,
+    val_set: TrialSet,
+    model_config: ModelConfig,
+    config: TrainConfig,
+    out: str | Path,
+    data_info: dict,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Train and validate every epoch; returns the summary (also written to out/summary.json)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    model = AffordanceNet(model_config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    pos_rate = train_set.positive_rate
+    pos_weight = positive_weight(pos_rate, config.class_balance)
+    rows: list[dict] = []
+    start_epoch, best_ap, wall = 0, -1.0, 0.0
+    if resume and (out / "last.pt").is_file():
+        last = read_checkpoint(out / "last.pt")
+        if last["model_config"] != model_config.to_dict() or last.get("train_config") != config.to_dict():
+            raise ValueError(f"{out / 'last.pt'} was trained with another config; use a fresh output folder")
+        model.load_state_dict(last["state_dict"])
+        optimizer.load_state_dict(last["optimizer"])
+        start_epoch, best_ap, wall, rows = last["epoch"] + 1, last["best_ap"], last["wall_s"], last["rows"]
+    info = {
+        "data": data_info,
+        "train_config": config.to_dict(),
+        "positive_rate": pos_rate,
+        "pos_weight": pos_weight,
+        "train_scenes": train_set.num_scenes,
+        "train_trials": int(len(train_set.label)),
+        "val_scenes": val_set.num_scenes,
+        "val_trials": int(len(val_set.label)),
+        "parameters": parameter_count(model),
+    }
+    title = f"{model_config.features} model on {data_info.get('labels', '?')} labels"
+    for epoch in range(start_epoch, config.epochs):
+        lr = config.lr * config.lr_decay**epoch
+        for g in optimizer.param_groups:
+            g["lr"] = lr
+        model.train()
+        rng = np.random.default_rng([config.seed, epoch])
+        torch.manual_seed(config.seed * 1000 + epoch)
+        order = rng.permutation(train_set.num_scenes)
+        batches = [order[i : i + config.batch_scenes] for i in range(0, len(order), config.batch_scenes)]
+        t0, total, n_trials = time.perf_counter(), 0.0, 0
+        bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress)
+        for scenes in bar:
+            batch = make_batch(train_set, scenes, model_config, config.augment, rng)
+            loss, _ = batch_loss(model, batch, pos_weight)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            k = int(batch.mask.sum())
+            total += float(loss.detach()) * k
+            n_trials += k
+            bar.set_postfix(loss=f"{total / n_trials:.3f}", trials_s=f"{n_trials / (time.perf_counter() - t0):.0f}")
+        train_s = time.perf_counter() - t0
+        metrics, _, _ = evaluate(model, val_set, config.batch_scenes, config.seed, pos_weight)
+        wall += time.perf_counter() - t0
+        row = {
+            "epoch": epoch + 1,
+            "lr": f"{lr:.3g}",
+            "train_loss": f"{total / max(n_trials, 1):.4f}",
+            "train_trials_per_s": f"{n_trials / train_s:.1f}",
+            "wall_s": f"{wall:.0f}",
+            **{f"val_{k}": f"{metrics[k]:.4f}" for k in ("loss", "accuracy", "precision", "recall", "f1", "ap")},
+            "val_best_f1": f"{metrics['best_f1']:.4f}",
+        }
+        rows.append(row)
+        if progress:
+            tqdm.write(
+                f"epoch {epoch + 1}: loss {row['train_loss']} | val F1 {row['val_f1']} AP {row['val_ap']}"
+                f" P {row['val_precision']} R {row['val_recall']} | {row['train_trials_per_s']} trials/s"
+            )
+        if metrics["ap"] > best_ap:
+            best_ap = metrics["ap"]
+            save_checkpoint(
+                out / "best.pt", model, info | {"epoch": epoch + 1, "validation": metrics, "wall_s": wall}
+            )
+        save_checkpoint(
+            out / "last.pt",
+            model,
+            info,
+            optimizer=optimizer.state_dict(),
+            epoch=epoch,
+            best_ap=best_ap,
+            wall_s=wall,
+            rows=rows,
+            train_config=config.to_dict(),
+        )
+        _write_log(out / "log.csv", rows)
+        save_curves_png(out / "curves.png", rows, title)
+    best = read_checkpoint(out / "best.pt")["info"]
+    summary = {
+        "best_epoch": best["epoch"],
+        "validation": best["validation"],
+        "wall_s": round(wall, 1),
+        "positive_rate": pos_rate,
+        "pos_weight": pos_weight,
+        "train_trials": info["train_trials"],
+        "val_trials": info["val_trials"],
+        "parameters": info["parameters"],
+        "checkpoint": str(out / "best.pt"),
+    }
+    text = json.dumps(summary, indent=2)
+    atomic_write(out / "summary.json", lambda tmp: tmp.write_text(text))
+    return summary

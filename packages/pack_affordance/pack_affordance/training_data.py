@@ -1,0 +1,201 @@
+"""Interaction data in memory, split by scene, and assembled into network-ready batches.
+
+A batch is a few scenes with all their trials: one scene backbone pass and one item backbone pass
+per scene serve its K trials. The scene backbone sees `scene_points` of the cloud, always
+including the trials' query points; the item backbone sees `item_points` of the item's complete
+cloud, turned by a random yaw so its features do not depend on how the item cloud is oriented (the
+trial yaw is applied to the kernel instead).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
+from pack_affordance.model import ModelConfig, input_features
+from pack_sim.dataset import MANIFEST, DatasetReader
+
+VALIDATION_EVERY = 10  # every 10th shard is held out: whole scenes the model never trains on
+
+
+@dataclass
+class TrialSet:
+    """Scenes, their acting items' clouds and the trials of a dataset (or a subset of its scenes)."""
+
+    scene_xyz: np.ndarray  # (S, N, 3) float32
+    scene_rgb: np.ndarray  # (S, N, 3) uint8
+    scene_item: np.ndarray  # (S,) index into item_names
+    item_names: list[str]
+    item_xyz: np.ndarray  # (I, M, 3)
+    item_rgb: np.ndarray  # (I, M, 3)
+    trial_scene: np.ndarray  # (T,) index into scenes
+    trial_point: np.ndarray  # (T,) index into the scene's points
+    trial_xyz: np.ndarray  # (T, 3)
+    trial_yaw: np.ndarray  # (T,)
+    label: np.ndarray  # (T,) bool
+
+    @property
+    def num_scenes(self) -> int:
+        return len(self.scene_xyz)
+
+    @property
+    def positive_rate(self) -> float:
+        return float(self.label.mean()) if len(self.label) else 0.0
+
+    def trials_of(self, scene: int) -> np.ndarray:
+        return self._by_scene[scene]
+
+    def __post_init__(self) -> None:
+        order = np.argsort(self.trial_scene, kind="stable")
+        bounds = np.searchsorted(self.trial_scene[order], np.arange(self.num_scenes + 1))
+        self._by_scene = [order[bounds[s] : bounds[s + 1]] for s in range(self.num_scenes)]
+
+    def subset(self, scenes: np.ndarray) -> TrialSet:
+        scenes = np.asarray(scenes, dtype=np.int64)
+        new_index = np.full(self.num_scenes, -1)
+        new_index[scenes] = np.arange(len(scenes))
+        t = np.concatenate([self.trials_of(s) for s in scenes]) if len(scenes) else np.zeros(0, np.int64)
+        return TrialSet(
+            self.scene_xyz[scenes],
+            self.scene_rgb[scenes],
+            self.scene_item[scenes],
+            self.item_names,
+            self.item_xyz,
+            self.item_rgb,
+            new_index[self.trial_scene[t]],
+            self.trial_point[t],
+            self.trial_xyz[t],
+            self.trial_yaw[t],
+            self.label[t],
+        )
+
+
+def manifest_digest(folder: str | Path) -> str:
+    """sha256 of the dataset's manifest: names exactly the data a checkpoint was trained on."""
+    return hashlib.sha256((Path(folder) / MANIFEST).read_bytes()).hexdigest()
+
+
+def load_dataset(
+    folder: str | Path, shards: list[int] | None = None, progress: bool = True
+) -> tuple[TrialSet, np.ndarray]:
+    """Load (some) shards into one TrialSet; also returns each scene's shard index."""
+    reader = DatasetReader(folder)
+    indices = reader.shard_indices if shards is None else shards
+    parts, item_names, item_xyz, item_rgb = [], [], [], []
+    for i in tqdm(indices, desc=f"loading {Path(folder).name}", unit="shard", disable=not progress):
+        a = reader.load_shard(i)
+        for k, name in enumerate(a["item_names"]):
+            if name not in item_names:
+                item_names.append(str(name))
+                item_xyz.append(a["item_xyz"][k])
+                item_rgb.append(a["item_rgb"][k])
+        parts.append((i, a))
+    scene_offset = np.cumsum([0] + [len(a["scene_index"]) for _, a in parts])
+    names = [str(n) for n in item_names]
+    return (
+        TrialSet(
+            np.concatenate([a["scene_xyz"] for _, a in parts]),
+            np.concatenate([a["scene_rgb"] for _, a in parts]),
+            np.concatenate([[names.index(str(n)) for n in a["acting"]] for _, a in parts]).astype(np.int64),
+            names,
+            np.stack(item_xyz),
+            np.stack(item_rgb),
+            np.concatenate([a["trial_scene"] + off for (_, a), off in zip(parts, scene_offset)]),
+            np.concatenate([a["trial_point"] for _, a in parts]).astype(np.int64),
+            np.concatenate([a["trial_xyz"] for _, a in parts]),
+            np.concatenate([a["trial_yaw"] for _, a in parts]),
+            np.concatenate([a["label"] for _, a in parts]),
+        ),
+        np.concatenate([np.full(len(a["scene_index"]), i) for i, a in parts]),
+    )
+
+
+def split_scenes(scene_shard: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(train, validation) scene indices; validation holds every VALIDATION_EVERY-th shard."""
+    val = scene_shard % VALIDATION_EVERY == VALIDATION_EVERY - 1
+    return np.flatnonzero(~val), np.flatnonzero(val)
+
+
+@dataclass
+class Batch:
+    scene_xyz: torch.Tensor  # (B, P, 3)
+    scene_feats: torch.Tensor  # (B, P, C)
+    item_xyz: torch.Tensor  # (B, Mi, 3)
+    item_feats: torch.Tensor
+    query_xyz: torch.Tensor  # (B, K, 3)
+    query_feats: torch.Tensor
+    yaw: torch.Tensor  # (B, K) kernel yaw relative to the item cloud given to the backbone
+    label: torch.Tensor  # (B, K) float
+    mask: torch.Tensor  # (B, K) bool: real trials (scenes with fewer trials are padded)
+
+
+def choose(rng: np.random.Generator, pool: np.ndarray, k: int) -> np.ndarray:
+    """k entries of pool, without replacement when there are enough."""
+    return rng.choice(pool, size=k, replace=len(pool) < k)
+
+
+def make_batch(
+    data: TrialSet,
+    scenes: np.ndarray,
+    model: ModelConfig,
+    augment: AugmentConfig | None,
+    rng: np.random.Generator,
+) -> Batch:
+    """Assemble scenes (and all their trials) into tensors, augmenting when `augment` is enabled."""
+    aug = augment if augment is not None and augment.enabled else None
+    k = max(len(data.trials_of(s)) for s in scenes)
+    out: dict[str, list] = {n: [] for n in Batch.__dataclass_fields__}
+    for s in scenes:
+        trials = data.trials_of(s)
+        xyz, rgb = data.scene_xyz[s], data.scene_rgb[s]
+        if aug is not None:
+            keep = kept_points(xyz, aug, rng)
+            keep[data.trial_point[trials]] = True
+            xyz, rgb = depth_noise(xyz, aug, rng), colour_jitter(rgb, aug, rng)
+        else:
+            keep = np.ones(len(xyz), bool)
+        shift = xyz[data.trial_point[trials]] - data.scene_xyz[s][data.trial_point[trials]]
+        rest = np.setdiff1d(np.flatnonzero(keep), data.trial_point[trials])
+        fill = max(model.scene_points - len(trials), 0)
+        pick = np.concatenate([data.trial_point[trials], choose(rng, rest, fill)])[: model.scene_points]
+        rng.shuffle(pick)
+        out["scene_xyz"].append(xyz[pick])
+        out["scene_feats"].append(rgb[pick])
+        item = data.scene_item[s]
+        ipick = choose(rng, np.arange(data.item_xyz.shape[1]), model.item_points)
+        ixyz, irgb = data.item_xyz[item][ipick], data.item_rgb[item][ipick]
+        spin = float(rng.uniform(0, 2 * np.pi))
+        c, si = np.cos(spin), np.sin(spin)
+        ixyz = ixyz @ np.array([[c, si, 0], [-si, c, 0], [0, 0, 1]], np.float32)
+        if aug is not None:
+            irgb = colour_jitter(irgb, aug, rng)
+        out["item_xyz"].append(ixyz)
+        out["item_feats"].append(irgb)
+        pad = np.concatenate([np.arange(len(trials)), np.zeros(k - len(trials), np.int64)])
+        out["query_xyz"].append((data.trial_xyz[trials] + shift)[pad])
+        out["query_feats"].append(rgb[data.trial_point[trials]][pad])
+        out["yaw"].append((data.trial_yaw[trials] - spin)[pad])
+        out["label"].append(data.label[trials][pad])
+        out["mask"].append(np.arange(k) < len(trials))
+
+    def t(name: str, dtype=torch.float32) -> torch.Tensor:
+        return torch.from_numpy(np.stack(out[name])).to(dtype)
+
+    sx, qx, ix = t("scene_xyz"), t("query_xyz"), t("item_xyz")
+    return Batch(
+        sx,
+        input_features(sx, t("scene_feats"), model.features),
+        ix,
+        input_features(ix, t("item_feats"), model.features),
+        qx,
+        input_features(qx, t("query_feats"), model.features),
+        t("yaw"),
+        t("label"),
+        t("mask", torch.bool),
+    )
