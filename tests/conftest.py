@@ -27,3 +27,17 @@ def world() -> Iterator:
     from pack_sim.world import PackingWorld
 
     yield PackingWorld()
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """Ten one-scene shards (the tenth is the held-out split) of real simulated trials."""
+    from pack_sim.datagen import generate_dataset
+    from pack_sim.dataset import DatasetConfig
+
+    out = tmp_path_factory.mktemp("affordance_data") / "semantic"
+    config = DatasetConfig(
+        labels="semantic", scenes=10, trials_per_scene=8, shard_size=1, n_points=2048, m_points=1024, seed=3
+    )
+    generate_dataset(config, out, workers=1, progress=False)
+    return out

@@ -10,14 +10,16 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={PACKAGE: ["checkpoints/*.pt", "checkpoints/*.md"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/launch", glob("launch/*launch.py")),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+        ("share/" + PACKAGE + "/checkpoints", glob(PACKAGE + "/checkpoints/*")),
     ],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="Packing Cell Team",
     maintainer_email="dev@packing-cell.local",
     description=(
@@ -25,6 +27,9 @@ setup(
     ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "train_affordance = pack_affordance.cli.train:main",
+            "predict_affordance = pack_affordance.cli.predict:main",
+        ],
     },
 )

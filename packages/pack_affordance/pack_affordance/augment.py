@@ -27,7 +27,7 @@ class AugmentConfig:
 
 
 def depth_noise(xyz: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
-    """Move points along the ray from a camera above the box centre by noise ~ depth^2, like a stereo camera."""
+    """Move points along the ray from a camera above the box centre by noise ~ depth^2 (stereo-like)."""
     camera = np.array([0.0, 0.0, cfg.camera_height])
     ray = xyz - camera
     depth = np.linalg.norm(ray, axis=1, keepdims=True)

@@ -54,7 +54,9 @@ def read_checkpoint(path: str | Path) -> dict:
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path} is not a {FORMAT} file")
     if payload.get("version") != VERSION:
-        raise CheckpointError(f"checkpoint {path} has version {payload.get('version')}, this code reads {VERSION}")
+        raise CheckpointError(
+            f"checkpoint {path} has version {payload.get('version')}, this code reads {VERSION}"
+        )
     for key in ("model_config", "state_dict"):
         if key not in payload:
             raise CheckpointError(f"checkpoint {path} has no {key}")
@@ -67,7 +69,9 @@ def load_checkpoint(path: str | Path) -> tuple[AffordanceNet, dict]:
     raw = payload["model_config"]
     if not isinstance(raw, dict) or raw.get("architecture") != ARCHITECTURE:
         got = raw.get("architecture") if isinstance(raw, dict) else None
-        raise CheckpointError(f"checkpoint {path} is for architecture {got!r}, this code builds {ARCHITECTURE!r}")
+        raise CheckpointError(
+            f"checkpoint {path} is for architecture {got!r}, this code builds {ARCHITECTURE!r}"
+        )
     try:
         config = ModelConfig.from_dict(raw)
     except (TypeError, ValueError) as exc:
@@ -79,15 +83,32 @@ def load_checkpoint(path: str | Path) -> tuple[AffordanceNet, dict]:
     unexpected = sorted(set(state) - set(expected))
     if missing or unexpected:
         raise CheckpointError(
-            f"checkpoint {path}: weights do not match the network (missing {missing[:3]}, unexpected {unexpected[:3]})"
+            f"checkpoint {path}: weights do not match the network "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
         )
     for name, tensor in expected.items():
         if tuple(state[name].shape) != tuple(tensor.shape):
             raise CheckpointError(
-                f"checkpoint {path}: {name} has shape {tuple(state[name].shape)}, the network needs {tuple(tensor.shape)}"
+                f"checkpoint {path}: {name} has shape {tuple(state[name].shape)}, "
+                f"the network needs {tuple(tensor.shape)}"
             )
         if state[name].is_floating_point() and not torch.isfinite(state[name]).all():
             raise CheckpointError(f"checkpoint {path}: {name} holds NaN or infinite weights")
     model.load_state_dict(state)
     model.eval()
     return model, dict(payload.get("info", {}))
+
+
+SHIPPED = ("developed", "baseline")  # checkpoints committed with the package (see checkpoints/MODEL_CARD.md)
+
+
+def shipped_checkpoint(name: str) -> Path:
+    """Path of a checkpoint shipped with the package: 'developed' (xyzrgb, semantic) or 'baseline'."""
+    if name not in SHIPPED:
+        raise CheckpointError(f"no shipped checkpoint {name!r}; choose one of {list(SHIPPED)}")
+    return Path(__file__).resolve().parent / "checkpoints" / f"{name}.pt"
+
+
+def resolve_checkpoint(name_or_path: str | Path) -> Path:
+    """A shipped checkpoint's name, or a path to a checkpoint file."""
+    return shipped_checkpoint(str(name_or_path)) if str(name_or_path) in SHIPPED else Path(name_or_path)

@@ -260,7 +260,8 @@ class AffordanceNet(nn.Module):
         query_feats: torch.Tensor,
         yaw: torch.Tensor,
     ) -> torch.Tensor:
-        """Logits (B, Q) for the item at query points (B, Q, 3) (input features (B, Q, C)), turned by yaw (B, Q)."""
+        """Logits (B, Q) for the item at query points (B, Q, 3) with input features (B, Q, C), turned
+        by yaw (B, Q)."""
         b, q = query_xyz.shape[:2]
         fs_query = self.scene.point_features(enc, query_xyz, query_feats)
         offsets = yaw_rotate(item.kernel_xyz, yaw)  # (B, Q, K, 3)
@@ -299,4 +300,3 @@ def head_macs(cfg: ModelConfig) -> int:
     return cfg.query_points * cfg.kernel_points * per_point + cfg.query_points * (
         (cfg.f1 + cfg.fg + cfg.f3) * cfg.critic_hidden + cfg.critic_hidden
     )
-

@@ -86,13 +86,14 @@ def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor
     both (B, Q, k), nearest first. k larger than N repeats the farthest neighbour."""
     n = points.shape[1]
     take = min(k, n)
-    dists, idxs = [], []
+    idxs = []
     for s in range(0, query.shape[1], CHUNK):
         d = square_distance(query[:, s : s + CHUNK], points)
-        dd, ii = d.topk(take, dim=-1, largest=False, sorted=True)
-        dists.append(dd)
-        idxs.append(ii)
-    dist, idx = torch.cat(dists, 1), torch.cat(idxs, 1)
+        idxs.append(d.topk(take, dim=-1, largest=False, sorted=True)[1])
+    idx = torch.cat(idxs, 1)
+    # The expansion |a|^2 + |b|^2 - 2ab selects neighbours fast but loses precision for near points
+    # (a point's distance to itself comes out ~1e-8, not 0); recompute the chosen ones directly.
+    dist = ((gather_points(points, idx) - query.unsqueeze(2)) ** 2).sum(-1)
     if take < k:
         pad = k - take
         dist = torch.cat([dist, dist[..., -1:].expand(*dist.shape[:-1], pad)], -1)

@@ -105,7 +105,12 @@ def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Te
 
 @torch.no_grad()
 def evaluate(
-    model: AffordanceNet, data: TrialSet, batch_scenes: int, seed: int, pos_weight: float = 1.0, progress=False
+    model: AffordanceNet,
+    data: TrialSet,
+    batch_scenes: int,
+    seed: int,
+    pos_weight: float = 1.0,
+    progress=False,
 ) -> tuple[dict, np.ndarray, np.ndarray]:
     """Validation metrics over every trial of `data` (no augmentation; fixed point subsets)."""
     model.eval()
@@ -225,7 +230,9 @@ def train(
             k = int(batch.mask.sum())
             total += float(loss.detach()) * k
             n_trials += k
-            bar.set_postfix(loss=f"{total / n_trials:.3f}", trials_s=f"{n_trials / (time.perf_counter() - t0):.0f}")
+            bar.set_postfix(
+                loss=f"{total / n_trials:.3f}", trials_s=f"{n_trials / (time.perf_counter() - t0):.0f}"
+            )
         train_s = time.perf_counter() - t0
         metrics, _, _ = evaluate(model, val_set, config.batch_scenes, config.seed, pos_weight)
         wall += time.perf_counter() - t0
@@ -235,7 +242,10 @@ def train(
             "train_loss": f"{total / max(n_trials, 1):.4f}",
             "train_trials_per_s": f"{n_trials / train_s:.1f}",
             "wall_s": f"{wall:.0f}",
-            **{f"val_{k}": f"{metrics[k]:.4f}" for k in ("loss", "accuracy", "precision", "recall", "f1", "ap")},
+            **{
+                f"val_{k}": f"{metrics[k]:.4f}"
+                for k in ("loss", "accuracy", "precision", "recall", "f1", "ap")
+            },
             "val_best_f1": f"{metrics['best_f1']:.4f}",
         }
         rows.append(row)

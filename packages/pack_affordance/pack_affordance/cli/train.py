@@ -1,7 +1,9 @@
 """train_affordance: train the affordance network on a generated interaction dataset.
 
-train_affordance data/semantic --config packages/pack_affordance/config/developed.yaml --out out/train/developed
-train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml --out out/train/baseline
+train_affordance data/semantic --config packages/pack_affordance/config/developed.yaml \
+    --out out/train/developed
+train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml \
+    --out out/train/baseline
 train_affordance data/semantic --out /tmp/quick --epochs 1 --max-scenes 64    # a smoke run
 train_affordance data/semantic --config ... --out out/train/developed --resume  # after an interruption
 
@@ -77,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
             val_idx = val_idx[: max(args.max_scenes // 4, 8)]
         if len(train_idx) == 0 or len(val_idx) == 0:
             raise ValueError(
-                f"{args.dataset} is too small to hold out scenes: it needs at least 10 shards (has {len(set(scene_shard))})"
+                f"{args.dataset} is too small to hold out scenes: it needs at least 10 shards "
+                f"(has {len(set(scene_shard))})"
             )
         data_info = {
             "dataset": str(args.dataset),

@@ -1,0 +1,74 @@
+"""PNG figures of affordance heatmaps: the scene from above, coloured by affordance, best point marked."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pack_affordance.inference import Heatmap
+from pack_sim.world import BoxConfig
+
+
+def save_heatmap_png(
+    path: str | Path,
+    heatmap: Heatmap,
+    rgb: np.ndarray | None,
+    title: str = "",
+    box: BoxConfig | None = None,
+    top_k: int = 5,
+) -> Path:
+    """Left: the scene's colours from above (if given); right: affordance, best (star) and top k."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pack_sim.topview import draw_box_outline, save_figure
+
+    box = box or BoxConfig()
+    xyz = heatmap.xyz
+    order = np.argsort(xyz[:, 2])  # draw higher points last, as seen from above
+    panels = 2 if rgb is not None else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels + 1, 5.2), squeeze=False)
+    axes = axes[0]
+    if rgb is not None:
+        axes[0].scatter(xyz[order, 0], xyz[order, 1], c=np.asarray(rgb)[order] / 255.0, s=2, linewidths=0)
+        axes[0].set_title("scene (camera colours)")
+    ax = axes[-1]
+    sc = ax.scatter(
+        xyz[order, 0],
+        xyz[order, 1],
+        c=heatmap.scores[order],
+        cmap="viridis",
+        vmin=0,
+        vmax=1,
+        s=2,
+        linewidths=0,
+    )
+    fig.colorbar(sc, ax=ax, fraction=0.046, pad=0.04, label="affordance")
+    top = heatmap.top_k(top_k)
+    for rank, i in enumerate(top[1:], start=2):
+        ax.scatter(*xyz[i, :2], s=90, facecolors="none", edgecolors="white", linewidths=1.5)
+        ax.annotate(
+            str(rank), xyz[i, :2], xytext=(5, 5), textcoords="offset points", color="white", fontsize=9
+        )
+    b = heatmap.best_xyz
+    ax.scatter(*b[:2], marker="*", s=320, c="red", edgecolors="white", linewidths=1.2, zorder=5)
+    ax.set_title(
+        f"best ({b[0]:+.3f}, {b[1]:+.3f}, {b[2]:.3f}) m, "
+        f"yaw {np.degrees(heatmap.best_yaw):.0f} deg, a = {heatmap.best_score:.2f}",
+        fontsize=10,
+    )
+    for a in axes:
+        draw_box_outline(a, box)
+        a.set_aspect("equal")
+        a.set_xlabel("x (m, box frame)")
+        a.set_ylabel("y (m)")
+        m = max(box.half_x, box.half_y) + 0.03
+        a.set_xlim(-m, m)
+        a.set_ylim(-m, m)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)

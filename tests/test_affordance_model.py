@@ -1,0 +1,187 @@
+"""The network, dense inference, training on real simulated trials, and checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from affordance_helpers import SMALL
+
+from pack_affordance.augment import AugmentConfig
+from pack_affordance.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
+from pack_affordance.inference import CloudInputError, Heatmap, dense_affordance, top_k_positions
+from pack_affordance.metrics import average_precision, binary_metrics
+from pack_affordance.model import AffordanceNet, ModelConfig, yaw_rotate
+from pack_affordance.training import batch_loss, positive_weight
+from pack_affordance.training_data import load_dataset, make_batch, split_scenes
+
+
+@pytest.fixture(scope="module")
+def scene(sim):
+    sim.reset(5, ["sugar_box", "apple", "pudding_box"], "semantic")
+    return sim.observe(seed=5).cloud
+
+
+@pytest.fixture(scope="module")
+def apple(sim):
+    return sim.item_cloud("apple", 2000)
+
+
+def small_model(features: str = "xyzrgb", seed: int = 0) -> AffordanceNet:
+    torch.manual_seed(seed)
+    return AffordanceNet(ModelConfig.from_dict({**SMALL.to_dict(), "features": features})).eval()
+
+
+def test_heatmap_covers_every_scene_point_with_values_in_unit_range(scene, apple):
+    model = small_model()
+    hm = dense_affordance(model, scene.xyz, scene.rgb, apple.xyz, apple.rgb, yaws=(0.0, np.pi / 2))
+    n = len(scene.xyz)
+    assert hm.scores.shape == (n,) and hm.yaw_index.shape == (n,)
+    assert np.isfinite(hm.scores).all() and (hm.scores >= 0).all() and (hm.scores <= 1).all()
+    assert hm.query_index.shape == (SMALL.query_points,) and hm.query_scores.shape == (2, SMALL.query_points)
+    assert len(set(hm.query_index.tolist())) == SMALL.query_points
+    # Scored points keep their own score (best over yaws) after the interpolation back to all points.
+    np.testing.assert_allclose(hm.scores[hm.query_index], hm.query_scores.max(0), atol=1e-4)
+    assert hm.best_score == hm.scores.max() and set(np.unique(hm.yaw_index)) <= {0, 1}
+    top = hm.top_k(5, min_distance=0.03)
+    assert top[0] == hm.best_index and len(top) == 5
+    xy = hm.xyz[top, :2]
+    assert (np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(5)).min() >= 0.03
+    again = dense_affordance(model, scene.xyz, scene.rgb, apple.xyz, apple.rgb, yaws=(0.0, np.pi / 2))
+    assert np.array_equal(hm.scores, again.scores)  # deterministic for a seed
+    js = hm.best_json(3)
+    assert js["best"]["index"] == hm.best_index and len(js["top_k"]) == 3
+
+
+def test_heatmap_file_round_trip(scene, apple, tmp_path):
+    hm = dense_affordance(small_model(), scene.xyz, scene.rgb, apple.xyz, apple.rgb)
+    hm.save_npz(tmp_path / "h.npz")
+    with np.load(tmp_path / "h.npz") as f:
+        back = Heatmap(**{k: f[k] for k in f.files})
+    assert np.array_equal(back.scores, hm.scores) and back.best_index == hm.best_index
+
+
+def test_xyz_baseline_needs_no_colours(scene, apple):
+    hm = dense_affordance(small_model("xyz"), scene.xyz, None, apple.xyz, None)
+    assert hm.scores.shape == (len(scene.xyz),)
+
+
+def test_bad_clouds_are_refused_with_a_reason(scene, apple):
+    model = small_model()
+    bad = scene.xyz.copy()
+    bad[3] = np.nan
+    with pytest.raises(CloudInputError, match="NaN"):
+        dense_affordance(model, bad, scene.rgb, apple.xyz, apple.rgb)
+    with pytest.raises(CloudInputError, match="empty"):
+        dense_affordance(model, scene.xyz[:0], scene.rgb[:0], apple.xyz, apple.rgb)
+    with pytest.raises(CloudInputError, match="no colours"):
+        dense_affordance(model, scene.xyz, None, apple.xyz, apple.rgb)
+    with pytest.raises(CloudInputError, match=r"\(N, 3\)"):
+        dense_affordance(model, scene.xyz[:, :2], scene.rgb, apple.xyz, apple.rgb)
+    with pytest.raises(CloudInputError, match="item cloud: rgb shape"):
+        dense_affordance(model, scene.xyz, scene.rgb, apple.xyz, apple.rgb[:10])
+
+
+def test_yaw_turns_the_kernel_about_z():
+    pts = torch.tensor([[[1.0, 0.0, 0.2], [0.0, 2.0, 0.0]]])
+    out = yaw_rotate(pts, torch.tensor([[np.pi / 2, np.pi]]))
+    assert torch.allclose(out[0, 0], torch.tensor([[0.0, 1.0, 0.2], [-2.0, 0.0, 0.0]]), atol=1e-6)
+    assert torch.allclose(out[0, 1], torch.tensor([[-1.0, 0.0, 0.2], [0.0, -2.0, 0.0]]), atol=1e-6)
+
+
+def test_top_k_suppresses_neighbours():
+    xyz = np.array([[0, 0, 0], [0.01, 0, 0], [0.1, 0, 0], [0.2, 0, 0]], np.float32)
+    assert top_k_positions(xyz, np.array([0.9, 0.8, 0.7, 0.1]), 3, 0.05).tolist() == [0, 2, 3]
+
+
+def test_metrics_against_hand_computed_values():
+    scores = np.array([0.9, 0.8, 0.6, 0.4, 0.3, 0.1])
+    labels = np.array([1, 0, 1, 1, 0, 0], bool)
+    m = binary_metrics(scores, labels)
+    assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
+    assert m["accuracy"] == pytest.approx(4 / 6)
+    assert m["ap"] == pytest.approx((1 + 2 / 3 + 3 / 4) / 3)
+    assert average_precision(np.array([0.5, 0.5]), np.array([True, False])) == pytest.approx(0.5)
+    assert positive_weight(0.2, "balanced") == pytest.approx(4.0)
+    assert positive_weight(0.2, "sqrt") == pytest.approx(2.0) and positive_weight(0.2, "none") == 1.0
+
+
+def test_batches_hold_every_trial_and_keep_query_points(tiny_dataset):
+    data, shard = load_dataset(tiny_dataset, progress=False)
+    train, val = split_scenes(shard)
+    assert len(val) == 1 and len(train) == 9
+    rng = np.random.default_rng(0)
+    batch = make_batch(data, np.arange(3), SMALL, AugmentConfig(), rng)
+    assert batch.scene_xyz.shape == (3, SMALL.scene_points, 3) and batch.scene_feats.shape[-1] == 6
+    assert batch.item_xyz.shape == (3, SMALL.item_points, 3)
+    assert int(batch.mask.sum()) == sum(len(data.trials_of(s)) for s in range(3))
+    # Every query point is among the points the backbone sees (augmented the same way).
+    for b in range(3):
+        d = (batch.query_xyz[b][:, None] - batch.scene_xyz[b][None]).norm(dim=-1).min(1).values
+        trial_xy_clipped = torch.from_numpy(data.trial_xyz[data.trials_of(b)])
+        scene_xy = torch.from_numpy(data.scene_xyz[b][data.trial_point[data.trials_of(b)]])
+        moved = (trial_xy_clipped - scene_xy).norm(dim=1)  # trial x, y are clipped to the box walls
+        assert (d[: len(moved)] <= moved + 1e-5).all()
+    assert (batch.scene_feats[..., 3:] <= 1).all() and (batch.scene_feats[..., 3:] >= 0).all()
+
+
+def test_network_overfits_a_handful_of_trials(tiny_dataset):
+    """Proof it can learn: training loss on four scenes' trials falls near zero."""
+    data, _ = load_dataset(tiny_dataset, progress=False)
+    torch.manual_seed(0)
+    model = AffordanceNet(SMALL)
+    batch = make_batch(data, np.arange(4), SMALL, None, np.random.default_rng(0))
+    assert 0 < float(batch.label[batch.mask].mean()) < 1
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    first = None
+    for _ in range(150):
+        loss, logits = batch_loss(model, batch, 1.0)
+        first = float(loss.detach()) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss) < 0.05 < first
+    assert torch.equal((logits[batch.mask] > 0), batch.label[batch.mask] > 0.5)
+
+
+def test_checkpoint_round_trip(scene, apple, tmp_path):
+    model = small_model(seed=3)
+    path = save_checkpoint(tmp_path / "m.pt", model, {"note": "test"})
+    back, info = load_checkpoint(path)
+    assert info == {"note": "test"} and back.config == model.config
+    a = dense_affordance(model, scene.xyz, scene.rgb, apple.xyz, apple.rgb)
+    b = dense_affordance(back, scene.xyz, scene.rgb, apple.xyz, apple.rgb)
+    assert np.array_equal(a.scores, b.scores)
+
+
+def test_mismatched_or_corrupt_checkpoints_are_rejected(tmp_path):
+    model = small_model()
+    good = save_checkpoint(tmp_path / "good.pt", model)
+    raw = read_checkpoint(good)
+
+    def variant(name: str, **changes) -> str:
+        torch.save({**raw, **changes}, tmp_path / name)
+        return str(tmp_path / name)
+
+    wider = {**raw["model_config"], "f1": 48}
+    cases = {
+        variant("arch.pt", model_config={**raw["model_config"], "architecture": "o2o/0"}): "architecture",
+        variant("shape.pt", model_config=wider): "shape",
+        variant("key.pt", model_config={**raw["model_config"], "dropout": 0.5}): "unknown model config keys",
+        variant("version.pt", version=99): "version 99",
+        variant("format.pt", format="something else"): "not a pack_affordance/checkpoint",
+        variant(
+            "weights.pt", state_dict={k: v for k, v in raw["state_dict"].items() if "critic" not in k}
+        ): "missing",
+    }
+    nan_state = dict(raw["state_dict"])
+    nan_state["critic.2.weight"] = torch.full_like(nan_state["critic.2.weight"], float("nan"))
+    cases[variant("nan.pt", state_dict=nan_state)] = "NaN"
+    (tmp_path / "trunc.pt").write_bytes(good.read_bytes()[:1000])
+    cases[str(tmp_path / "trunc.pt")] = "corrupt"
+    (tmp_path / "text.pt").write_text("not a checkpoint")
+    cases[str(tmp_path / "text.pt")] = "corrupt"
+    cases[str(tmp_path / "absent.pt")] = "does not exist"
+    for path, reason in cases.items():
+        with pytest.raises(CheckpointError, match=reason):
+            load_checkpoint(path)
