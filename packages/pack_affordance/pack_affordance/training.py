@@ -80,6 +80,11 @@ class TrainConfig:
         return cls(**d, augment=AugmentConfig(**aug))
 
 
+def same_except_epochs(saved: dict, config: TrainConfig) -> bool:
+    """A run may be resumed with more (or fewer) epochs, but nothing else may change."""
+    return {**saved, "epochs": 0} == {**config.to_dict(), "epochs": 0}
+
+
 def positive_weight(rate: float, balance: ClassBalance) -> float:
     """Weight of a positive trial in the loss, from the positive rate of the training trials."""
     if balance == "none" or rate <= 0 or rate >= 1:
@@ -193,7 +198,9 @@ def train(
     start_epoch, best_ap, wall = 0, -1.0, 0.0
     if resume and (out / "last.pt").is_file():
         last = read_checkpoint(out / "last.pt")
-        if last["model_config"] != model_config.to_dict() or last.get("train_config") != config.to_dict():
+        if last["model_config"] != model_config.to_dict() or not same_except_epochs(
+            last["train_config"], config
+        ):
             raise ValueError(f"{out / 'last.pt'} was trained with another config; use a fresh output folder")
         model.load_state_dict(last["state_dict"])
         optimizer.load_state_dict(last["optimizer"])

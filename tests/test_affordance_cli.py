@@ -1,0 +1,155 @@
+"""train_affordance and predict_affordance as a user runs them: real processes, real files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from affordance_helpers import SMALL
+from PIL import Image
+
+from pack_msgs_py.cloud_files import CloudFile, save_cloud
+
+BIN = Path(sys.executable).parent
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(BIN / args[0]), *args[1:]], capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def small_config(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cfg") / "small.yaml"
+    model = json.loads(json.dumps(SMALL.to_dict()))
+    path.write_text(yaml.safe_dump({"model": model, "train": {"epochs": 1, "batch_scenes": 3}}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_dataset, small_config, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("train") / "run"
+    r = run(
+        "train_affordance", str(tiny_dataset), "--config", str(small_config), "--out", str(out), "--quiet"
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["train_trials"] == 72 and summary["val_trials"] == 8
+    return out
+
+
+def test_training_writes_checkpoints_log_and_curves(trained):
+    for name in ("best.pt", "last.pt", "log.csv", "curves.png", "summary.json"):
+        assert (trained / name).is_file(), name
+    rows = list(csv.DictReader(open(trained / "log.csv")))
+    assert len(rows) == 1 and 0 <= float(rows[0]["val_ap"]) <= 1
+    assert Image.open(trained / "curves.png").size[0] > 500
+
+
+def test_training_resumes_exactly_where_it_stopped(trained, tiny_dataset, small_config, tmp_path):
+    """One epoch, then --resume to two, gives the same log as two epochs without a stop."""
+    cfg = yaml.safe_load(small_config.read_text())
+    cfg["train"]["epochs"] = 2
+    two = tmp_path / "two.yaml"
+    two.write_text(yaml.safe_dump(cfg))
+    straight = tmp_path / "straight"
+    r = run("train_affordance", str(tiny_dataset), "--config", str(two), "--out", str(straight), "--quiet")
+    assert r.returncode == 0, r.stderr
+    stopped = tmp_path / "stopped"
+    stopped.mkdir()
+    for name in ("last.pt", "best.pt", "log.csv"):
+        (stopped / name).write_bytes((trained / name).read_bytes())
+    r = run(
+        "train_affordance",
+        str(tiny_dataset),
+        "--config",
+        str(two),
+        "--out",
+        str(stopped),
+        "--resume",
+        "--quiet",
+    )
+    assert r.returncode == 0, r.stderr
+    a = list(csv.DictReader(open(straight / "log.csv")))
+    b = list(csv.DictReader(open(stopped / "log.csv")))
+    assert len(a) == len(b) == 2
+    for key in ("train_loss", "val_loss", "val_ap", "val_f1"):
+        assert [row[key] for row in a] == [row[key] for row in b], key
+    cfg["train"]["lr"] = 0.01
+    two.write_text(yaml.safe_dump(cfg))
+    r = run(
+        "train_affordance",
+        str(tiny_dataset),
+        "--config",
+        str(two),
+        "--out",
+        str(stopped),
+        "--resume",
+        "--quiet",
+    )
+    assert r.returncode == 2 and "another config" in r.stderr
+
+
+def test_training_reports_bad_input(tiny_dataset, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model: [1, 2\n")
+    r = run("train_affordance", str(tiny_dataset), "--config", str(bad), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "not valid YAML" in r.stderr
+    bad.write_text("model:\n  f9: 3\n")
+    r = run("train_affordance", str(tiny_dataset), "--config", str(bad), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "unknown model config keys ['f9']" in r.stderr
+    r = run("train_affordance", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "error:" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def scene_file(sim, tmp_path_factory) -> Path:
+    sim.reset(11, ["cracker_box", "orange"], "semantic")
+    cloud = sim.observe(seed=11).cloud
+    return save_cloud(tmp_path_factory.mktemp("scene") / "scene.npz", CloudFile(cloud.xyz, cloud.rgb))
+
+
+def test_predict_writes_heatmap_best_json_and_png(trained, scene_file, tmp_path):
+    out = tmp_path / "pred"
+    r = run(
+        "predict_affordance", str(scene_file), "--item", "apple", "--checkpoint", str(trained / "best.pt"),
+        "--out", str(out), "--yaws", "0,90", "--top-k", "3",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    best = json.loads((out / "best.json").read_text())
+    assert best["best"] == result["best"] and len(best["top_k"]) == 3
+    assert best["best"]["yaw"] in (0.0, round(float(__import__("math").pi / 2), 5))
+    import numpy as np
+
+    with np.load(out / "heatmap.npz") as h:
+        assert h["scores"].shape == (10000,) and int(np.argmax(h["scores"])) == best["best"]["index"]
+    assert Image.open(out / "heatmap.png").size[0] > 800
+
+
+def test_predict_reports_bad_input(trained, scene_file, tmp_path):
+    ckpt = str(trained / "best.pt")
+    r = run(
+        "predict_affordance",
+        str(scene_file),
+        "--item",
+        "durian",
+        "--checkpoint",
+        ckpt,
+        "--out",
+        str(tmp_path),
+    )
+    assert r.returncode == 2 and "durian" in r.stderr
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"\x00" * 100)
+    r = run("predict_affordance", str(scene_file), "--item", "apple", "--checkpoint", str(broken))
+    assert r.returncode == 2 and "corrupt" in r.stderr
+    r = run("predict_affordance", str(tmp_path / "none.npz"), "--item", "apple", "--checkpoint", ckpt)
+    assert r.returncode == 2 and "does not exist" in r.stderr
+    r = run("predict_affordance", str(scene_file), "--item", "apple", "--checkpoint", ckpt, "--yaws", "north")
+    assert r.returncode == 2 and "--yaws" in r.stderr
+    assert not (tmp_path / "heatmap.npz").exists()
