@@ -5,18 +5,26 @@ OUT ?= out/demo
 # The thesis's packing order (section 3.6).
 DEMO_ITEMS ?= sugar_box,apple,bleach_cleanser,pudding_box,chips_can,peach,orange
 
+# The item to place next in the demo scene (scored by the shipped developed model).
+DEMO_NEXT ?= lemon
+
 # Training data (issue: interaction data at scale): scenes per dataset, 16 trials each, 2 workers.
 DATA_SCENES ?= 2000
 WORKERS ?= 2
 
-.PHONY: setup demo test bench data lint colcon clean
+# Trained models: out/train/<name>; `make ship` copies the best checkpoints into the package.
+TRAIN_OUT ?= out/train
+CHECKPOINTS := packages/pack_affordance/pack_affordance/checkpoints
+
+.PHONY: setup demo test bench data train ship validate lint colcon clean
 
 setup:
 	bash scripts/setup.sh
 
 demo: setup
 	$(VENV)/bin/build_scene --items $(DEMO_ITEMS) --seed 0 --out $(OUT)
-	@echo "demo output: $(OUT)/scene.npz $(OUT)/scene.ply $(OUT)/topview.png"
+	$(VENV)/bin/predict_affordance $(OUT)/scene.npz --item $(DEMO_NEXT) --yaws 0,90 --out $(OUT)/next_$(DEMO_NEXT)
+	@echo "demo output: $(OUT)/scene.npz $(OUT)/scene.ply $(OUT)/topview.png $(OUT)/next_$(DEMO_NEXT)/heatmap.png"
 
 test: setup
 	$(PY) -m pytest tests
@@ -24,12 +32,25 @@ test: setup
 bench: setup
 	$(PY) scripts/bench_foundation.py
 	$(PY) scripts/bench_datagen.py
+	$(PY) scripts/bench_affordance.py
 
 data: setup
 	$(VENV)/bin/generate_data --labels semantic --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out data/semantic
 	$(VENV)/bin/generate_data --labels stability --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out data/stability
 	$(VENV)/bin/dataset_stats data/semantic
 	$(VENV)/bin/dataset_stats data/stability
+
+train: setup
+	$(VENV)/bin/train_affordance data/semantic --config packages/pack_affordance/config/developed.yaml --out $(TRAIN_OUT)/developed --resume
+	$(VENV)/bin/train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml --out $(TRAIN_OUT)/baseline --resume
+
+ship:
+	cp $(TRAIN_OUT)/developed/best.pt $(CHECKPOINTS)/developed.pt
+	cp $(TRAIN_OUT)/baseline/best.pt $(CHECKPOINTS)/baseline.pt
+
+validate: setup
+	$(VENV)/bin/validate_affordance data/semantic --checkpoint developed
+	$(VENV)/bin/validate_affordance data/stability --checkpoint baseline
 
 lint: setup
 	$(VENV)/bin/ruff check packages tests scripts

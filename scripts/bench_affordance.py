@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from bench_foundation import machine
+from torch.utils.flop_counter import FlopCounterMode
 
 from pack_affordance.checkpoint import load_checkpoint, resolve_checkpoint
 from pack_affordance.inference import dense_affordance
@@ -37,6 +38,9 @@ def bench_inference(model: AffordanceNet, runs: int) -> None:
     scene = sim.observe(seed=1).cloud
     item = sim.item_cloud("sugar_box", 10000)
     print(f"scene cloud {len(scene.xyz)} points, item cloud {len(item.xyz)} points")
+    with FlopCounterMode(display=False) as counter:
+        dense_affordance(model, scene.xyz, scene.rgb, item.xyz, item.rgb, (0.0,))
+    print(f"dense inference, 1 yaw: {counter.get_total_flops() / 1e9:.1f} GFLOP in matrix products")
     for yaws in ((0.0,), (0.0, np.pi / 2)):
         totals, stages = [], []
         for r in range(runs + 1):

@@ -13,7 +13,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ["pack_msgs_py", "pack_sim", "pack_perception", "pack_affordance"]
-EXECUTABLES = {"pack_sim": ["build_scene", "run_trial", "generate_data", "dataset_stats"]}
+EXECUTABLES = {
+    "pack_sim": ["build_scene", "run_trial", "generate_data", "dataset_stats"],
+    "pack_affordance": ["train_affordance", "predict_affordance", "validate_affordance"],
+}
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)
@@ -66,6 +69,13 @@ def test_colcon_install_tree_has_ament_index_and_executables(colcon_install):
         for exe in EXECUTABLES.get(pkg, []):
             path = prefix / "lib" / pkg / exe
             assert path.is_file() and os.access(path, os.X_OK), path
+
+
+def test_install_tree_carries_the_shipped_checkpoints(colcon_install):
+    share = colcon_install / "pack_affordance/share/pack_affordance/checkpoints"
+    site = next((colcon_install / "pack_affordance/lib").glob("python3*/site-packages/pack_affordance"))
+    for name in ("developed.pt", "baseline.pt", "MODEL_CARD.md"):
+        assert (share / name).is_file() and (site / "checkpoints" / name).is_file(), name
 
 
 def test_executable_resolves_and_runs_like_ros2_run(colcon_install, monkeypatch):

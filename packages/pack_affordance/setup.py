@@ -30,6 +30,7 @@ setup(
         "console_scripts": [
             "train_affordance = pack_affordance.cli.train:main",
             "predict_affordance = pack_affordance.cli.predict:main",
+            "validate_affordance = pack_affordance.cli.validate:main",
         ],
     },
 )

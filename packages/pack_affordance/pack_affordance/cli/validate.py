@@ -1,0 +1,86 @@
+"""validate_affordance: a checkpoint's metrics on a dataset's held-out scenes, overall and per item.
+
+validate_affordance data/semantic --checkpoint developed
+validate_affordance data/stability --checkpoint baseline --json > metrics.json
+validate_affordance data/semantic --checkpoint out/train/developed/best.pt --all-scenes
+
+The held-out scenes are the ones training never sees (every 10th shard); --all-scenes scores
+every scene instead (e.g. a dataset generated only for testing). Trials are scored exactly as
+in validation during training: no augmentation, fixed point subsets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from pack_affordance.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from pack_affordance.metrics import binary_metrics
+from pack_affordance.training import evaluate
+from pack_affordance.training_data import load_dataset, split_scenes
+from pack_sim.dataset import DatasetError
+
+
+def validate(dataset: str, checkpoint: str, all_scenes: bool = False, progress: bool = True) -> dict:
+    model, info = load_checkpoint(resolve_checkpoint(checkpoint))
+    data, shard = load_dataset(dataset, progress=progress)
+    scenes = np.arange(data.num_scenes) if all_scenes else split_scenes(shard)[1]
+    subset = data.subset(scenes)
+    metrics, scores, labels = evaluate(model, subset, 8, seed=0, progress=progress)
+    item_of_trial = subset.scene_item[subset.trial_scene]
+    order = np.concatenate([subset.trials_of(s) for s in range(subset.num_scenes)])
+    per_item = {}
+    for k, name in enumerate(subset.item_names):
+        sel = item_of_trial[order] == k
+        if sel.any():
+            m = binary_metrics(scores[sel], labels[sel])
+            per_item[name] = {key: round(m[key], 4) for key in ("count", "positive_rate", "f1", "ap")}
+    return {
+        "checkpoint": str(resolve_checkpoint(checkpoint)),
+        "trained_on": info.get("data", {}),
+        "dataset": dataset,
+        "scenes": int(len(scenes)),
+        "overall": {k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()},
+        "per_item": per_item,
+    }
+
+
+def format_report(r: dict) -> str:
+    o = r["overall"]
+    lines = [
+        f"{r['checkpoint']} on {r['dataset']} ({r['scenes']} scenes, {o['count']} trials, "
+        f"{100 * o['positive_rate']:.1f}% positive)",
+        f"accuracy {o['accuracy']:.3f}  precision {o['precision']:.3f}  recall {o['recall']:.3f}  "
+        f"F1 {o['f1']:.3f}  AP {o['ap']:.3f}  (best F1 {o['best_f1']:.3f} at {o['best_threshold']:.2f})",
+        f"{'item':18s} {'trials':>6s} {'pos%':>6s} {'F1':>6s} {'AP':>6s}",
+    ]
+    for name, m in r["per_item"].items():
+        lines.append(
+            f"{name:18s} {m['count']:6d} {100 * m['positive_rate']:6.1f} {m['f1']:6.3f} {m['ap']:6.3f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="validate_affordance", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("dataset")
+    parser.add_argument("--checkpoint", default="developed", help="'developed', 'baseline' or a path")
+    parser.add_argument("--all-scenes", action="store_true", help="score every scene, not just held-out ones")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    args = parser.parse_args(argv)
+    try:
+        report = validate(args.dataset, args.checkpoint, args.all_scenes, progress=not args.json)
+    except (DatasetError, CheckpointError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,149 @@
+"""Packing an order with the model (thesis algorithm 1), free of ROS: sense, predict, place, judge.
+
+For each item of the order: observe the scene cloud, take the item's complete cloud, score every
+scene point (each yaw), place the item at the best point, and judge the placement: stable or not,
+MS/MD (thesis eq. 3.1-3.2) and the plausibility rule of the training data. An unstable placement
+may be retried at the next of the top-k distinct positions (the item is taken out again first).
+The packer node and the evaluation wrap this loop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from pack_affordance.inference import AffordancePredictor, Heatmap
+from pack_sim.labels import judge_trial
+from pack_sim.packing_sim import PackingSim
+from pack_sim.plausibility import ActingItem, SceneItem
+from pack_sim.trial import TrialOutcome
+
+
+def semantic_distances(xy: Sequence[float], hard: bool, scene: Sequence[dict]) -> tuple[float, float]:
+    """(MS, MD): xy distance from a position to the nearest scene item centre of the same and of the
+    other hard/soft class (thesis eq. 3.1-3.2); NaN where the box holds no item of that class."""
+    p = np.asarray(xy[:2], float)
+    same = [np.linalg.norm(p - np.asarray(s["position"][:2])) for s in scene if bool(s["hard"]) == hard]
+    other = [np.linalg.norm(p - np.asarray(s["position"][:2])) for s in scene if bool(s["hard"]) != hard]
+    return (float(min(same)) if same else math.nan, float(min(other)) if other else math.nan)
+
+
+@dataclass
+class PackStep:
+    """One item of an order: where the model sent it, what happened, and how it scores semantically."""
+
+    index: int
+    item: str
+    hard: bool
+    predicted_xyz: tuple[float, float, float]
+    yaw: float
+    score: float
+    attempts: int
+    outcome: dict  # TrialOutcome.to_dict() of the final attempt
+    ms: float  # predicted position to the nearest same-class centre (NaN: no such item)
+    md: float
+    plausible: bool  # the data's plausibility rule, on where the item came to rest
+    clause: str
+    seconds: dict[str, float] = field(default_factory=dict)
+    heatmap: Heatmap | None = field(default=None, repr=False)
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.outcome["stable"])
+
+    @property
+    def ms_lt_md(self) -> bool | None:
+        """MS < MD (thesis eq. 3.3); None where one class is absent."""
+        return None if math.isnan(self.ms) or math.isnan(self.md) else self.ms < self.md
+
+    def to_dict(self) -> dict:
+        d = {k: v for k, v in asdict(self).items() if k != "heatmap"}
+        d["stable"], d["ms_lt_md"] = self.stable, self.ms_lt_md
+        return d
+
+
+class Packer:
+    """Packs orders into a PackingSim's box with an AffordancePredictor."""
+
+    def __init__(
+        self,
+        sim: PackingSim,
+        predictor: AffordancePredictor,
+        yaws: Sequence[float] = (0.0, math.pi / 2),
+        retries: int = 0,
+        min_distance: float = 0.03,
+        item_points: int = 10000,
+    ):
+        self.sim, self.predictor = sim, predictor
+        self.yaws, self.retries, self.min_distance = tuple(yaws), retries, min_distance
+        self.item_points = item_points
+
+    def place_item(self, index: int, name: str, seed: int = 0) -> PackStep:
+        clock: dict[str, float] = {}
+        t = time.perf_counter()
+        cloud = self.sim.observe(seed=seed).cloud
+        item = self.sim.item_cloud(name, self.item_points)
+        clock["sense"] = time.perf_counter() - t
+        t = time.perf_counter()
+        heatmap = self.predictor.predict(cloud.xyz, cloud.rgb, item.xyz, item.rgb, self.yaws, seed=seed)
+        clock["predict"] = time.perf_counter() - t
+        t = time.perf_counter()
+        scene = self.sim.item_states()
+        spec = self.sim.library.spec(name)
+        candidates = heatmap.top_k(self.retries + 1, self.min_distance)
+        box = self.sim.world.box
+        outcome: TrialOutcome | None = None
+        for attempt, idx in enumerate(candidates, start=1):
+            x, y, z = (float(v) for v in heatmap.xyz[idx])
+            x, y = float(np.clip(x, -box.half_x, box.half_x)), float(np.clip(y, -box.half_y, box.half_y))
+            yaw = float(heatmap.yaws[heatmap.yaw_index[idx]])
+            before = set(self.sim.world.items)
+            outcome = self.sim.place(name, x, y, yaw)
+            if outcome.stable or attempt == len(candidates):
+                break
+            for instance in set(self.sim.world.items) - before:  # take it out again and retry
+                self.sim.world.remove_item(instance)
+        clock["place"] = time.perf_counter() - t
+        assert outcome is not None
+        verdict = judge_trial(
+            ActingItem(spec.name, spec.hard, spec.stackable, spec.size),
+            outcome.final_position,
+            outcome.final_quaternion_wxyz,
+            outcome.support,
+            [SceneItem.from_state(s) for s in scene],
+            box,
+        )
+        ms, md = semantic_distances((x, y), spec.hard, scene)
+        return PackStep(
+            index,
+            name,
+            spec.hard,
+            (x, y, z),
+            yaw,
+            float(heatmap.scores[idx]),
+            attempt,
+            outcome.to_dict(),
+            ms,
+            md,
+            bool(verdict.plausible),
+            verdict.clause,
+            clock,
+            heatmap,
+        )
+
+    def pack(
+        self, order: Sequence[str], seed: int = 0, on_step: Callable[[PackStep], None] | None = None
+    ) -> list[PackStep]:
+        """Place the items one after another into the current box (call sim.reset first)."""
+        steps = []
+        for i, name in enumerate(order):
+            self.sim.library.spec(name)  # unknown item: fail before placing anything
+            step = self.place_item(i, name, seed + i)
+            steps.append(step)
+            if on_step is not None:
+                on_step(step)
+        return steps
