@@ -33,7 +33,7 @@ def save_checkpoint(path: str | Path, model: AffordanceNet, info: dict | None = 
         "format": FORMAT,
         "version": VERSION,
         "model_config": model.config.to_dict(),
-        "state_dict": model.state_dict(),
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "info": info or {},
         **extra,
     }

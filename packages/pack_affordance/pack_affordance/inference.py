@@ -158,15 +158,18 @@ def dense_affordance(
     if len(yaws) == 0:
         raise ValueError("need at least one yaw")
     model.eval()
+    device = next(model.parameters()).device
+
+    def tensor(a: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(a, np.float32), device=device)[None]
+
     rng = np.random.default_rng(seed)
-    sx = torch.as_tensor(np.asarray(scene_xyz, np.float32))[None]
-    srgb = None if scene_rgb is None else torch.as_tensor(np.asarray(scene_rgb, np.float32))[None]
-    sf = input_features(sx, srgb, cfg.features)
-    ix_np = np.asarray(item_xyz, np.float32)
-    ipick = subsample(len(ix_np), cfg.item_points, rng)
-    ix = torch.as_tensor(ix_np[ipick])[None]
-    irgb = None if item_rgb is None else torch.as_tensor(np.asarray(item_rgb, np.float32)[ipick])[None]
-    pick = torch.as_tensor(subsample(sx.shape[1], cfg.scene_points, rng))
+    sx = tensor(scene_xyz)
+    sf = input_features(sx, None if scene_rgb is None else tensor(scene_rgb), cfg.features)
+    ipick = subsample(len(item_xyz), cfg.item_points, rng)
+    ix = tensor(np.asarray(item_xyz)[ipick])
+    irgb = None if item_rgb is None else tensor(np.asarray(item_rgb)[ipick])
+    pick = torch.as_tensor(subsample(sx.shape[1], cfg.scene_points, rng), device=device)
     clock.lap("inputs")
     enc, support = model.encode_scene(sx[:, pick], sf[:, pick])
     clock.lap("scene_backbone")
@@ -177,7 +180,7 @@ def dense_affordance(
     qx, qf = gather_points(sx, q), gather_points(sf, q)
     clock.lap("query_sampling")
     logits = torch.stack(
-        [model.score(enc, support, item, qx, qf, torch.full((1, k), float(y))) for y in yaws]
+        [model.score(enc, support, item, qx, qf, torch.full((1, k), float(y), device=device)) for y in yaws]
     )  # (Y, 1, k)
     clock.lap("kernel_scoring")
     ny = len(yaws)
@@ -187,22 +190,23 @@ def dense_affordance(
     clock.lap("interpolation")
     return Heatmap(
         np.asarray(scene_xyz, np.float32),
-        best.numpy(),
-        which.numpy(),
+        best.cpu().numpy(),
+        which.cpu().numpy(),
         np.asarray(yaws, np.float64),
-        q[0].numpy(),
-        torch.sigmoid(logits[:, 0]).numpy(),
+        q[0].cpu().numpy(),
+        torch.sigmoid(logits[:, 0]).cpu().numpy(),
     )
 
 
 class AffordancePredictor:
     """A loaded checkpoint, ready to score clouds (what nodes, the packer and notebooks hold)."""
 
-    def __init__(self, checkpoint: str | Path, threads: int | None = None):
+    def __init__(self, checkpoint: str | Path, threads: int | None = None, device: str = "cpu"):
         if threads:
             torch.set_num_threads(threads)
         self.path = Path(checkpoint)
         self.model, self.info = load_checkpoint(self.path)
+        self.model.to(torch.device(device))
 
     @property
     def features(self) -> str:

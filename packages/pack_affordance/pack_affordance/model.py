@@ -119,13 +119,13 @@ class ModelConfig:
 
 
 def input_features(xyz: torch.Tensor, rgb: torch.Tensor | None, features: Features) -> torch.Tensor:
-    """Per-point input channels: xyz (metres) and rgb scaled to [0, 1], or xyz alone (O2O)."""
+    """Per-point input channels: xyz (metres) and rgb (0-255, as in clouds) scaled to [0, 1], or xyz
+    alone (O2O)."""
     if features == "xyz":
         return xyz
     if rgb is None:
         raise ValueError("the xyzrgb model needs colours")
-    rgb = rgb.to(xyz.dtype)
-    return torch.cat([xyz, rgb / 255.0 if rgb.max() > 1.0 else rgb], -1)
+    return torch.cat([xyz, rgb.to(xyz.dtype) / 255.0], -1)
 
 
 class SceneEncoding(NamedTuple):

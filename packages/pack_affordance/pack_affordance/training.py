@@ -119,21 +119,26 @@ def evaluate(
 ) -> tuple[dict, np.ndarray, np.ndarray]:
     """Validation metrics over every trial of `data` (no augmentation; fixed point subsets)."""
     model.eval()
+    device = model_device(model)
     rng = np.random.default_rng(seed)
     scores, labels, losses, counts = [], [], [], []
     for start in tqdm(range(0, data.num_scenes, batch_scenes), desc="validating", disable=not progress):
         scenes = np.arange(start, min(start + batch_scenes, data.num_scenes))
-        batch = make_batch(data, scenes, model.config, None, rng)
+        batch = make_batch(data, scenes, model.config, None, rng).to(device)
         loss, logits = batch_loss(model, batch, pos_weight)
         m = batch.mask
-        scores.append(torch.sigmoid(logits[m]).numpy())
-        labels.append(batch.label[m].numpy() > 0.5)
+        scores.append(torch.sigmoid(logits[m]).cpu().numpy())
+        labels.append(batch.label[m].cpu().numpy() > 0.5)
         losses.append(float(loss) * int(m.sum()))
         counts.append(int(m.sum()))
     s, y = np.concatenate(scores), np.concatenate(labels)
     metrics = binary_metrics(s, y)
     metrics["loss"] = sum(losses) / max(sum(counts), 1)
     return metrics, s, y
+
+
+def model_device(model: torch.nn.Module) -> torch.device:
+    return next(model.parameters()).device
 
 
 def save_curves_png(path: Path, rows: list[dict], title: str) -> Path:
@@ -183,14 +188,17 @@ def train(
     data_info: dict,
     resume: bool = False,
     progress: bool = True,
+    device: str = "cpu",
 ) -> dict:
-    """Train and validate every epoch; returns the summary (also written to out/summary.json)."""
+    """Train and validate every epoch; returns the summary (also written to out/summary.json).
+
+    Checkpoints are always saved with CPU tensors, whatever `device` trained them."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
-    model = AffordanceNet(model_config)
+    model = AffordanceNet(model_config).to(torch.device(device))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     pos_rate = train_set.positive_rate
     pos_weight = positive_weight(pos_rate, config.class_balance)
@@ -229,7 +237,7 @@ def train(
         t0, total, n_trials = time.perf_counter(), 0.0, 0
         bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress)
         for scenes in bar:
-            batch = make_batch(train_set, scenes, model_config, config.augment, rng)
+            batch = make_batch(train_set, scenes, model_config, config.augment, rng).to(model_device(model))
             loss, _ = batch_loss(model, batch, pos_weight)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

@@ -134,6 +134,9 @@ class Batch:
     label: torch.Tensor  # (B, K) float
     mask: torch.Tensor  # (B, K) bool: real trials (scenes with fewer trials are padded)
 
+    def to(self, device: torch.device) -> Batch:
+        return Batch(**{k: getattr(self, k).to(device) for k in self.__dataclass_fields__})
+
 
 def choose(rng: np.random.Generator, pool: np.ndarray, k: int) -> np.ndarray:
     """k entries of pool, without replacement when there are enough."""

@@ -55,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--epochs", type=int, default=None)
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
+    parser.add_argument(
+        "--device", default="cpu", help="torch device: cpu, or cuda (the point ops run on both)"
+    )
     parser.add_argument("--no-augment", action="store_true", help="turn augmentation off")
     parser.add_argument("--max-scenes", type=int, default=None, help="use at most this many training scenes")
     parser.add_argument("--resume", action="store_true", help="continue from --out/last.pt")
@@ -98,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             data_info,
             resume=args.resume,
             progress=not args.quiet,
+            device=args.device,
         )
     except (DatasetError, CheckpointError, ValueError, TypeError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
