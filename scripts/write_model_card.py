@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Write the shipped checkpoints' model card from what the checkpoints and their runs record.
+
+Every figure in the card is read from the checkpoints (config, data digest, training info) or
+recomputed here (held-out metrics per item, with validate_affordance's code); nothing is typed in.
+Also copies each run's training curves to docs/figures/.
+
+    .venv/bin/python scripts/write_model_card.py [--train-out out/train] [--data data]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+from pathlib import Path
+
+from bench_foundation import machine
+
+from pack_affordance.checkpoint import load_checkpoint, shipped_checkpoint
+from pack_affordance.cli.validate import validate
+from pack_affordance.model import parameter_count
+from pack_msgs_py.cloud_files import atomic_write
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = {"developed": ("semantic", "developed.yaml"), "baseline": ("stability", "baseline.yaml")}
+
+
+def section(name: str, train_out: Path, data: Path) -> str:
+    path = shipped_checkpoint(name)
+    model, info = load_checkpoint(path)
+    cfg = model.config
+    labels, config_file = RUNS[name]
+    report = validate(str(data / labels), name, progress=False)
+    o = report["overall"]
+    log = train_out / name / "log.csv"
+    rows = list(csv.DictReader(open(log))) if log.is_file() else []
+    tc = info["train_config"]
+    lines = [
+        f"## {name}.pt",
+        "",
+        f"- Inputs: **{cfg.features}**; labels: **{info['data']['labels']}** "
+        f"({'stable and plausible' if labels == 'semantic' else 'stable'}).",
+        f"- {parameter_count(model):,} parameters, {path.stat().st_size / 2**20:.1f} MB.",
+        f"- Data: `make data` ({labels} dataset, manifest sha256 "
+        f"`{info['data']['manifest_sha256'][:16]}...`, "
+        f"generator code `{info['data']['code_version']}`); {info['train_scenes']} training scenes "
+        f"({info['train_trials']} trials, {100 * info['positive_rate']:.1f} % positive), "
+        f"{info['val_scenes']} held-out scenes ({info['val_trials']} trials).",
+        f"- Training: `train_affordance data/{labels} --config packages/pack_affordance/config/{config_file} "
+        f"--out out/train/{name}`: {tc['epochs']} epochs of {tc['batch_scenes']} scenes per step, Adam "
+        f"lr {tc['lr']} x {tc['lr_decay']} per epoch, positive weight {info['pos_weight']:.2f} "
+        f"({tc['class_balance']} of the negative/positive ratio), augmentation "
+        f"{'on' if tc['augment']['enabled'] else 'off'}; best epoch {info['epoch']}.",
+        f"- Wall time: {info['wall_s'] / 60:.1f} min to the best epoch"
+        + (f", {float(rows[-1]['wall_s']) / 60:.1f} min for all {len(rows)} epochs" if rows else "")
+        + f" ({machine()}).",
+        "",
+        f"Held-out scenes (threshold 0.5): accuracy {o['accuracy']:.3f}, precision {o['precision']:.3f}, "
+        f"recall {o['recall']:.3f}, **F1 {o['f1']:.3f}, AP {o['ap']:.3f}** "
+        f"(best F1 over thresholds {o['best_f1']:.3f} at {o['best_threshold']:.2f}).",
+        "",
+        "| acting item | trials | positive % | F1 | AP |",
+        "|---|---|---|---|---|",
+    ]
+    for item, m in report["per_item"].items():
+        rate = 100 * m["positive_rate"]
+        lines.append(f"| {item} | {m['count']} | {rate:.1f} | {m['f1']:.3f} | {m['ap']:.3f} |")
+    if (train_out / name / "curves.png").is_file():
+        shutil.copy(train_out / name / "curves.png", ROOT / "docs/figures" / f"training_{name}.png")
+        lines += ["", f"![training curves of {name}](../../../../docs/figures/training_{name}.png)"]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--train-out", default="out/train")
+    parser.add_argument("--data", default="data")
+    args = parser.parse_args()
+    head = (ROOT / "docs/model_card_head.md").read_text()
+    body = "\n".join(section(n, Path(args.train_out), Path(args.data)) for n in RUNS)
+    card = head.rstrip() + "\n\n" + body
+    out = shipped_checkpoint("developed").parent / "MODEL_CARD.md"
+    atomic_write(out, lambda tmp: tmp.write_text(card))
+    print(card)
+    print(json.dumps({"written": str(out)}))
+
+
+if __name__ == "__main__":
+    main()
