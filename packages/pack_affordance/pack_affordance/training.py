@@ -57,6 +57,7 @@ class TrainConfig:
     weight_decay: float = 1e-5
     lr_decay: float = 0.85  # per epoch
     class_balance: ClassBalance = "sqrt"  # positive weight: 1, sqrt(neg/pos) or neg/pos
+    pos_weight: float | None = None  # a fixed positive weight instead of class_balance
     seed: int = 0
     threads: int | None = None  # torch threads (default: torch's choice)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
@@ -81,8 +82,9 @@ class TrainConfig:
 
 
 def same_except_epochs(saved: dict, config: TrainConfig) -> bool:
-    """A run may be resumed with more (or fewer) epochs, but nothing else may change."""
-    return {**saved, "epochs": 0} == {**config.to_dict(), "epochs": 0}
+    """A run may be resumed with more (or fewer) epochs, but nothing else may change (settings
+    added to TrainConfig since the run started count as their defaults)."""
+    return {**TrainConfig().to_dict(), **saved, "epochs": 0} == {**config.to_dict(), "epochs": 0}
 
 
 def positive_weight(rate: float, balance: ClassBalance) -> float:
@@ -201,7 +203,7 @@ def train(
     model = AffordanceNet(model_config).to(torch.device(device))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     pos_rate = train_set.positive_rate
-    pos_weight = positive_weight(pos_rate, config.class_balance)
+    pos_weight = config.pos_weight or positive_weight(pos_rate, config.class_balance)
     rows: list[dict] = []
     start_epoch, best_ap, wall = 0, -1.0, 0.0
     if resume and (out / "last.pt").is_file():
