@@ -61,18 +61,10 @@ def test_training_resumes_exactly_where_it_stopped(trained, tiny_dataset, small_
     assert r.returncode == 0, r.stderr
     stopped = tmp_path / "stopped"
     stopped.mkdir()
+    resume = ("--resume", "--quiet")
     for name in ("last.pt", "best.pt", "log.csv"):
         (stopped / name).write_bytes((trained / name).read_bytes())
-    r = run(
-        "train_affordance",
-        str(tiny_dataset),
-        "--config",
-        str(two),
-        "--out",
-        str(stopped),
-        "--resume",
-        "--quiet",
-    )
+    r = run("train_affordance", str(tiny_dataset), "--config", str(two), "--out", str(stopped), *resume)
     assert r.returncode == 0, r.stderr
     a = list(csv.DictReader(open(straight / "log.csv")))
     b = list(csv.DictReader(open(stopped / "log.csv")))
@@ -81,16 +73,7 @@ def test_training_resumes_exactly_where_it_stopped(trained, tiny_dataset, small_
         assert [row[key] for row in a] == [row[key] for row in b], key
     cfg["train"]["lr"] = 0.01
     two.write_text(yaml.safe_dump(cfg))
-    r = run(
-        "train_affordance",
-        str(tiny_dataset),
-        "--config",
-        str(two),
-        "--out",
-        str(stopped),
-        "--resume",
-        "--quiet",
-    )
+    r = run("train_affordance", str(tiny_dataset), "--config", str(two), "--out", str(stopped), *resume)
     assert r.returncode == 2 and "another config" in r.stderr
 
 

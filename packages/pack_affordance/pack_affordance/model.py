@@ -128,6 +128,32 @@ def input_features(xyz: torch.Tensor, rgb: torch.Tensor | None, features: Featur
     return torch.cat([xyz, rgb.to(xyz.dtype) / 255.0], -1)
 
 
+def set_abstraction_stack(layers: tuple[SALayer, ...], in_channels: int) -> tuple[nn.ModuleList, list[int]]:
+    """The set-abstraction layers and the feature width of each level (input level first)."""
+    stack, channels = nn.ModuleList(), [in_channels]
+    for s in layers:
+        stack.append(SetAbstraction(s.npoint, s.radius, s.nsample, channels[-1], list(s.widths)))
+        channels.append(s.widths[-1])
+    return stack, channels
+
+
+def abstract(
+    stack: nn.ModuleList, xyz: torch.Tensor, feats: torch.Tensor
+) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
+    """(xyz, features) of every level, input first, and the first layer's centre indices."""
+    levels = [(xyz, feats)]
+    first_idx = None
+    for sa in stack:
+        centres, f, idx = sa(*levels[-1])
+        first_idx = idx if first_idx is None else first_idx
+        levels.append((centres, f))
+    return levels, first_idx
+
+
+def linear_bn_relu(a: int, b: int, bias: bool = False) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(a, b, bias=bias), BatchNormLast(b), nn.ReLU())
+
+
 class SceneEncoding(NamedTuple):
     """What the scene backbone keeps for per-point queries: the finest level's propagated features."""
 
@@ -141,27 +167,16 @@ class SceneBackbone(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        c = cfg.in_channels
-        self.sa = nn.ModuleList()
-        level_channels = [c]
-        for s in cfg.scene_sa:
-            self.sa.append(SetAbstraction(s.npoint, s.radius, s.nsample, c, list(s.widths)))
-            c = s.widths[-1]
-            level_channels.append(c)
+        self.sa, level_channels = set_abstraction_stack(cfg.scene_sa, cfg.in_channels)
         self.fp = nn.ModuleList()
         coarse = level_channels[-1]
         for depth, widths in zip(range(len(cfg.scene_sa) - 1, -1, -1), cfg.scene_fp):
             self.fp.append(FeaturePropagation(coarse, level_channels[depth], list(widths)))
             coarse = widths[-1]
-        self.out = nn.Sequential(nn.Linear(coarse, cfg.f1, bias=False), BatchNormLast(cfg.f1), nn.ReLU())
+        self.out = linear_bn_relu(coarse, cfg.f1)
 
     def encode(self, xyz: torch.Tensor, feats: torch.Tensor) -> SceneEncoding:
-        levels = [(xyz, feats)]
-        l1_idx = None
-        for sa in self.sa:
-            centres, f, idx = sa(*levels[-1])
-            l1_idx = idx if l1_idx is None else l1_idx
-            levels.append((centres, f))
+        levels, l1_idx = abstract(self.sa, xyz, feats)
         up = levels[-1][1]
         for fp, depth in zip(self.fp[:-1], range(len(self.sa) - 1, 0, -1)):
             up = fp(levels[depth][0], levels[depth + 1][0], up, levels[depth][1])
@@ -183,30 +198,19 @@ class ItemBackbone(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        c = cfg.in_channels
         self.kernel_points = cfg.kernel_points
-        self.sa = nn.ModuleList()
-        level_channels = [c]
-        for s in cfg.item_sa:
-            self.sa.append(SetAbstraction(s.npoint, s.radius, s.nsample, c, list(s.widths)))
-            c = s.widths[-1]
-            level_channels.append(c)
-        self.global_sa = GlobalSetAbstraction(c, list(cfg.item_global))
+        self.sa, level_channels = set_abstraction_stack(cfg.item_sa, cfg.in_channels)
+        self.global_sa = GlobalSetAbstraction(level_channels[-1], list(cfg.item_global))
         coarse = cfg.item_global[-1]
-        self.global_out = nn.Sequential(nn.Linear(coarse, cfg.fg), BatchNormLast(cfg.fg), nn.ReLU())
+        self.global_out = linear_bn_relu(coarse, cfg.fg, bias=True)
         self.fp = nn.ModuleList()
         for depth, widths in zip(range(len(cfg.item_sa), -1, -1), cfg.item_fp):
             self.fp.append(FeaturePropagation(coarse, level_channels[depth], list(widths)))
             coarse = widths[-1]
-        self.out = nn.Sequential(nn.Linear(coarse, cfg.f2, bias=False), BatchNormLast(cfg.f2), nn.ReLU())
+        self.out = linear_bn_relu(coarse, cfg.f2)
 
     def forward(self, xyz: torch.Tensor, feats: torch.Tensor) -> ItemEncoding:
-        levels = [(xyz, feats)]
-        first_idx = None
-        for sa in self.sa:
-            centres, f, idx = sa(*levels[-1])
-            first_idx = idx if first_idx is None else first_idx
-            levels.append((centres, f))
+        levels, first_idx = abstract(self.sa, xyz, feats)
         bottleneck = self.global_sa(*levels[-1]).unsqueeze(1)
         up, up_xyz = bottleneck, torch.zeros_like(xyz[:, :1])
         # Kernel points: a prefix of the first layer's farthest point sample, itself such a sample.
