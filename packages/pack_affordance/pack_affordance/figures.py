@@ -49,14 +49,20 @@ def save_heatmap_png(
     fig.colorbar(sc, ax=ax, fraction=0.046, pad=0.04, label="affordance")
     top = heatmap.top_k(top_k)
     for rank, i in enumerate(top[1:], start=2):
-        ax.scatter(*xyz[i, :2], s=90, facecolors="none", edgecolors="white", linewidths=1.5)
+        ax.scatter(*xyz[i, :2], s=110, facecolors="none", edgecolors="red", linewidths=1.5, zorder=4)
         ax.annotate(
-            str(rank), xyz[i, :2], xytext=(5, 5), textcoords="offset points", color="white", fontsize=9
+            str(rank),
+            xyz[i, :2],
+            xytext=(6, 6),
+            textcoords="offset points",
+            color="red",
+            fontsize=9,
+            zorder=4,
         )
     b = heatmap.best_xyz
     ax.scatter(*b[:2], marker="*", s=320, c="red", edgecolors="white", linewidths=1.2, zorder=5)
     ax.set_title(
-        f"best ({b[0]:+.3f}, {b[1]:+.3f}, {b[2]:.3f}) m, "
+        f"star: best ({b[0]:+.3f}, {b[1]:+.3f}, {b[2]:.3f}) m, "
         f"yaw {np.degrees(heatmap.best_yaw):.0f} deg, a = {heatmap.best_score:.2f}",
         fontsize=10,
     )
