@@ -14,6 +14,7 @@ import argparse
 import csv
 import json
 import shutil
+import statistics
 from pathlib import Path
 
 from bench_foundation import machine
@@ -25,6 +26,12 @@ from pack_msgs_py.cloud_files import atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = {"developed": ("semantic", "developed.yaml"), "baseline": ("stability", "baseline.yaml")}
+
+
+def median_epoch_s(rows: list[dict]) -> float:
+    """Median wall time of one epoch (training + validation), robust to epochs that shared the CPU."""
+    ends = [0.0] + [float(r["wall_s"]) for r in rows]
+    return statistics.median(b - a for a, b in zip(ends[:-1], ends[1:]))
 
 
 def section(name: str, train_out: Path, data: Path) -> str:
@@ -55,18 +62,30 @@ def section(name: str, train_out: Path, data: Path) -> str:
         f"{'on' if tc['augment']['enabled'] else 'off'}; best epoch {info['epoch']}.",
         f"- Wall time: {info['wall_s'] / 60:.1f} min to the best epoch"
         + (f", {float(rows[-1]['wall_s']) / 60:.1f} min for all {len(rows)} epochs" if rows else "")
-        + f" ({machine()}).",
+        + f" ({machine()})"
+        + (f"; median epoch {median_epoch_s(rows):.0f} s." if rows else "."),
         "",
         f"Held-out scenes (threshold 0.5): accuracy {o['accuracy']:.3f}, precision {o['precision']:.3f}, "
         f"recall {o['recall']:.3f}, **F1 {o['f1']:.3f}, AP {o['ap']:.3f}** "
         f"(best F1 over thresholds {o['best_f1']:.3f} at {o['best_threshold']:.2f}).",
+    ]
+    t = report["overall_at_threshold"]
+    if t is not None:
+        lines += [
+            "",
+            f"At the operating threshold {report['threshold']:.3f}, fitted on the training scenes (the "
+            f"F1-optimal threshold there; held-out scenes do not choose it): precision {t['precision']:.3f}, "
+            f"recall {t['recall']:.3f}, **F1 {t['f1']:.3f}**.",
+        ]
+    lines += [
         "",
-        "| acting item | trials | positive % | F1 | AP |",
-        "|---|---|---|---|---|",
+        "| acting item | trials | positive % | F1 at 0.5 | F1 at the operating threshold | AP |",
+        "|---|---|---|---|---|---|",
     ]
     for item, m in report["per_item"].items():
         rate = 100 * m["positive_rate"]
-        lines.append(f"| {item} | {m['count']} | {rate:.1f} | {m['f1']:.3f} | {m['ap']:.3f} |")
+        f1t = m.get("f1_at_threshold", float("nan"))
+        lines.append(f"| {item} | {m['count']} | {rate:.1f} | {m['f1']:.3f} | {f1t:.3f} | {m['ap']:.3f} |")
     if (train_out / name / "curves.png").is_file():
         shutil.copy(train_out / name / "curves.png", ROOT / "docs/figures" / f"training_{name}.png")
         lines += ["", f"![training curves of {name}](../../../../docs/figures/training_{name}.png)"]

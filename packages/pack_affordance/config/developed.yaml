@@ -3,7 +3,7 @@
 model:
   features: xyzrgb
 train:
-  epochs: 15
+  epochs: 19
   batch_scenes: 8
   lr: 0.001
   lr_decay: 0.85

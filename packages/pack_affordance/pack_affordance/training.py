@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from pack_affordance.augment import AugmentConfig
-from pack_affordance.checkpoint import read_checkpoint, save_checkpoint
+from pack_affordance.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from pack_affordance.metrics import binary_metrics
 from pack_affordance.model import AffordanceNet, ModelConfig, parameter_count
 from pack_affordance.training_data import TrialSet, make_batch
@@ -141,6 +141,23 @@ def evaluate(
 
 def model_device(model: torch.nn.Module) -> torch.device:
     return next(model.parameters()).device
+
+
+def fit_operating_threshold(
+    path: Path, train_set: TrialSet, val_set: TrialSet, config: TrainConfig, progress: bool
+) -> dict:
+    """Fit the decision threshold of the best checkpoint on the *training* scenes (the F1-optimal
+    one; the class weight moves it away from 0.5), store it in the checkpoint, and report the
+    held-out metrics at it. Held-out scenes never choose it. Done once per checkpoint."""
+    model, info = load_checkpoint(path)
+    if "threshold" in info:
+        return info
+    fitted, _, _ = evaluate(model, train_set, config.batch_scenes, config.seed + 1, progress=progress)
+    threshold = fitted["best_threshold"]
+    _, scores, labels = evaluate(model, val_set, config.batch_scenes, config.seed)
+    info |= {"threshold": threshold, "validation_at_threshold": binary_metrics(scores, labels, threshold)}
+    save_checkpoint(path, model, info)
+    return info
 
 
 def save_curves_png(path: Path, rows: list[dict], title: str) -> Path:
@@ -289,10 +306,12 @@ def train(
         )
         _write_log(out / "log.csv", rows)
         save_curves_png(out / "curves.png", rows, title)
-    best = read_checkpoint(out / "best.pt")["info"]
+    best = fit_operating_threshold(out / "best.pt", train_set, val_set, config, progress)
     summary = {
         "best_epoch": best["epoch"],
         "validation": best["validation"],
+        "threshold": best["threshold"],
+        "validation_at_threshold": best["validation_at_threshold"],
         "wall_s": round(wall, 1),
         "positive_rate": pos_rate,
         "pos_weight": pos_weight,

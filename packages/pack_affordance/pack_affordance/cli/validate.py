@@ -30,6 +30,7 @@ def validate(dataset: str, checkpoint: str, all_scenes: bool = False, progress: 
     scenes = np.arange(data.num_scenes) if all_scenes else split_scenes(shard)[1]
     subset = data.subset(scenes)
     metrics, scores, labels = evaluate(model, subset, 8, seed=0, progress=progress)
+    threshold = info.get("threshold")
     item_of_trial = subset.scene_item[subset.trial_scene]
     order = np.concatenate([subset.trials_of(s) for s in range(subset.num_scenes)])
     per_item = {}
@@ -38,14 +39,26 @@ def validate(dataset: str, checkpoint: str, all_scenes: bool = False, progress: 
         if sel.any():
             m = binary_metrics(scores[sel], labels[sel])
             per_item[name] = {key: round(m[key], 4) for key in ("count", "positive_rate", "f1", "ap")}
+            if threshold is not None:
+                per_item[name]["f1_at_threshold"] = round(
+                    binary_metrics(scores[sel], labels[sel], threshold)["f1"], 4
+                )
     return {
         "checkpoint": str(resolve_checkpoint(checkpoint)),
         "trained_on": info.get("data", {}),
         "dataset": dataset,
         "scenes": int(len(scenes)),
-        "overall": {k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()},
+        "overall": rounded(metrics),
+        "threshold": threshold,
+        "overall_at_threshold": None
+        if threshold is None
+        else rounded(binary_metrics(scores, labels, threshold)),
         "per_item": per_item,
     }
+
+
+def rounded(metrics: dict) -> dict:
+    return {k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}
 
 
 def format_report(r: dict) -> str:
@@ -54,12 +67,19 @@ def format_report(r: dict) -> str:
         f"{r['checkpoint']} on {r['dataset']} ({r['scenes']} scenes, {o['count']} trials, "
         f"{100 * o['positive_rate']:.1f}% positive)",
         f"accuracy {o['accuracy']:.3f}  precision {o['precision']:.3f}  recall {o['recall']:.3f}  "
-        f"F1 {o['f1']:.3f}  AP {o['ap']:.3f}  (best F1 {o['best_f1']:.3f} at {o['best_threshold']:.2f})",
-        f"{'item':18s} {'trials':>6s} {'pos%':>6s} {'F1':>6s} {'AP':>6s}",
+        f"F1 {o['f1']:.3f}  AP {o['ap']:.3f}  at threshold 0.5",
     ]
+    t = r["overall_at_threshold"]
+    if t is not None:
+        lines.append(
+            f"at the operating threshold {r['threshold']:.3f} (fitted on the training scenes): precision "
+            f"{t['precision']:.3f}  recall {t['recall']:.3f}  F1 {t['f1']:.3f}"
+        )
+    lines.append(f"{'item':18s} {'trials':>6s} {'pos%':>6s} {'F1@0.5':>7s} {'F1@thr':>7s} {'AP':>6s}")
     for name, m in r["per_item"].items():
         lines.append(
-            f"{name:18s} {m['count']:6d} {100 * m['positive_rate']:6.1f} {m['f1']:6.3f} {m['ap']:6.3f}"
+            f"{name:18s} {m['count']:6d} {100 * m['positive_rate']:6.1f} {m['f1']:7.3f} "
+            f"{m.get('f1_at_threshold', float('nan')):7.3f} {m['ap']:6.3f}"
         )
     return "\n".join(lines)
 
