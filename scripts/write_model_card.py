@@ -86,6 +86,19 @@ def section(name: str, train_out: Path, data: Path) -> str:
         rate = 100 * m["positive_rate"]
         f1t = m.get("f1_at_threshold", float("nan"))
         lines.append(f"| {item} | {m['count']} | {rate:.1f} | {m['f1']:.3f} | {f1t:.3f} | {m['ap']:.3f} |")
+    decide = 0.5 if report["threshold"] is None else report["threshold"]
+    lines += [
+        "",
+        f"By the clause of the plausibility rule that judged each trial (at threshold {decide:.3f}):",
+        "",
+        "| clause | trials | positives | true positives | false positives | false negatives |",
+        "|---|---|---|---|---|---|",
+    ]
+    for clause, c in report["per_clause"].items():
+        lines.append(
+            f"| {clause} | {c['count']} | {c['positives']} | {c['true_positives']} | "
+            f"{c['false_positives']} | {c['false_negatives']} |"
+        )
     if (train_out / name / "curves.png").is_file():
         shutil.copy(train_out / name / "curves.png", ROOT / "docs/figures" / f"training_{name}.png")
         lines += ["", f"![training curves of {name}](../../../../docs/figures/training_{name}.png)"]

@@ -136,3 +136,19 @@ def test_predict_reports_bad_input(trained, scene_file, tmp_path):
     r = run("predict_affordance", str(scene_file), "--item", "apple", "--checkpoint", ckpt, "--yaws", "north")
     assert r.returncode == 2 and "--yaws" in r.stderr
     assert not (tmp_path / "heatmap.npz").exists()
+
+
+def test_validate_reports_held_out_metrics_per_item_and_clause(trained, tiny_dataset, tmp_path):
+    r = run("validate_affordance", str(tiny_dataset), "--checkpoint", str(trained / "best.pt"), "--json")
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout)
+    assert report["scenes"] == 1 and report["overall"]["count"] == 8
+    assert report["threshold"] is not None  # fitted on the training scenes at the end of training
+    assert sum(c["count"] for c in report["per_clause"].values()) == 8
+    assert sum(m["count"] for m in report["per_item"].values()) == 8
+    r = run(
+        "validate_affordance", str(tiny_dataset), "--checkpoint", str(trained / "best.pt"), "--all-scenes"
+    )
+    assert r.returncode == 0 and "(10 scenes, 80 trials" in r.stdout and "rule clause" in r.stdout
+    r = run("validate_affordance", str(tmp_path), "--checkpoint", str(trained / "best.pt"))
+    assert r.returncode == 2 and "error:" in r.stderr

@@ -39,6 +39,7 @@ class TrialSet:
     trial_xyz: np.ndarray  # (T, 3)
     trial_yaw: np.ndarray  # (T,)
     label: np.ndarray  # (T,) bool
+    clause: np.ndarray  # (T,) str: which clause of the plausibility rule judged the trial
 
     @property
     def num_scenes(self) -> int:
@@ -73,6 +74,7 @@ class TrialSet:
             self.trial_xyz[t],
             self.trial_yaw[t],
             self.label[t],
+            self.clause[t],
         )
 
 
@@ -111,6 +113,7 @@ def load_dataset(
             np.concatenate([a["trial_xyz"] for _, a in parts]),
             np.concatenate([a["trial_yaw"] for _, a in parts]),
             np.concatenate([a["label"] for _, a in parts]),
+            np.concatenate([a["clause"] for _, a in parts]),
         ),
         np.concatenate([np.full(len(a["scene_index"]), i) for i, a in parts]),
     )

@@ -43,6 +43,19 @@ def validate(dataset: str, checkpoint: str, all_scenes: bool = False, progress: 
                 per_item[name]["f1_at_threshold"] = round(
                     binary_metrics(scores[sel], labels[sel], threshold)["f1"], 4
                 )
+    decide = 0.5 if threshold is None else threshold
+    clause = subset.clause[order]
+    per_clause = {}
+    for c in sorted(set(clause.tolist())):
+        sel = clause == c
+        pred, y = scores[sel] >= decide, labels[sel]
+        per_clause[c] = {
+            "count": int(sel.sum()),
+            "positives": int(y.sum()),
+            "true_positives": int((pred & y).sum()),
+            "false_positives": int((pred & ~y).sum()),
+            "false_negatives": int((~pred & y).sum()),
+        }
     return {
         "checkpoint": str(resolve_checkpoint(checkpoint)),
         "trained_on": info.get("data", {}),
@@ -54,6 +67,7 @@ def validate(dataset: str, checkpoint: str, all_scenes: bool = False, progress: 
         if threshold is None
         else rounded(binary_metrics(scores, labels, threshold)),
         "per_item": per_item,
+        "per_clause": per_clause,  # at the operating threshold (0.5 without one)
     }
 
 
@@ -80,6 +94,15 @@ def format_report(r: dict) -> str:
         lines.append(
             f"{name:18s} {m['count']:6d} {100 * m['positive_rate']:6.1f} {m['f1']:7.3f} "
             f"{m.get('f1_at_threshold', float('nan')):7.3f} {m['ap']:6.3f}"
+        )
+    decide = 0.5 if r["threshold"] is None else r["threshold"]
+    lines.append(
+        f"{'rule clause':18s} {'trials':>6s} {'pos':>5s} {'TP':>5s} {'FP':>5s} {'FN':>5s}  (at {decide:.3f})"
+    )
+    for name, c in r["per_clause"].items():
+        lines.append(
+            f"{name:18s} {c['count']:6d} {c['positives']:5d} {c['true_positives']:5d} "
+            f"{c['false_positives']:5d} {c['false_negatives']:5d}"
         )
     return "\n".join(lines)
 
