@@ -140,7 +140,7 @@ def test_network_overfits_a_handful_of_trials(tiny_dataset):
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert float(loss) < 0.05 < first
+    assert float(loss.detach()) < 0.05 < first
     assert torch.equal((logits[batch.mask] > 0), batch.label[batch.mask] > 0.5)
 
 
