@@ -11,10 +11,11 @@ from pack_affordance.checkpoint import shipped_checkpoint
 from pack_affordance.inference import AffordancePredictor
 from pack_affordance.packing import Packer, semantic_distances
 from pack_sim.catalogue import UnknownItemError
+from pack_sim.plausibility import SceneItem
 
 
-def item(hard: bool, x: float, y: float) -> dict:
-    return {"hard": hard, "position": [x, y, 0.0]}
+def item(hard: bool, x: float, y: float) -> SceneItem:
+    return SceneItem("thing", f"thing_{x}_{y}", hard, True, (x, y, 0.0), (0.05, 0.05, 0.05))
 
 
 def test_ms_md_are_nearest_same_and_other_class_centres():

@@ -19,17 +19,15 @@ import numpy as np
 from pack_affordance.inference import AffordancePredictor, Heatmap
 from pack_sim.labels import judge_trial
 from pack_sim.packing_sim import PackingSim
-from pack_sim.plausibility import ActingItem, SceneItem
+from pack_sim.plausibility import ActingItem, SceneItem, class_distances
 from pack_sim.trial import TrialOutcome
 
 
-def semantic_distances(xy: Sequence[float], hard: bool, scene: Sequence[dict]) -> tuple[float, float]:
-    """(MS, MD): xy distance from a position to the nearest scene item centre of the same and of the
-    other hard/soft class (thesis eq. 3.1-3.2); NaN where the box holds no item of that class."""
-    p = np.asarray(xy[:2], float)
-    same = [np.linalg.norm(p - np.asarray(s["position"][:2])) for s in scene if bool(s["hard"]) == hard]
-    other = [np.linalg.norm(p - np.asarray(s["position"][:2])) for s in scene if bool(s["hard"]) != hard]
-    return (float(min(same)) if same else math.nan, float(min(other)) if other else math.nan)
+def semantic_distances(xy: Sequence[float], hard: bool, scene: Sequence[SceneItem]) -> tuple[float, float]:
+    """(MS, MD) of thesis eq. 3.1-3.2 from a position to the scene items; NaN ('n.a.') where the box
+    holds no item of that class."""
+    ms, md = class_distances(xy, hard, scene)
+    return (ms if math.isfinite(ms) else math.nan, md if math.isfinite(md) else math.nan)
 
 
 @dataclass
@@ -92,7 +90,7 @@ class Packer:
         heatmap = self.predictor.predict(cloud.xyz, cloud.rgb, item.xyz, item.rgb, self.yaws, seed=seed)
         clock["predict"] = time.perf_counter() - t
         t = time.perf_counter()
-        scene = self.sim.item_states()
+        scene = [SceneItem.from_state(s) for s in self.sim.item_states()]
         spec = self.sim.library.spec(name)
         candidates = heatmap.top_k(self.retries + 1, self.min_distance)
         box = self.sim.world.box
@@ -114,7 +112,7 @@ class Packer:
             outcome.final_position,
             outcome.final_quaternion_wxyz,
             outcome.support,
-            [SceneItem.from_state(s) for s in scene],
+            scene,
             box,
         )
         ms, md = semantic_distances((x, y), spec.hard, scene)

@@ -102,6 +102,15 @@ def in_corner(
     return gap_x <= tolerance and gap_y <= tolerance
 
 
+def class_distances(xy: Sequence[float], hard: bool, scene: Sequence[SceneItem]) -> tuple[float, float]:
+    """(MS, MD): xy distance to the nearest scene item centre of the same and of the other
+    hard/soft class (thesis eq. 3.1-3.2); inf where the box holds no item of that class."""
+    p = np.asarray(xy[:2], dtype=float)
+    same = [np.linalg.norm(p - np.asarray(s.position[:2])) for s in scene if s.hard == hard]
+    other = [np.linalg.norm(p - np.asarray(s.position[:2])) for s in scene if s.hard != hard]
+    return float(min(same, default=np.inf)), float(min(other, default=np.inf))
+
+
 def best_far_distance(acting: ActingItem, others: np.ndarray, box: BoxConfig, step: float) -> float:
     """Largest min-distance to `others` (xy centres) over floor positions where the item fits."""
     r = acting.footprint_radius * 0.7  # between inscribed and circumscribed, yaw-agnostic
@@ -151,8 +160,7 @@ def is_plausible(
     centres = np.array([s.position[:2] for s in scene], dtype=float)
     same = np.array([s.hard == acting.hard for s in scene])
     dist = np.linalg.norm(centres - xy, axis=1)
-    ms = float(dist[same].min()) if same.any() else float("inf")
-    md = float(dist[~same].min()) if (~same).any() else float("inf")
+    ms, md = class_distances(xy, acting.hard, scene)
     if same.any():
         nearest = scene[int(np.flatnonzero(same)[np.argmin(dist[same])])]
         reach = acting.footprint_radius + nearest.footprint_radius + cfg.neighbourhood_slack
