@@ -11,16 +11,19 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
 from pack_affordance.inference import AffordancePredictor, Heatmap
+from pack_sim.catalogue import ItemSpec
 from pack_sim.labels import judge_trial
 from pack_sim.packing_sim import PackingSim
 from pack_sim.plausibility import ActingItem, SceneItem, class_distances
 from pack_sim.trial import TrialOutcome
+from pack_sim.world import BoxConfig
 
 
 def semantic_distances(xy: Sequence[float], hard: bool, scene: Sequence[SceneItem]) -> tuple[float, float]:
@@ -64,6 +67,51 @@ class PackStep:
         return d
 
 
+def judge_placement(
+    index: int,
+    spec: ItemSpec,
+    predicted_xyz: Sequence[float],
+    yaw: float,
+    score: float,
+    attempts: int,
+    outcome: Mapping[str, Any],
+    scene_before: Sequence[SceneItem],
+    box: BoxConfig | None = None,
+) -> PackStep:
+    """Judge one placement: MS/MD of the predicted position against the box before it, and the
+    plausibility rule on where the item came to rest (``outcome``: a TrialOutcome or PlacementResult
+    as a dict). The in-process Packer and the packer node share this, so both report alike."""
+    verdict = judge_trial(
+        ActingItem(spec.name, spec.hard, spec.stackable, spec.size),
+        outcome["final_position"],
+        outcome["final_quaternion_wxyz"],
+        outcome["support"],
+        scene_before,
+        box,
+    )
+    x, y, z = (float(v) for v in predicted_xyz)
+    ms, md = semantic_distances((x, y), spec.hard, scene_before)
+    return PackStep(
+        index,
+        spec.name,
+        spec.hard,
+        (x, y, z),
+        float(yaw),
+        float(score),
+        int(attempts),
+        dict(outcome),
+        ms,
+        md,
+        bool(verdict.plausible),
+        verdict.clause,
+    )
+
+
+def clip_to_box(x: float, y: float, box: BoxConfig) -> tuple[float, float]:
+    """A scene point may lie on a wall top; the drop position must be inside the inner walls."""
+    return float(np.clip(x, -box.half_x, box.half_x)), float(np.clip(y, -box.half_y, box.half_y))
+
+
 class Packer:
     """Packs orders into a PackingSim's box with an AffordancePredictor."""
 
@@ -91,47 +139,32 @@ class Packer:
         clock["predict"] = time.perf_counter() - t
         t = time.perf_counter()
         scene = [SceneItem.from_state(s) for s in self.sim.item_states()]
-        spec = self.sim.library.spec(name)
         candidates = heatmap.top_k(self.retries + 1, self.min_distance)
         box = self.sim.world.box
         outcome: TrialOutcome | None = None
         for attempt, idx in enumerate(candidates, start=1):
-            x, y, z = (float(v) for v in heatmap.xyz[idx])
-            x, y = float(np.clip(x, -box.half_x, box.half_x)), float(np.clip(y, -box.half_y, box.half_y))
+            x, y = clip_to_box(float(heatmap.xyz[idx, 0]), float(heatmap.xyz[idx, 1]), box)
             yaw = float(heatmap.yaws[heatmap.yaw_index[idx]])
-            before = set(self.sim.world.items)
-            outcome = self.sim.place(name, x, y, yaw)
-            if outcome.stable or attempt == len(candidates):
+            last = attempt == len(candidates)
+            outcome = self.sim.place(name, x, y, yaw, keep_if_unstable=last)
+            if outcome.stable:
                 break
-            for instance in set(self.sim.world.items) - before:  # take it out again and retry
-                self.sim.world.remove_item(instance)
         clock["place"] = time.perf_counter() - t
         assert outcome is not None
-        verdict = judge_trial(
-            ActingItem(spec.name, spec.hard, spec.stackable, spec.size),
-            outcome.final_position,
-            outcome.final_quaternion_wxyz,
-            outcome.support,
-            scene,
-            box,
-        )
-        ms, md = semantic_distances((x, y), spec.hard, scene)
-        return PackStep(
+        z = float(heatmap.xyz[idx, 2])
+        step = judge_placement(
             index,
-            name,
-            spec.hard,
+            self.sim.library.spec(name),
             (x, y, z),
             yaw,
             float(heatmap.scores[idx]),
             attempt,
             outcome.to_dict(),
-            ms,
-            md,
-            bool(verdict.plausible),
-            verdict.clause,
-            clock,
-            heatmap,
+            scene,
+            box,
         )
+        step.seconds, step.heatmap = clock, heatmap
+        return step
 
     def pack(
         self, order: Sequence[str], seed: int = 0, on_step: Callable[[PackStep], None] | None = None

@@ -31,11 +31,17 @@ if TYPE_CHECKING:
     from std_msgs.msg import String
 
 __all__ = [
+    "AffordancePrediction",
+    "ItemRequest",
     "Order",
+    "OrderResult",
+    "PackedItem",
     "Payload",
     "PayloadError",
+    "PlacementCandidate",
     "PlacementCommand",
     "PlacementResult",
+    "ResetRequest",
     "SceneItemState",
     "SceneState",
     "from_string_msg",
@@ -372,6 +378,9 @@ class PlacementCommand(Payload, name="placement_command"):
     y: float
     yaw: float = 0.0
     request_id: str = ""
+    keep_if_unstable: bool = True
+    """False: an unstable drop is taken out again (the box stays as it was), so the packer can
+    retry elsewhere; True: the item stays wherever it came to rest."""
 
 
 class PlacementResult(Payload, name="placement_result"):
@@ -391,4 +400,93 @@ class PlacementResult(Payload, name="placement_result"):
     drift_xy: float
     rotation_change_deg: float
     support: str
+    error: str = ""
+    kept: bool = True
+    """Whether the item stays in the box (False: an unstable drop taken out again, or an error)."""
+
+
+class ItemRequest(Payload, name="item_request"):
+    """Present ``item`` as the next one to place: the simulator answers with its complete cloud."""
+
+    item: str = spec(non_empty=True)
+    request_id: str = ""
+
+
+class ResetRequest(Payload, name="reset_request"):
+    """Rebuild the box: ``items`` placed as the scene generator would (None: sampled from the
+    training pool; empty: an empty box), reproducibly from ``seed``."""
+
+    seed: int = 0
+    items: tuple[str, ...] | None = spec(default=(), non_empty=True)
+    mode: str = "semantic"
+    request_id: str = ""
+
+
+class PlacementCandidate(Payload, name="placement_candidate"):
+    """One scored placement: a scene point (box frame) and the yaw that scored it best."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float
+    score: float
+
+
+class AffordancePrediction(Payload, name="affordance_prediction"):
+    """What the affordance node concluded from one (scene, item) cloud pair, best candidate first.
+
+    The two stamps (seconds) name the input clouds, so a consumer can tell a prediction for the
+    current scene and item from one computed on an older pair.
+    """
+
+    scene_stamp: float
+    item_stamp: float
+    frame_id: str
+    candidates: tuple[PlacementCandidate, ...] = spec(min_items=1)
+    scene_points: int
+    item_points: int
+    checkpoint: str
+    seconds: float
+
+
+class PackedItem(Payload, name="packed_item"):
+    """One item of an order as the packer placed it, judged (MS/MD: thesis eq. 3.1-3.2).
+
+    ms / md are None ('n.a.') where the box held no item of that class; an item that could not be
+    placed at all has ``error`` set and ``placed`` false.
+    """
+
+    order_id: str
+    index: int
+    item: str = spec(non_empty=True)
+    hard: bool
+    placed: bool
+    x: float
+    y: float
+    z: float
+    yaw: float
+    score: float
+    attempts: int
+    stable: bool
+    ms: float | None
+    md: float | None
+    ms_lt_md: bool | None
+    plausible: bool
+    clause: str
+    final_position: tuple[float, float, float]
+    present_s: float
+    predict_s: float
+    place_s: float
+    total_s: float
+    error: str = ""
+
+
+class OrderResult(Payload, name="order_result"):
+    """A whole order: every item's result and where the report was written."""
+
+    order_id: str
+    items: tuple[PackedItem, ...]
+    completed: bool
+    report_dir: str
+    seconds: float
     error: str = ""

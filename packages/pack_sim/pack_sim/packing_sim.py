@@ -75,9 +75,22 @@ class PackingSim:
         """A placement trial that leaves the world as it was."""
         return run_trial(self.world, item, x, y, yaw, self.trial_config)
 
-    def place(self, item: str, x: float, y: float, yaw: float = 0.0) -> TrialOutcome:
-        """Drop the item and keep it where it comes to rest (packing one item of an order)."""
-        return run_trial(self.world, item, x, y, yaw, self.trial_config, keep=True)
+    def place(
+        self, item: str, x: float, y: float, yaw: float = 0.0, keep_if_unstable: bool = True
+    ) -> TrialOutcome:
+        """Drop the item and keep it where it comes to rest (packing one item of an order).
+
+        With ``keep_if_unstable=False`` an unstable drop is undone exactly (the item taken out, every
+        other body back where it was), as a robot would pick a toppled item up again; the item stays
+        in the box iff ``outcome.stable or keep_if_unstable``.
+        """
+        state, before = self.world.save_state(), set(self.world.items)
+        outcome = run_trial(self.world, item, x, y, yaw, self.trial_config, keep=True)
+        if not outcome.stable and not keep_if_unstable:
+            for instance in set(self.world.items) - before:
+                self.world.remove_item(instance)
+            self.world.restore_state(state)
+        return outcome
 
     def item_states(self) -> list[dict]:
         return self.world.item_states()
