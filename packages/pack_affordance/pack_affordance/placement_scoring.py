@@ -1,0 +1,156 @@
+"""Scoring received (scene, item) cloud pairs: the ROS-free core of the affordance node.
+
+The node decodes PointCloud2 messages into ``ReceivedCloud``s and asks this module two questions:
+is this pair fit to score (frames, sizes, colours, non-finite points, stamp order), and what are
+the best placements. Every refusal is a sentence naming the problem, which the node logs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from pack_affordance.inference import AffordancePredictor, Heatmap, subsample
+from pack_msgs_py.names import BOX_FRAME, ITEM_FRAME
+from pack_msgs_py.payloads import AffordancePrediction, PlacementCandidate
+from pack_msgs_py.pointcloud2 import Cloud
+
+
+@dataclass(frozen=True)
+class ScoringConfig:
+    """What the node's parameters set; defaults are the ones the shipped models were checked with."""
+
+    yaws_deg: tuple[float, ...] = (0.0, 90.0)
+    top_k: int = 5
+    min_distance: float = 0.03
+    scene_points: int = 10000  # larger scene clouds are subsampled (seeded); 0 = use all
+    item_points: int = 10000
+    scene_frame: str = BOX_FRAME
+    item_frame: str = ITEM_FRAME
+    item_must_follow_scene: bool = True
+    min_points: int = 256
+    max_invalid_fraction: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.yaws_deg or not all(math.isfinite(y) for y in self.yaws_deg):
+            raise ValueError(f"yaws_deg must be one or more finite angles, got {self.yaws_deg}")
+        if self.top_k < 1:
+            raise ValueError(f"top_k must be >= 1, got {self.top_k}")
+        if self.scene_points < 0 or self.item_points < 0 or self.min_points < 1:
+            raise ValueError("point counts must be >= 0 (min_points >= 1)")
+        if not 0.0 <= self.max_invalid_fraction <= 1.0:
+            raise ValueError(f"max_invalid_fraction must be in [0, 1], got {self.max_invalid_fraction}")
+
+
+@dataclass(frozen=True)
+class ReceivedCloud:
+    """A decoded cloud (finite points only) with what the decoder dropped and its stamp in seconds."""
+
+    cloud: Cloud
+    received_points: int  # width * height of the message, finite or not
+    stamp: float
+
+    @property
+    def invalid_points(self) -> int:
+        return self.received_points - len(self.cloud)
+
+
+def cloud_problem(
+    received: ReceivedCloud, what: str, frame: str, need_rgb: bool, config: ScoringConfig
+) -> str | None:
+    """Why this cloud cannot be scored, or None."""
+    c = received.cloud
+    if frame and c.frame_id != frame:
+        return f"{what} cloud is in frame {c.frame_id!r}, expected {frame!r}"
+    if received.received_points == 0:
+        return f"{what} cloud is empty"
+    bad = received.invalid_points
+    if bad and bad / received.received_points > config.max_invalid_fraction:
+        return (
+            f"{what} cloud has {bad} of {received.received_points} points NaN or infinite "
+            f"(more than {config.max_invalid_fraction:.0%})"
+        )
+    if len(c) < config.min_points:
+        return f"{what} cloud has only {len(c)} finite points (min_points {config.min_points})"
+    if need_rgb and c.rgb is None:
+        return f"{what} cloud has no rgb field, and this model uses xyz + rgb"
+    return None
+
+
+def pair_problem(scene: ReceivedCloud, item: ReceivedCloud, config: ScoringConfig) -> str | None:
+    """Why this pair should not be scored (the item presented before the scene last changed), or None."""
+    if config.item_must_follow_scene and item.stamp < scene.stamp:
+        return (
+            f"item cloud ({item.stamp:.3f} s) is older than the scene cloud ({scene.stamp:.3f} s): "
+            "waiting for the next item"
+        )
+    return None
+
+
+@dataclass
+class ScoredPair:
+    heatmap: Heatmap
+    scene_rgb: np.ndarray | None  # colours of heatmap.xyz
+    candidates: np.ndarray  # heatmap indices, best first
+    prediction: AffordancePrediction
+
+
+class PlacementScorer:
+    """An AffordancePredictor with the node's input rules and output shape."""
+
+    def __init__(self, predictor: AffordancePredictor, config: ScoringConfig, checkpoint: str = ""):
+        self.predictor, self.config = predictor, config
+        self.checkpoint = checkpoint or str(predictor.path)
+        self.need_rgb = predictor.features == "xyzrgb"
+
+    def problem(self, scene: ReceivedCloud, item: ReceivedCloud) -> str | None:
+        cfg = self.config
+        return (
+            cloud_problem(scene, "scene", cfg.scene_frame, self.need_rgb, cfg)
+            or cloud_problem(item, "item", cfg.item_frame, self.need_rgb, cfg)
+            or pair_problem(scene, item, cfg)
+        )
+
+    def score(self, scene: ReceivedCloud, item: ReceivedCloud) -> ScoredPair:
+        """Score the pair (check ``problem`` first); deterministic for the configured seed."""
+        cfg = self.config
+        t = time.perf_counter()
+        rng = np.random.default_rng(cfg.seed)
+        s, i = scene.cloud, item.cloud
+        sp = subsample(len(s), cfg.scene_points or len(s), rng)
+        ip = subsample(len(i), cfg.item_points or len(i), rng)
+        scene_rgb = s.rgb[sp] if s.rgb is not None else None
+        heatmap = self.predictor.predict(
+            s.xyz[sp],
+            scene_rgb if self.need_rgb else None,
+            i.xyz[ip],
+            i.rgb[ip] if (self.need_rgb and i.rgb is not None) else None,
+            tuple(math.radians(y) for y in cfg.yaws_deg),
+            seed=cfg.seed,
+        )
+        top = heatmap.top_k(cfg.top_k, cfg.min_distance)
+        candidates = tuple(
+            PlacementCandidate(
+                x=float(heatmap.xyz[k, 0]),
+                y=float(heatmap.xyz[k, 1]),
+                z=float(heatmap.xyz[k, 2]),
+                yaw=float(heatmap.yaws[heatmap.yaw_index[k]]),
+                score=float(heatmap.scores[k]),
+            )
+            for k in top
+        )
+        prediction = AffordancePrediction(
+            scene_stamp=scene.stamp,
+            item_stamp=item.stamp,
+            frame_id=s.frame_id,
+            candidates=candidates,
+            scene_points=len(sp),
+            item_points=len(ip),
+            checkpoint=self.checkpoint,
+            seconds=time.perf_counter() - t,
+        )
+        return ScoredPair(heatmap, scene_rgb, top, prediction)

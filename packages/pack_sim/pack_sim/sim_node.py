@@ -1,0 +1,203 @@
+"""sim_node: the simulated packing cell on ROS 2 (a thin adapter around PackingSim).
+
+Publishes (latched: reliable + transient local, depth 1, so late subscribers get the last one)
+  /pack/scene/cloud     sensor_msgs/PointCloud2 x,y,z,rgb in the box frame, after every change
+  /pack/scene/state     std_msgs/String SceneState JSON, same stamp as the cloud it goes with
+  /pack/item/cloud      sensor_msgs/PointCloud2 x,y,z,rgb of the presented item, in the item frame
+and (reliable, volatile) /pack/sim/place_result: PlacementResult JSON for each command.
+
+Subscribes (reliable)
+  /pack/sim/present  ItemRequest JSON: publish that item's complete cloud
+  /pack/sim/place    PlacementCommand JSON: drop the item at (x, y, yaw), then publish the outcome
+  /pack/sim/reset    empty text (empty box) or ResetRequest JSON (seeded or given scene)
+
+Bad requests (malformed JSON, unknown item, a drop outside the box) are logged with the reason and,
+for placements, answered with a PlacementResult whose ``error`` says why; the node keeps serving.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+
+from pack_msgs_py import (
+    BOX_FRAME,
+    ITEM_CLOUD_TOPIC,
+    ITEM_FRAME,
+    PLACE_COMMAND_TOPIC,
+    PLACE_RESULT_TOPIC,
+    PRESENT_TOPIC,
+    RESET_TOPIC,
+    SCENE_CLOUD_TOPIC,
+    SCENE_STATE_TOPIC,
+    ItemRequest,
+    PayloadError,
+    PlacementCommand,
+    PlacementResult,
+    ResetRequest,
+    cloud_to_msg,
+    from_string_msg,
+    latched_qos,
+    to_string_msg,
+)
+from pack_msgs_py.node_support import Param, declare_parameters, run_node, stamp_seconds
+from pack_sim.camera import CameraConfig
+from pack_sim.catalogue import UnknownItemError
+from pack_sim.packing_sim import PackingSim, placement_result
+from pack_sim.world import PositionOutsideBoxError
+
+PARAMETERS = (
+    Param("seed", 0, "Seed of the initial scene and of the cloud sampling."),
+    Param(
+        "scene_items", [], "Items of the initial scene, placed by the scene generator; [] = empty box.", str
+    ),
+    Param("scene_mode", "semantic", "Scene generator mode for sampled scenes: semantic or stability."),
+    Param("scene_points", 10000, "Points in each published scene cloud (uniform over the box pixels)."),
+    Param("item_points", 10000, "Points in each published item cloud (area-uniform on the surface)."),
+    Param("camera_height", 0.75, "Camera height above the box floor (m), looking straight down."),
+    Param("camera_width", 640, "Image width (px)."),
+    Param("camera_height_px", 480, "Image height (px)."),
+    Param("camera_fx", 615.0, "Focal length x (px)."),
+    Param("camera_fy", 615.0, "Focal length y (px)."),
+    Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue."),
+)
+
+
+def _command_qos() -> QoSProfile:
+    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class SimNode(Node):
+    """Owns one PackingSim; every callback runs on the single-threaded executor (SAPIEN is not
+    thread-safe), so requests are served one at a time in arrival order."""
+
+    def __init__(self) -> None:
+        super().__init__("sim_node")
+        self.params = p = declare_parameters(self, PARAMETERS)
+        camera = CameraConfig(
+            width=p["camera_width"],
+            height=p["camera_height_px"],
+            fx=p["camera_fx"],
+            fy=p["camera_fy"],
+            height_above_floor=p["camera_height"],
+        )
+        t = time.perf_counter()
+        self.sim = PackingSim(camera=camera, n_points=p["scene_points"], ycb_root=p["ycb_root"] or None)
+        self.scene_pub = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+        self.state_pub = self.create_publisher(String, SCENE_STATE_TOPIC, latched_qos())
+        self.item_pub = self.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+        self.result_pub = self.create_publisher(String, PLACE_RESULT_TOPIC, _command_qos())
+        self.observations = 0
+        self._reset(ResetRequest(seed=p["seed"], items=tuple(p["scene_items"]), mode=p["scene_mode"]))
+        self.create_subscription(String, PRESENT_TOPIC, self.on_present, _command_qos())
+        self.create_subscription(String, PLACE_COMMAND_TOPIC, self.on_place, _command_qos())
+        self.create_subscription(String, RESET_TOPIC, self.on_reset, _command_qos())
+        self.get_logger().info(
+            f"ready in {time.perf_counter() - t:.1f} s: {len(self.sim.world.items)} item(s) in the box, "
+            f"scene cloud on {SCENE_CLOUD_TOPIC} ({BOX_FRAME} frame)"
+        )
+
+    # --- publishing ----------------------------------------------------------------------------
+
+    def publish_scene(self) -> float:
+        """Render, publish the scene cloud and the matching state with one stamp; return it (s)."""
+        self.observations += 1
+        cloud = self.sim.observe(seed=self.params["seed"] + self.observations).cloud
+        stamp = self.get_clock().now().to_msg()
+        self.scene_pub.publish(cloud_to_msg(cloud.xyz, cloud.rgb, frame_id=BOX_FRAME, stamp=stamp))
+        self.state_pub.publish(to_string_msg(self.sim.scene_state(stamp=stamp_seconds(stamp))))
+        return stamp_seconds(stamp)
+
+    # --- requests ------------------------------------------------------------------------------
+
+    def _reset(self, request: ResetRequest) -> None:
+        items = list(request.items) if request.items is not None else None
+        self.sim.reset(seed=request.seed, items=items, mode=request.mode)  # type: ignore[arg-type]
+        self.publish_scene()
+
+    def on_reset(self, msg: String) -> None:
+        try:
+            request = ResetRequest() if not msg.data.strip() else from_string_msg(msg, ResetRequest)
+            if request.mode not in ("semantic", "stability"):
+                raise PayloadError(
+                    f"reset_request.mode: expected semantic or stability, got {request.mode!r}"
+                )
+            self._reset(request)
+        except (PayloadError, UnknownItemError, ValueError, RuntimeError) as exc:
+            self.get_logger().error(f"reset rejected: {exc}")
+            return
+        self.get_logger().info(f"reset (seed {request.seed}): {len(self.sim.world.items)} item(s) in the box")
+
+    def on_present(self, msg: String) -> None:
+        try:
+            request = from_string_msg(msg, ItemRequest)
+            cloud = self.sim.item_cloud(request.item, self.params["item_points"], seed=self.params["seed"])
+        except (PayloadError, UnknownItemError, ValueError) as exc:
+            self.get_logger().error(f"present rejected: {exc}")
+            return
+        stamp = self.get_clock().now().to_msg()
+        self.item_pub.publish(cloud_to_msg(cloud.xyz, cloud.rgb, frame_id=ITEM_FRAME, stamp=stamp))
+        self.get_logger().info(f"presented {request.item} ({len(cloud)} points)")
+
+    def on_place(self, msg: String) -> None:
+        try:
+            command = from_string_msg(msg, PlacementCommand)
+        except PayloadError as exc:
+            self.get_logger().error(f"placement command rejected: {exc}")
+            return
+        t = time.perf_counter()
+        try:
+            outcome = self.sim.place(
+                command.item, command.x, command.y, command.yaw, keep_if_unstable=command.keep_if_unstable
+            )
+        except (UnknownItemError, PositionOutsideBoxError, ValueError) as exc:
+            self.get_logger().error(f"placement of {command.item!r} rejected: {exc}")
+            self.result_pub.publish(to_string_msg(_error_result(command, str(exc))))
+            return
+        kept = outcome.stable or command.keep_if_unstable
+        if kept:
+            self.publish_scene()
+        result = placement_result(outcome, command.request_id)
+        self.result_pub.publish(to_string_msg(dataclasses.replace(result, kept=kept)))
+        self.get_logger().info(
+            f"placed {command.item} at ({command.x:+.3f}, {command.y:+.3f}), "
+            f"yaw {math.degrees(command.yaw):.0f} deg: "
+            f"{'stable' if outcome.stable else 'UNSTABLE'}, on {outcome.support}"
+            f"{'' if kept else ', taken out again'} ({time.perf_counter() - t:.2f} s)"
+        )
+
+
+def _error_result(command: PlacementCommand, error: str) -> PlacementResult:
+    """The answer to a command that could not run: nothing moved, nothing kept."""
+    return PlacementResult(
+        request_id=command.request_id,
+        item=command.item,
+        x=command.x,
+        y=command.y,
+        yaw=command.yaw,
+        stable=False,
+        at_rest=False,
+        inside_box=False,
+        start_penetration=False,
+        final_position=(command.x, command.y, 0.0),
+        final_quaternion_wxyz=(1.0, 0.0, 0.0, 0.0),
+        drift_xy=0.0,
+        rotation_change_deg=0.0,
+        support="none",
+        error=error,
+        kept=False,
+    )
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
