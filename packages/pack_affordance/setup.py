@@ -31,6 +31,9 @@ setup(
             "train_affordance = pack_affordance.cli.train:main",
             "predict_affordance = pack_affordance.cli.predict:main",
             "validate_affordance = pack_affordance.cli.validate:main",
+            "affordance_node = pack_affordance.affordance_node:main",
+            "packer_node = pack_affordance.packer_node:main",
+            "pack_cell = pack_affordance.cell:main",
         ],
     },
 )

@@ -30,6 +30,7 @@ setup(
             "run_trial = pack_sim.cli.run_trial:main",
             "generate_data = pack_sim.cli.generate_data:main",
             "dataset_stats = pack_sim.cli.dataset_stats:main",
+            "sim_node = pack_sim.sim_node:main",
         ],
     },
 )

@@ -32,6 +32,19 @@ class Heatmap:
     query_index: np.ndarray  # (k,) scene points that were scored directly
     query_scores: np.ndarray  # (Y, k)
 
+    @classmethod
+    def from_point_scores(cls, xyz: np.ndarray, scores: np.ndarray, yaw: np.ndarray) -> Heatmap:
+        """A heatmap rebuilt from per-point score and best yaw (what the heatmap cloud carries)."""
+        yaws, yaw_index = np.unique(np.asarray(yaw, np.float64), return_inverse=True)
+        return cls(
+            np.asarray(xyz, np.float32),
+            np.asarray(scores, np.float32),
+            yaw_index.reshape(-1),
+            yaws,
+            np.empty(0, np.int64),
+            np.empty((len(yaws), 0), np.float32),
+        )
+
     @property
     def best_index(self) -> int:
         return int(np.argmax(self.scores))

@@ -403,6 +403,10 @@ class PlacementResult(Payload, name="placement_result"):
     error: str = ""
     kept: bool = True
     """Whether the item stays in the box (False: an unstable drop taken out again, or an error)."""
+    physics_s: float = 0.0
+    """Wall time of the drop and settling simulation."""
+    render_s: float = 0.0
+    """Wall time of rendering and publishing the new scene cloud (0 when the box did not change)."""
 
 
 class ItemRequest(Payload, name="item_request"):
@@ -475,9 +479,15 @@ class PackedItem(Payload, name="packed_item"):
     clause: str
     final_position: tuple[float, float, float]
     present_s: float
+    """Request to prediction, less the network's own time: item cloud, transport, queueing."""
     predict_s: float
+    """The network's time on the pair (as the affordance node measured it)."""
     place_s: float
+    """Drop and settling simulation, all attempts."""
+    sense_s: float
+    """Rendering and publishing the scene cloud after the placement."""
     total_s: float
+    """Request to final result, all waits included."""
     error: str = ""
 
 

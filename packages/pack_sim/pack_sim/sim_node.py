@@ -160,11 +160,15 @@ class SimNode(Node):
             self.get_logger().error(f"placement of {command.item!r} rejected: {exc}")
             self.result_pub.publish(to_string_msg(_error_result(command, str(exc))))
             return
+        physics_s = time.perf_counter() - t
         kept = outcome.stable or command.keep_if_unstable
         if kept:
             self.publish_scene()
-        result = placement_result(outcome, command.request_id)
-        self.result_pub.publish(to_string_msg(dataclasses.replace(result, kept=kept)))
+        render_s = time.perf_counter() - t - physics_s
+        result = dataclasses.replace(
+            placement_result(outcome, command.request_id), kept=kept, physics_s=physics_s, render_s=render_s
+        )
+        self.result_pub.publish(to_string_msg(result))
         self.get_logger().info(
             f"placed {command.item} at ({command.x:+.3f}, {command.y:+.3f}), "
             f"yaw {math.degrees(command.yaw):.0f} deg: "
