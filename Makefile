@@ -5,9 +5,6 @@ OUT ?= out/demo
 # The thesis's packing order (section 3.6).
 DEMO_ITEMS ?= sugar_box,apple,bleach_cleanser,pudding_box,chips_can,peach,orange
 
-# The item to place next in the demo scene (scored by the shipped developed model).
-DEMO_NEXT ?= lemon
-
 # Training data (issue: interaction data at scale): scenes per dataset, 16 trials each, 2 workers.
 DATA_SCENES ?= 2000
 WORKERS ?= 2
@@ -21,10 +18,10 @@ CHECKPOINTS := packages/pack_affordance/pack_affordance/checkpoints
 setup:
 	bash scripts/setup.sh
 
+# The cell's nodes (sim, affordance, packer) as separate processes pack the order over DDS.
 demo: setup
-	$(VENV)/bin/build_scene --items $(DEMO_ITEMS) --seed 0 --out $(OUT)
-	$(VENV)/bin/predict_affordance $(OUT)/scene.npz --item $(DEMO_NEXT) --yaws 0,90 --out $(OUT)/next_$(DEMO_NEXT)
-	@echo "demo output: $(OUT)/scene.npz $(OUT)/scene.ply $(OUT)/topview.png $(OUT)/next_$(DEMO_NEXT)/heatmap.png"
+	$(VENV)/bin/pack_cell --order $(DEMO_ITEMS) --order-id thesis_order --report-dir $(OUT)
+	@echo "demo report: $(OUT)/thesis_order/report.md (node logs: $(OUT)/logs)"
 
 test: setup
 	$(PY) -m pytest tests
