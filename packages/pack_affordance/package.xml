@@ -8,6 +8,7 @@
 
   <exec_depend>pack_msgs_py</exec_depend>
   <exec_depend>pack_sim</exec_depend>
+  <exec_depend>pack_perception</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

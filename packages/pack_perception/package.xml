@@ -7,6 +7,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>pack_msgs_py</exec_depend>
+  <exec_depend>pack_sim</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -25,6 +25,9 @@ setup(
     ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "camera_node = pack_perception.camera_node:main",
+            "record_sim_bag = pack_perception.cli.record_sim_bag:main",
+        ],
     },
 )

@@ -1,0 +1,190 @@
+"""camera_node: the real-camera path of the cell: a driver topic or a recording -> the scene cloud.
+
+source:=topic  conditions a live driver cloud (default realsense2_camera's
+               /camera/camera/depth/color/points; remap ``input_cloud`` or set ``input_topic``)
+source:=bag    replays a ROS 2 bag (sqlite3 or MCAP) holding PointCloud2 on ``bag_topic``
+
+Each cloud is transformed into the box frame (``camera_position`` / ``camera_rpy_deg``: the
+camera's pose in the box frame), cropped to the inner walls, cleaned of statistical outliers and
+resampled to ``n_points``, then published latched on /pack/scene/cloud, where the affordance node
+listens: replacing sim_node's scene cloud with this one needs no code change. Output stamps are
+the publishing time by default (``stamp: source`` keeps the recording's), so a replayed cloud is
+never older than an item presented now.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile
+from sensor_msgs.msg import PointCloud2
+
+from pack_msgs_py import (
+    BOX_FRAME,
+    REALSENSE_CLOUD_TOPIC,
+    SCENE_CLOUD_TOPIC,
+    CloudFormatError,
+    cloud_to_msg,
+    latched_qos,
+    msg_to_cloud,
+    reliability_from_string,
+)
+from pack_msgs_py.node_support import Param, declare_parameters, run_node
+from pack_perception.bags import BagCloud, BagError, read_cloud_bag
+from pack_perception.conditioning import (
+    DEFAULT_CAMERA_POSITION,
+    DEFAULT_CAMERA_RPY_DEG,
+    ConditioningConfig,
+    ConditioningError,
+    condition_cloud,
+    pose_matrix,
+)
+
+PARAMETERS = (
+    Param("source", "topic", "Where clouds come from: topic (a live driver) or bag (a ROS 2 bag)."),
+    Param("input_topic", REALSENSE_CLOUD_TOPIC, "Driver cloud topic (source topic)."),
+    Param("input_reliability", "best_effort", "Driver subscription reliability: best_effort or reliable."),
+    Param("max_rate_hz", 2.0, "Most conditioned clouds per second from a live topic (others dropped)."),
+    Param("bag_path", "", "ROS 2 bag folder or file (source bag)."),
+    Param("bag_topic", REALSENSE_CLOUD_TOPIC, "PointCloud2 topic inside the bag."),
+    Param("bag_rate_hz", 1.0, "Replay rate of the bag's clouds."),
+    Param("bag_loop", False, "Start the bag again at its end (else the last cloud stays latched)."),
+    Param(
+        "camera_position", list(DEFAULT_CAMERA_POSITION), "Camera optical frame origin in the box frame (m)."
+    ),
+    Param(
+        "camera_rpy_deg",
+        list(DEFAULT_CAMERA_RPY_DEG),
+        "Camera optical frame orientation in the box frame: roll, pitch, yaw (deg, fixed axes).",
+    ),
+    Param("box_x", 0.4, "Inner box size along x (m)."),
+    Param("box_y", 0.4, "Inner box size along y (m)."),
+    Param("box_height", 0.3, "Inner box height (m)."),
+    Param("wall_margin", 0.005, "Points closer than this to the inner walls are dropped (m)."),
+    Param("max_above_rim", 0.3, "Points up to this far above the rim are kept (m)."),
+    Param("outlier_neighbors", 16, "Statistical outlier removal: neighbours per point (0 = off)."),
+    Param("outlier_std", 2.0, "Statistical outlier removal: std-dev ratio."),
+    Param("n_points", 10000, "Points in each published scene cloud."),
+    Param("min_points", 100, "Fewer points inside the box than this: the cloud is skipped."),
+    Param("stamp", "now", "Output stamp: now (publishing time) or source (the input's stamp)."),
+    Param("seed", 0, "Seed of the resampling."),
+)
+
+
+class CameraNode(Node):
+    def __init__(self) -> None:
+        super().__init__("camera_node")
+        self.p = p = declare_parameters(self, PARAMETERS)
+        if p["source"] not in ("topic", "bag"):
+            raise ValueError(f"parameter source must be topic or bag, got {p['source']!r}")
+        if p["stamp"] not in ("now", "source"):
+            raise ValueError(f"parameter stamp must be now or source, got {p['stamp']!r}")
+        if len(p["camera_position"]) != 3 or len(p["camera_rpy_deg"]) != 3:
+            raise ValueError("camera_position and camera_rpy_deg need 3 numbers each")
+        self.box_from_camera = pose_matrix(tuple(p["camera_position"]), tuple(p["camera_rpy_deg"]))
+        self.config = ConditioningConfig(
+            box_x=p["box_x"],
+            box_y=p["box_y"],
+            box_height=p["box_height"],
+            wall_margin=p["wall_margin"],
+            max_above_rim=p["max_above_rim"],
+            outlier_neighbors=p["outlier_neighbors"],
+            outlier_std=p["outlier_std"],
+            n_points=p["n_points"],
+            min_points=p["min_points"],
+            seed=p["seed"],
+        )
+        self.publisher = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+        self.published = 0
+        self._last_live = 0.0
+        if p["source"] == "topic":
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=1,
+                reliability=reliability_from_string(p["input_reliability"]),
+            )
+            self.create_subscription(PointCloud2, p["input_topic"], self.on_live_cloud, qos)
+            where = self.resolve_topic_name(p["input_topic"])
+        else:
+            if not p["bag_path"]:
+                raise ValueError("source bag needs the bag_path parameter")
+            if p["bag_rate_hz"] <= 0:
+                raise ValueError(f"bag_rate_hz must be positive, got {p['bag_rate_hz']}")
+            self._bag: Iterator[BagCloud] = read_cloud_bag(p["bag_path"], p["bag_topic"])
+            self._pending: BagCloud | None = self._read_next()  # a bad bag or topic fails at start-up
+            if self._pending is None:
+                raise BagError(f"bag {p['bag_path']} has no message on {p['bag_topic']}")
+            self.create_timer(1.0 / p["bag_rate_hz"], self.on_bag_timer)
+            where = f"{p['bag_path']} {p['bag_topic']}"
+        self.get_logger().info(
+            f"ready: conditioning {where} into {self.resolve_topic_name(SCENE_CLOUD_TOPIC)} "
+            f"({BOX_FRAME} frame, {self.config.n_points} points)"
+        )
+
+    # --- sources -------------------------------------------------------------------------------
+
+    def on_live_cloud(self, msg: PointCloud2) -> None:
+        now = time.monotonic()
+        if now - self._last_live < 1.0 / max(self.p["max_rate_hz"], 1e-6):
+            return
+        self._last_live = now
+        try:
+            cloud = msg_to_cloud(msg)
+        except CloudFormatError as exc:
+            self.get_logger().warning(f"input cloud skipped: {exc}")
+            return
+        self.condition_and_publish(
+            cloud.xyz, cloud.rgb, cloud.frame_id, cloud.stamp, int(msg.width * msg.height)
+        )
+
+    def _read_next(self) -> BagCloud | None:
+        """The bag's next cloud (from the start again with bag_loop), None at its end."""
+        item = next(self._bag, None)
+        if item is None and self.p["bag_loop"]:
+            self._bag = read_cloud_bag(self.p["bag_path"], self.p["bag_topic"])
+            item = next(self._bag, None)
+        return item
+
+    def on_bag_timer(self) -> None:
+        item, self._pending = self._pending, None
+        if item is None:
+            try:
+                item = self._read_next()
+            except BagError as exc:
+                self.get_logger().error(f"bag replay stopped: {exc}")
+                item = None
+            if item is None:
+                return  # end of the bag: the last cloud stays latched
+        c = item.cloud
+        self.condition_and_publish(c.xyz, c.rgb, c.frame_id, c.stamp, item.received_points)
+
+    # --- conditioning --------------------------------------------------------------------------
+
+    def condition_and_publish(
+        self, xyz: np.ndarray, rgb: np.ndarray | None, frame: str, stamp: tuple[int, int], received: int
+    ) -> None:
+        t = time.perf_counter()
+        try:
+            out = condition_cloud(xyz, rgb, self.box_from_camera, self.config)
+        except ConditioningError as exc:
+            self.get_logger().warning(f"cloud from {frame!r} skipped: {exc}")
+            return
+        out_stamp = self.get_clock().now() if self.p["stamp"] == "now" else stamp
+        self.publisher.publish(cloud_to_msg(out.xyz, out.rgb, frame_id=BOX_FRAME, stamp=out_stamp))
+        self.published += 1
+        s = out.stats
+        self.get_logger().info(
+            f"cloud {self.published}: {received} received, {s['finite']} finite, {s['in_box']} in the box, "
+            f"{s['inliers']} inliers -> {len(out.xyz)} points ({time.perf_counter() - t:.2f} s)"
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(CameraNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
