@@ -1,0 +1,114 @@
+"""Helpers for the cell's DDS integration tests: nodes as real processes, a listening participant.
+
+Every node runs as its own process (``python -m <module> --ros-args -p ...``) through the same
+NodeProcess class pack_cell uses, on an isolated domain with discovery limited to localhost.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from pack_affordance.cell import NodeProcess
+
+CELL_DOMAIN_ID = 20 + os.getpid() % 70  # 20..89: apart from test_msgs_dds's 100..200
+
+
+def ros_value(value: Any) -> str:
+    """A Python value as a ``-p name:=value`` right-hand side (YAML)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(ros_value(v) for v in value) + "]"
+    return str(value)
+
+
+class Cell:
+    """Starts node processes with logs in ``log_dir``; stops every one of them at the end."""
+
+    def __init__(self, log_dir: Path, env: dict[str, str]) -> None:
+        self.log_dir, self.env = log_dir, env
+        self.nodes: list[NodeProcess] = []
+
+    def start(self, module: str, name: str | None = None, **params: Any) -> NodeProcess:
+        name = name or module.rsplit(".", 1)[-1]
+        argv = [sys.executable, "-u", "-m", module, "--ros-args"]
+        for key, value in params.items():
+            argv += ["-p", f"{key}:={ros_value(value)}"]
+        node = NodeProcess(name, argv, self.log_dir / f"{name}_{len(self.nodes)}.log", echo=False)
+        node.start(self.env)
+        self.nodes.append(node)
+        return node
+
+    def log(self, node: NodeProcess) -> str:
+        return node.log_path.read_text() if node.log_path.exists() else ""
+
+    def stop_all(self) -> None:
+        for node in reversed(self.nodes):
+            node.stop(grace_s=5.0)
+
+
+@pytest.fixture
+def cell_env(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
+    """Isolated domain for this test's processes and for the test's own participant."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(CELL_DOMAIN_ID))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return dict(os.environ)
+
+
+@pytest.fixture
+def cell(tmp_path: Path, cell_env: dict[str, str]) -> Iterator[Cell]:
+    c = Cell(tmp_path / "logs", cell_env)
+    yield c
+    c.stop_all()
+
+
+class Listener:
+    """A private rclpy Context in the test process: subscriptions collect what the cell publishes."""
+
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node: Node = rclpy.create_node("test_listener", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def collect(self, msg_type: type, topic: str, qos: Any) -> list:
+        received: list = []
+        self.node.create_subscription(msg_type, topic, received.append, qos)
+        return received
+
+    def spin_until(
+        self, done: Callable[[], bool], timeout_s: float, each: Callable[[], Any] | None = None
+    ) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() > deadline:
+                return False
+            if each is not None:
+                each()
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def close(self) -> None:
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def listener(cell_env: dict[str, str]) -> Iterator[Listener]:
+    lis = Listener()
+    yield lis
+    lis.close()

@@ -1,0 +1,197 @@
+"""The cell over real DDS: sim, affordance, packer and camera nodes as separate processes.
+
+Each test starts the nodes it needs as processes on an isolated domain (localhost discovery only)
+and watches the topics from a participant of its own; every process is stopped at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import numpy as np
+from cell_helpers import Cell, Listener
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+
+from pack_msgs_py import (
+    HEATMAP_TOPIC,
+    ITEM_CLOUD_TOPIC,
+    ITEM_FRAME,
+    PACK_ITEM_RESULT_TOPIC,
+    PACK_RESULT_TOPIC,
+    PREDICTION_TOPIC,
+    SCENE_CLOUD_TOPIC,
+    AffordancePrediction,
+    OrderResult,
+    PackedItem,
+    cloud_to_msg,
+    from_string_msg,
+    latched_qos,
+    msg_to_cloud,
+)
+
+pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures
+
+RELIABLE_10 = 10
+
+
+def _reliable() -> object:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=RELIABLE_10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, tmp_path: Path) -> None:
+    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    cell.start("pack_sim.sim_node", seed=1)
+    cell.start("pack_affordance.affordance_node")
+    packer = cell.start(
+        "pack_affordance.packer_node",
+        order=["cracker_box", "apple", "chips_can"],
+        order_id="three",
+        report_dir=str(tmp_path / "reports"),
+        exit_when_done=True,
+    )
+    assert listener.spin_until(lambda: bool(results), 180.0), cell.log(packer)
+    packed = [from_string_msg(m, PackedItem) for m in items]
+    result = from_string_msg(results[0], OrderResult)
+    assert [p.item for p in packed] == ["cracker_box", "apple", "chips_can"]
+    assert result.completed and [p.item for p in result.items] == [p.item for p in packed]
+    first, second, third = packed
+    assert all(p.placed and p.attempts >= 1 and 0.0 <= p.score <= 1.0 for p in packed)
+    # MS/MD (eq. 3.1-3.2): nothing in the box for the first; the soft apple sees only the hard box.
+    assert first.ms is None and first.md is None and first.ms_lt_md is None
+    assert second.ms is None and second.md is not None and second.md > 0
+    # The hard chips can: MS to the cracker box, MD to the apple, both measured from its position.
+    assert third.ms is not None and third.md is not None
+    assert third.ms_lt_md == (third.ms < third.md)
+    assert np.isclose(
+        third.ms, np.hypot(third.x - first.final_position[0], third.y - first.final_position[1]), atol=0.02
+    )
+    assert all(p.predict_s > 0 and p.total_s >= p.predict_s for p in packed)
+
+    folder = Path(result.report_dir)
+    assert folder == (tmp_path / "reports" / "three").resolve()
+    report = json.loads((folder / "results.json").read_text())
+    assert [i["item"] for i in report["items"]] == ["cracker_box", "apple", "chips_can"]
+    assert report["items"][2]["ms"] == third.ms
+    assert "| 3 | chips_can | hard |" in (folder / "report.md").read_text()
+    assert sorted(p.name for p in folder.glob("*.png")) == [
+        "packed_box.png",
+        "step_01_cracker_box.png",
+        "step_02_apple.png",
+        "step_03_chips_can.png",
+    ]
+    assert packer.proc is not None and packer.proc.wait(timeout=30) == 0
+
+
+def _item_msg(listener: Listener, name: str = "lemon") -> PointCloud2:
+    from pack_sim.item_cloud import item_cloud
+
+    c = item_cloud(name, 2000)
+    return cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=listener.node.get_clock().now())
+
+
+def _scene_xyz_rgb(n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(0)
+    xyz = np.column_stack([rng.uniform(-0.19, 0.19, (n, 2)), np.zeros(n)]).astype(np.float32)
+    return xyz, rng.integers(0, 256, (n, 3), dtype=np.uint8)
+
+
+def test_affordance_node_survives_malformed_clouds(cell: Cell, listener: Listener) -> None:
+    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
+    scene_pub = listener.node.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+    item_pub = listener.node.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
+    assert listener.spin_until(lambda: "ready" in cell.log(node), 60.0), cell.log(node)
+    assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
+    item_pub.publish(_item_msg(listener))
+
+    xyz, rgb = _scene_xyz_rgb()
+    now = listener.node.get_clock().now
+    nan_xyz = xyz.copy()
+    nan_xyz[:] = np.nan
+    truncated = cloud_to_msg(xyz, rgb, stamp=now())
+    truncated.data = truncated.data[:-7]  # data length no longer matches width * point_step
+    bad = {
+        "is empty": cloud_to_msg(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), stamp=now()),
+        "NaN or infinite": cloud_to_msg(nan_xyz, rgb, stamp=now()),
+        "no 'rgb'": cloud_to_msg(xyz, None, stamp=now()),
+        "expected 'box'": cloud_to_msg(xyz, rgb, frame_id="camera_link", stamp=now()),
+        "data length": truncated,
+    }
+    for reason, msg in bad.items():
+        scene_pub.publish(msg)
+        assert listener.spin_until(lambda r=reason: r in cell.log(node), 20.0), (reason, cell.log(node))
+    assert node.proc is not None and node.proc.poll() is None
+    assert not predictions
+
+    scene_pub.publish(cloud_to_msg(xyz, rgb, stamp=now()))
+    assert listener.spin_until(lambda: bool(predictions), 60.0), cell.log(node)
+    prediction = from_string_msg(predictions[-1], AffordancePrediction)
+    best = prediction.candidates[0]
+    assert prediction.scene_points == len(xyz) and abs(best.x) < 0.2 and abs(best.y) < 0.2
+
+
+def test_packer_continues_after_the_affordance_node_is_restarted(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    cell.start("pack_sim.sim_node")
+    affordance = cell.start("pack_affordance.affordance_node")
+    packer = cell.start(
+        "pack_affordance.packer_node",
+        order=["sugar_box", "orange", "pudding_box"],
+        order_id="restart",
+        report_dir=str(tmp_path / "reports"),
+        prediction_timeout_s=3.0,
+        prediction_attempts=10,
+        exit_when_done=True,
+    )
+    assert listener.spin_until(lambda: bool(items), 180.0), cell.log(packer)
+    assert affordance.proc is not None
+    affordance.proc.send_signal(signal.SIGKILL)  # a crash: no clean shutdown
+    affordance.proc.wait(timeout=10)
+    # Wait until the packer has noticed (a prediction timed out), then bring a new node up.
+    assert listener.spin_until(lambda: "no prediction for" in cell.log(packer), 60.0), cell.log(packer)
+    cell.start("pack_affordance.affordance_node", name="affordance_node_restarted")
+    assert listener.spin_until(lambda: bool(results), 180.0), cell.log(packer)
+    result = from_string_msg(results[0], OrderResult)
+    assert result.completed, cell.log(packer)
+    assert [i.item for i in result.items] == ["sugar_box", "orange", "pudding_box"]
+    assert all(i.placed for i in result.items)
+
+
+def test_bag_of_a_simulated_box_drives_camera_node_to_a_heatmap(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    from pack_perception.bags import write_cloud_bag
+    from pack_perception.sim_recording import SensorNoise, sensor_cloud
+    from pack_sim.packing_sim import PackingSim
+
+    sim = PackingSim(n_points=2000)
+    sim.reset(seed=2, items=["chips_can", "orange"])
+    frame = sim.observe().frame
+    rng = np.random.default_rng(0)
+    clouds = [
+        (10**18 + k * 10**8, *sensor_cloud(frame, SensorNoise(), rng, organized=True)) for k in range(2)
+    ]
+    bag = write_cloud_bag(tmp_path / "box_bag", "/camera/camera/depth/color/points", clouds, storage="mcap")
+
+    heatmaps = listener.collect(PointCloud2, HEATMAP_TOPIC, latched_qos())
+    item_pub = listener.node.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    camera = cell.start("pack_perception.camera_node", source="bag", bag_path=str(bag), bag_rate_hz=2.0)
+    affordance = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
+    item_pub.publish(_item_msg(listener, "orange"))
+    assert listener.spin_until(lambda: bool(heatmaps), 90.0), cell.log(camera) + cell.log(affordance)
+    cloud = msg_to_cloud(heatmaps[-1], fields=("affordance", "yaw"))
+    assert cloud.frame_id == "box" and len(cloud) == 10000 and cloud.rgb is not None
+    scores = cloud.fields["affordance"]
+    assert np.isfinite(scores).all() and 0.0 <= scores.min() and scores.max() <= 1.0 and scores.std() > 0.01
+    # The conditioned points lie in the box frame, inside the inner walls, floor at z = 0.
+    assert np.abs(cloud.xyz[:, :2]).max() < 0.2 and np.percentile(cloud.xyz[:, 2], 5) > -0.01
+    assert "NaN" not in cell.log(affordance) and "cloud 1:" in cell.log(camera)
