@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 import signal
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from cell_helpers import Cell, Listener
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
@@ -31,6 +31,9 @@ from pack_msgs_py import (
     latched_qos,
     msg_to_cloud,
 )
+
+if TYPE_CHECKING:
+    from cell_helpers import Cell, Listener
 
 pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures
 
