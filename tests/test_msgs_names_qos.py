@@ -19,14 +19,14 @@ FRAMES = [getattr(names, n) for n in names.__all__ if n.endswith("_FRAME")]
 
 
 def test_topic_names_are_valid_and_unique() -> None:
-    assert len(TOPICS) == 12 and len(set(TOPICS)) == len(TOPICS)
+    assert len(TOPICS) == 15 and len(set(TOPICS)) == len(TOPICS)
     for topic in TOPICS:
         assert validate_full_topic_name(topic) is True
 
 
 def test_frame_names_have_no_leading_slash() -> None:
     """tf2 rejects frame ids that start with '/'."""
-    assert names.BOX_FRAME == "box" and len(FRAMES) == 3
+    assert names.BOX_FRAME == "box" and len(FRAMES) == 4
     assert all(frame and not frame.startswith("/") for frame in FRAMES)
 
 

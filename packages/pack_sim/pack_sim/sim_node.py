@@ -60,9 +60,9 @@ PARAMETERS = (
     Param("scene_mode", "semantic", "Scene generator mode for sampled scenes: semantic or stability."),
     Param("scene_points", 10000, "Points in each published scene cloud (uniform over the box pixels)."),
     Param("item_points", 10000, "Points in each published item cloud (area-uniform on the surface)."),
-    Param("camera_height", 0.75, "Camera height above the box floor (m), looking straight down."),
-    Param("camera_width", 640, "Image width (px)."),
-    Param("camera_height_px", 480, "Image height (px)."),
+    Param("camera_z", 0.75, "Camera height above the box floor (m), looking straight down."),
+    Param("image_width", 640, "Image width (px)."),
+    Param("image_height", 480, "Image height (px)."),
     Param("camera_fx", 615.0, "Focal length x (px)."),
     Param("camera_fy", 615.0, "Focal length y (px)."),
     Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue."),
@@ -81,11 +81,11 @@ class SimNode(Node):
         super().__init__("sim_node")
         self.params = p = declare_parameters(self, PARAMETERS)
         camera = CameraConfig(
-            width=p["camera_width"],
-            height=p["camera_height_px"],
+            width=p["image_width"],
+            height=p["image_height"],
             fx=p["camera_fx"],
             fy=p["camera_fy"],
-            height_above_floor=p["camera_height"],
+            height_above_floor=p["camera_z"],
         )
         t = time.perf_counter()
         self.sim = PackingSim(camera=camera, n_points=p["scene_points"], ycb_root=p["ycb_root"] or None)
