@@ -267,14 +267,18 @@ class PackerNode(Node):
             )
             self._state_after(t, p["state_timeout_s"], "scene state after the reset")
         items: list[PackedItem] = []
-        figures: list[str] = []
+        heatmaps: list[tuple[int, str, PointCloud2]] = []
         for index, name in enumerate(order.items):
-            item, figure = self.pack_item(order_id, index, name, folder)
+            item, heatmap = self.pack_item(order_id, index, name)
             items.append(item)
-            figures += [figure] if figure else []
+            heatmaps += [(index, name, heatmap)] if heatmap is not None else []
             self.item_result_pub.publish(to_string_msg(item))
             self.get_logger().info(self._describe(item))
         seconds = time.perf_counter() - t0
+        # Figures after the order, so drawing them never adds to an item's latency.
+        figures = [
+            f for index, name, msg in heatmaps if (f := self._heatmap_figure(folder, index, name, msg))
+        ]
         figures += self._final_figure(folder, order_id, items)
         meta = {
             "checkpoint": self.prediction.checkpoint if self.prediction else "",
@@ -305,7 +309,8 @@ class PackerNode(Node):
             return None
         return pr
 
-    def pack_item(self, order_id: str, index: int, name: str, folder: Path) -> tuple[PackedItem, str]:
+    def pack_item(self, order_id: str, index: int, name: str) -> tuple[PackedItem, PointCloud2 | None]:
+        """Present, predict, place (retrying at the next candidates), judge; and the heatmap used."""
         p = self.p
         spec = self.library.spec(name)
         t0 = time.perf_counter()
@@ -333,9 +338,9 @@ class PackerNode(Node):
         if prediction is None:
             return self._failed(
                 order_id, index, name, spec.hard, time.perf_counter() - t0, "no prediction"
-            ), ""
+            ), None
         present_s = time.perf_counter() - t0 - prediction.seconds
-        figure = self._heatmap_figure(folder, index, name, prediction) if p["heatmap_png"] else ""
+        heatmap = self._heatmap_for(prediction) if p["heatmap_png"] else None
 
         candidates = prediction.candidates[: p["retries"] + 1]
         result: PlacementResult | None = None
@@ -364,13 +369,13 @@ class PackerNode(Node):
                     raise
                 return self._failed(
                     order_id, index, name, spec.hard, time.perf_counter() - t0, str(exc)
-                ), figure
+                ), heatmap
             place_s += result.physics_s
             sense_s += result.render_s
             if result.error:
                 return self._failed(
                     order_id, index, name, spec.hard, time.perf_counter() - t0, result.error
-                ), figure
+                ), heatmap
             if result.stable:
                 break
             self.get_logger().warning(
@@ -408,7 +413,7 @@ class PackerNode(Node):
                 sense_s=sense_s,
                 total_s=time.perf_counter() - t0,
             ),
-            figure,
+            heatmap,
         )
 
     def _failed(
@@ -455,8 +460,8 @@ class PackerNode(Node):
 
     # --- figures -------------------------------------------------------------------------------------
 
-    def _heatmap_figure(self, folder: Path, index: int, name: str, prediction: AffordancePrediction) -> str:
-        """The heatmap the prediction came from, as a PNG (skipped with a warning if it is missing)."""
+    def _heatmap_for(self, prediction: AffordancePrediction) -> PointCloud2 | None:
+        """The heatmap cloud the prediction came from (published just before it), if it arrives."""
 
         def matching() -> PointCloud2 | None:
             for stamp, msg in self.heatmaps.items():
@@ -465,13 +470,22 @@ class PackerNode(Node):
             return None
 
         try:
-            msg = self._wait(matching, 5.0, "heatmap cloud")
+            return self._wait(matching, 2.0, "heatmap cloud")
+        except WaitTimeout as exc:
+            if self._stopping:
+                raise
+            self.get_logger().warning(f"no heatmap figure for this step: {exc}")
+            return None
+
+    def _heatmap_figure(self, folder: Path, index: int, name: str, msg: PointCloud2) -> str:
+        """One step's heatmap as a PNG ("" with a warning if the cloud cannot be drawn)."""
+        try:
             cloud = msg_to_cloud(msg, fields=("affordance", "yaw"))
             heatmap = Heatmap.from_point_scores(cloud.xyz, cloud.fields["affordance"], cloud.fields["yaw"])
             path = folder / f"step_{index + 1:02d}_{_safe_name(name)}.png"
             save_heatmap_png(path, heatmap, cloud.rgb, f"step {index + 1}: {name}", self.box)
             return str(path)
-        except (WaitTimeout, CloudFormatError, ValueError, KeyError) as exc:
+        except (CloudFormatError, ValueError, KeyError) as exc:
             self.get_logger().warning(f"no heatmap figure for step {index + 1}: {exc}")
             return ""
 
