@@ -30,6 +30,7 @@ bench: setup
 	$(PY) scripts/bench_foundation.py
 	$(PY) scripts/bench_datagen.py
 	$(PY) scripts/bench_affordance.py
+	$(PY) scripts/bench_cell.py
 
 data: setup
 	$(VENV)/bin/generate_data --labels semantic --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out data/semantic

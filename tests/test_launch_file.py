@@ -49,3 +49,13 @@ def test_launch_nodes_are_entry_points_with_declared_parameters(node: dict) -> N
     assert re.search(rf'"{node["executable"]} = {re.escape(module)}:main"', setup)
     declared = {p.name for p in importlib.import_module(module).PARAMETERS}
     assert node["parameters"] <= declared, node["parameters"] - declared
+
+
+@pytest.mark.parametrize("module", sorted(set(NODE_MODULES.values())))
+def test_readme_documents_every_node_parameter(module: str) -> None:
+    import importlib
+
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index(f"`{module.rsplit('.', 1)[-1]}`:\n") :]
+    for p in importlib.import_module(module).PARAMETERS:
+        assert f"| `{p.name}` |" in section, f"{module}: parameter {p.name} missing from the README"
