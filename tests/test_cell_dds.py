@@ -49,8 +49,8 @@ def _reliable() -> object:
 def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, tmp_path: Path) -> None:
     items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
     results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
-    cell.start("pack_sim.sim_node", seed=1)
-    cell.start("pack_affordance.affordance_node")
+    sim = cell.start("pack_sim.sim_node", seed=1)
+    affordance = cell.start("pack_affordance.affordance_node")
     packer = cell.start(
         "pack_affordance.packer_node",
         order=["cracker_box", "apple", "chips_can"],
@@ -89,6 +89,8 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
         "step_03_chips_can.png",
     ]
     assert packer.proc is not None and packer.proc.wait(timeout=30) == 0
+    for node in (sim, affordance):  # Ctrl-C: a clean shutdown, no traceback
+        assert node.stop() == 0 and "Traceback" not in cell.log(node), cell.log(node)
 
 
 def _item_msg(listener: Listener, name: str = "lemon") -> PointCloud2:
@@ -137,6 +139,7 @@ def test_affordance_node_survives_malformed_clouds(cell: Cell, listener: Listene
     prediction = from_string_msg(predictions[-1], AffordancePrediction)
     best = prediction.candidates[0]
     assert prediction.scene_points == len(xyz) and abs(best.x) < 0.2 and abs(best.y) < 0.2
+    assert node.stop() == 0 and "Traceback" not in cell.log(node)
 
 
 def test_packer_continues_after_the_affordance_node_is_restarted(

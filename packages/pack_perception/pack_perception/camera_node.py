@@ -1,8 +1,9 @@
 """camera_node: the real-camera path of the cell: a driver topic or a recording -> the scene cloud.
 
-source:=topic  conditions a live driver cloud (default realsense2_camera's
-               /camera/camera/depth/color/points; remap ``input_cloud`` or set ``input_topic``)
-source:=bag    replays a ROS 2 bag (sqlite3 or MCAP) holding PointCloud2 on ``bag_topic``
+source:=topic          conditions a live driver cloud (default realsense2_camera's
+                       /camera/camera/depth/color/points; set ``input_topic`` or remap it)
+source:=bag            replays a ROS 2 bag (sqlite3 or MCAP) holding PointCloud2 on ``bag_topic``
+source:=realsense_bag  replays a librealsense .bag recording (depth + colour images), deprojected
 
 Each cloud is transformed into the box frame (``camera_position`` / ``camera_rpy_deg``: the
 camera's pose in the box frame), cropped to the inner walls, cleaned of statistical outliers and
@@ -33,7 +34,8 @@ from pack_msgs_py import (
     reliability_from_string,
 )
 from pack_msgs_py.node_support import Param, declare_parameters, run_node
-from pack_perception.bags import BagCloud, BagError, read_cloud_bag
+from pack_msgs_py.pointcloud2 import Cloud
+from pack_perception.bags import REALSENSE_FRAME, BagCloud, BagError, read_cloud_bag
 from pack_perception.conditioning import (
     DEFAULT_CAMERA_POSITION,
     DEFAULT_CAMERA_RPY_DEG,
@@ -42,13 +44,20 @@ from pack_perception.conditioning import (
     condition_cloud,
     pose_matrix,
 )
+from pack_perception.realsense_bag import read_realsense_bag
+
+SOURCES = ("topic", "bag", "realsense_bag")
 
 PARAMETERS = (
-    Param("source", "topic", "Where clouds come from: topic (a live driver) or bag (a ROS 2 bag)."),
+    Param(
+        "source",
+        "topic",
+        "Where clouds come from: topic (a live driver), bag (a ROS 2 bag), realsense_bag (a .bag recording).",
+    ),
     Param("input_topic", REALSENSE_CLOUD_TOPIC, "Driver cloud topic (source topic)."),
     Param("input_reliability", "best_effort", "Driver subscription reliability: best_effort or reliable."),
     Param("max_rate_hz", 2.0, "Most conditioned clouds per second from a live topic (others dropped)."),
-    Param("bag_path", "", "ROS 2 bag folder or file (source bag)."),
+    Param("bag_path", "", "ROS 2 bag folder (source bag) or RealSense .bag file (source realsense_bag)."),
     Param("bag_topic", REALSENSE_CLOUD_TOPIC, "PointCloud2 topic inside the bag."),
     Param("bag_rate_hz", 1.0, "Replay rate of the bag's clouds."),
     Param("bag_loop", False, "Start the bag again at its end (else the last cloud stays latched)."),
@@ -78,8 +87,8 @@ class CameraNode(Node):
     def __init__(self) -> None:
         super().__init__("camera_node")
         self.p = p = declare_parameters(self, PARAMETERS)
-        if p["source"] not in ("topic", "bag"):
-            raise ValueError(f"parameter source must be topic or bag, got {p['source']!r}")
+        if p["source"] not in SOURCES:
+            raise ValueError(f"parameter source must be one of {SOURCES}, got {p['source']!r}")
         if p["stamp"] not in ("now", "source"):
             raise ValueError(f"parameter stamp must be now or source, got {p['stamp']!r}")
         if len(p["camera_position"]) != 3 or len(p["camera_rpy_deg"]) != 3:
@@ -113,12 +122,14 @@ class CameraNode(Node):
                 raise ValueError("source bag needs the bag_path parameter")
             if p["bag_rate_hz"] <= 0:
                 raise ValueError(f"bag_rate_hz must be positive, got {p['bag_rate_hz']}")
-            self._bag: Iterator[BagCloud] = read_cloud_bag(p["bag_path"], p["bag_topic"])
+            self._bag: Iterator[BagCloud] = self._open_bag()
             self._pending: BagCloud | None = self._read_next()  # a bad bag or topic fails at start-up
             if self._pending is None:
-                raise BagError(f"bag {p['bag_path']} has no message on {p['bag_topic']}")
+                raise BagError(f"bag {p['bag_path']} has no cloud to replay")
             self.create_timer(1.0 / p["bag_rate_hz"], self.on_bag_timer)
-            where = f"{p['bag_path']} {p['bag_topic']}"
+            where = p["bag_path"] + (
+                f" {p['bag_topic']}" if p["source"] == "bag" else " (RealSense recording)"
+            )
         self.get_logger().info(
             f"ready: conditioning {where} into {self.resolve_topic_name(SCENE_CLOUD_TOPIC)} "
             f"({BOX_FRAME} frame, {self.config.n_points} points)"
@@ -140,11 +151,19 @@ class CameraNode(Node):
             cloud.xyz, cloud.rgb, cloud.frame_id, cloud.stamp, int(msg.width * msg.height)
         )
 
+    def _open_bag(self) -> Iterator[BagCloud]:
+        if self.p["source"] == "bag":
+            return read_cloud_bag(self.p["bag_path"], self.p["bag_topic"])
+        return (
+            BagCloud(Cloud(f.xyz, f.rgb, frame_id=REALSENSE_FRAME), f.received_points, f.timestamp_ns, "")
+            for f in read_realsense_bag(self.p["bag_path"])
+        )
+
     def _read_next(self) -> BagCloud | None:
         """The bag's next cloud (from the start again with bag_loop), None at its end."""
         item = next(self._bag, None)
         if item is None and self.p["bag_loop"]:
-            self._bag = read_cloud_bag(self.p["bag_path"], self.p["bag_topic"])
+            self._bag = self._open_bag()
             item = next(self._bag, None)
         return item
 
@@ -159,7 +178,8 @@ class CameraNode(Node):
             if item is None:
                 return  # end of the bag: the last cloud stays latched
         c = item.cloud
-        self.condition_and_publish(c.xyz, c.rgb, c.frame_id, c.stamp, item.received_points)
+        stamp = c.stamp if c.stamp != (0, 0) else divmod(item.timestamp_ns, 10**9)
+        self.condition_and_publish(c.xyz, c.rgb, c.frame_id, stamp, item.received_points)
 
     # --- conditioning --------------------------------------------------------------------------
 

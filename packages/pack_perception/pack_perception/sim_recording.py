@@ -54,3 +54,24 @@ def sensor_cloud(
         xyz[~valid] = np.nan
         return xyz, rgb
     return xyz[valid], rgb[valid]
+
+
+def sensor_images(
+    frame: CaptureLike, noise: SensorNoise, rng: np.random.Generator, depth_units: float = 0.001
+) -> tuple[np.ndarray, np.ndarray]:
+    """(Z16 depth (H, W) uint16 in ``depth_units``, 0 = no depth; colour (H, W, 3) uint8): the
+    capture as a RealSense depth + colour pair from one viewpoint (colour aligned to depth)."""
+    h, w = frame.valid.shape
+    xyz, rgb = sensor_cloud(frame, noise, rng, organized=True)
+    z = xyz[:, 2].reshape(h, w)
+    depth = np.where(np.isfinite(z) & (z > 0), np.rint(z / depth_units), 0).astype(np.uint16)
+    return depth, rgb.reshape(h, w, 3)
+
+
+def pixel_index_intrinsics(k: np.ndarray) -> np.ndarray:
+    """The simulator's intrinsics (principal point in continuous image coordinates, pixel centres at
+    +0.5) in librealsense's convention (a pixel's integer index is its centre)."""
+    out = np.array(k, np.float64)
+    out[0, 2] -= 0.5
+    out[1, 2] -= 0.5
+    return out
