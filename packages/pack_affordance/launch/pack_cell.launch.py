@@ -3,20 +3,22 @@
     ros2 launch pack_affordance pack_cell.launch.py
     ros2 launch pack_affordance pack_cell.launch.py order:="[apple, lemon]" checkpoint:=baseline
     ros2 launch pack_affordance pack_cell.launch.py scene_source:=bag bag_path:=/data/box_bag
+    ros2 launch pack_affordance pack_cell.launch.py scene_source:=realsense_bag bag_path:=/data/box.bag
     ros2 launch pack_affordance pack_cell.launch.py scene_source:=topic \
         camera_topic:=/camera/camera/depth/color/points order:="[]"
 
 scene_source:=sim    the simulator renders the scene cloud (default)
 scene_source:=bag    camera_node replays a ROS 2 bag of PointCloud2 as the scene cloud
+scene_source:=realsense_bag  camera_node replays a librealsense .bag recording (depth + colour)
 scene_source:=topic  camera_node conditions a live driver cloud (e.g. realsense2_camera)
-With bag or topic, sim_node still presents items and executes placements, but its own scene cloud
+With a camera source, sim_node still presents items and executes placements, but its own scene cloud
 is moved to /pack/sim/scene_cloud, so the affordance node sees only the camera's.
 """
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition, UnlessCondition
-from launch.substitutions import EqualsSubstitution, LaunchConfiguration
+from launch.substitutions import EqualsSubstitution, LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 THESIS_ORDER = "[sugar_box, apple, bleach_cleanser, pudding_box, chips_can, peach, orange]"
@@ -43,7 +45,7 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("device", default_value="cpu", description="torch device"),
         DeclareLaunchArgument("seed", default_value="0", description="scene and sampling seed"),
         DeclareLaunchArgument("scene_items", default_value="[]", description="items in the box at start"),
-        DeclareLaunchArgument("bag_path", default_value="", description="ROS 2 bag (scene_source:=bag)"),
+        DeclareLaunchArgument("bag_path", default_value="", description="recording (bag, realsense_bag)"),
         DeclareLaunchArgument(
             "camera_topic",
             default_value="/camera/camera/depth/color/points",
@@ -72,8 +74,8 @@ def generate_launch_description() -> LaunchDescription:
         package="pack_perception",
         executable="camera_node",
         name="camera_node",
-        parameters=[{"source": "bag", "bag_path": arg("bag_path"), "seed": arg("seed")}],
-        condition=IfCondition(EqualsSubstitution(arg("scene_source"), "bag")),
+        parameters=[{"source": arg("scene_source"), "bag_path": arg("bag_path"), "seed": arg("seed")}],
+        condition=IfCondition(PythonExpression(["'", arg("scene_source"), "' in ('bag', 'realsense_bag')"])),
         output="screen",
     )
     camera_live = Node(
