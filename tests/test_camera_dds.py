@@ -28,13 +28,15 @@ def _check_scene_cloud(msg: PointCloud2, n: int = 10000) -> None:
     assert cloud.rgb is not None and cloud.rgb.std() > 1.0
 
 
-def test_camera_node_replays_a_realsense_recording(cell: Cell, listener: Listener, tmp_path: Path) -> None:
+def test_camera_node_replays_a_realsense_recording_and_finds_the_box(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
     from pack_perception.realsense_bag import write_realsense_bag
     from pack_perception.sim_recording import SensorNoise, pixel_index_intrinsics, sensor_images
     from pack_sim.camera import CameraConfig
     from pack_sim.packing_sim import PackingSim
 
-    camera = CameraConfig(width=320, height=240, fx=307.5, fy=307.5)
+    camera = CameraConfig(width=320, height=240, fx=210.0, fy=210.0)  # all four wall tops in view
     sim = PackingSim(camera=camera, n_points=1000)
     sim.reset(seed=3, items=["cracker_box", "orange"])
     frame = sim.observe().frame

@@ -6,7 +6,8 @@ source:=bag            replays a ROS 2 bag (sqlite3 or MCAP) holding PointCloud2
 source:=realsense_bag  replays a librealsense .bag recording (depth + colour images), deprojected
 
 Each cloud is transformed into the box frame (``camera_position`` / ``camera_rpy_deg``: the
-camera's pose in the box frame), cropped to the inner walls, cleaned of statistical outliers and
+camera's pose in the box frame; or ``box_frame: detect`` finds the floor and the wall tops in the
+first cloud and logs the pose it found), cropped to the inner walls, cleaned of statistical outliers and
 resampled to ``n_points``, then published latched on /pack/scene/cloud, where the affordance node
 listens: replacing sim_node's scene cloud with this one needs no code change. Output stamps are
 the publishing time by default (``stamp: source`` keeps the recording's), so a replayed cloud is
@@ -36,6 +37,7 @@ from pack_msgs_py import (
 from pack_msgs_py.node_support import Param, declare_parameters, run_node
 from pack_msgs_py.pointcloud2 import Cloud
 from pack_perception.bags import REALSENSE_FRAME, BagCloud, BagError, read_cloud_bag
+from pack_perception.box_detection import detect_box_frame, pose_parameters
 from pack_perception.conditioning import (
     DEFAULT_CAMERA_POSITION,
     DEFAULT_CAMERA_RPY_DEG,
@@ -69,6 +71,11 @@ PARAMETERS = (
         list(DEFAULT_CAMERA_RPY_DEG),
         "Camera optical frame orientation in the box frame: roll, pitch, yaw (deg, fixed axes).",
     ),
+    Param(
+        "box_frame",
+        "configured",
+        "configured (camera_position, camera_rpy_deg) or detect (floor + wall tops in the first cloud).",
+    ),
     Param("box_x", 0.4, "Inner box size along x (m)."),
     Param("box_y", 0.4, "Inner box size along y (m)."),
     Param("box_height", 0.3, "Inner box height (m)."),
@@ -89,6 +96,9 @@ class CameraNode(Node):
         self.p = p = declare_parameters(self, PARAMETERS)
         if p["source"] not in SOURCES:
             raise ValueError(f"parameter source must be one of {SOURCES}, got {p['source']!r}")
+        if p["box_frame"] not in ("configured", "detect"):
+            raise ValueError(f"parameter box_frame must be configured or detect, got {p['box_frame']!r}")
+        self.detect_box = p["box_frame"] == "detect"
         if p["stamp"] not in ("now", "source"):
             raise ValueError(f"parameter stamp must be now or source, got {p['stamp']!r}")
         if len(p["camera_position"]) != 3 or len(p["camera_rpy_deg"]) != 3:
@@ -187,6 +197,8 @@ class CameraNode(Node):
         self, xyz: np.ndarray, rgb: np.ndarray | None, frame: str, stamp: tuple[int, int], received: int
     ) -> None:
         t = time.perf_counter()
+        if self.detect_box and not self._detect(xyz, frame):
+            return
         try:
             out = condition_cloud(xyz, rgb, self.box_from_camera, self.config)
         except ConditioningError as exc:
@@ -200,6 +212,23 @@ class CameraNode(Node):
             f"cloud {self.published}: {received} received, {s['finite']} finite, {s['in_box']} in the box, "
             f"{s['inliers']} inliers -> {len(out.xyz)} points ({time.perf_counter() - t:.2f} s)"
         )
+
+    def _detect(self, xyz: np.ndarray, frame: str) -> bool:
+        """Find the box in this cloud (once); False (logged) if it is not found, so the next is tried."""
+        c = self.config
+        try:
+            found = detect_box_frame(xyz, c.box_x, c.box_y, c.box_height, seed=c.seed)
+        except ConditioningError as exc:
+            self.get_logger().warning(f"box not found in the cloud from {frame!r}: {exc}")
+            return False
+        self.box_from_camera, self.detect_box = found.box_from_sensor, False
+        position, rpy = pose_parameters(found.box_from_sensor)
+        self.get_logger().info(
+            f"box found: rim {found.rim_size[0]:.3f} x {found.rim_size[1]:.3f} m "
+            f"({found.rim_points} points); "
+            f"to fix it, set camera_position:={position} camera_rpy_deg:={rpy}"
+        )
+        return True
 
 
 def main(args: list[str] | None = None) -> int:
