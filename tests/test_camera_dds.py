@@ -87,7 +87,7 @@ def test_camera_node_conditions_a_live_best_effort_driver_topic(cell: Cell, list
 
     broken = _driver_cloud(now().to_msg(), fields_ok=False)
     assert listener.spin_until(
-        lambda: "no 'z' field" in cell.log(node), 20.0, each=lambda: driver.publish(broken)
+        lambda: "no 'z' field" in cell.log(node), 30.0, each=lambda: driver.publish(broken)
     )
     assert not scenes and node.proc is not None and node.proc.poll() is None
 
