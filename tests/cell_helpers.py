@@ -8,15 +8,12 @@ from __future__ import annotations
 
 import os
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from dds_helpers import Participant
 from rclpy.node import Node
 
 from pack_affordance.cell import NodeProcess
@@ -73,38 +70,17 @@ def cell(tmp_path: Path, cell_env: dict[str, str]) -> Iterator[Cell]:
     c.stop_all()
 
 
-class Listener:
-    """A private rclpy Context in the test process: subscriptions collect what the cell publishes."""
+class Listener(Participant):
+    """A participant in the test process whose node collects what the cell publishes."""
 
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node: Node = rclpy.create_node("test_listener", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__()
+        self.main: Node = self.node("test_listener")
 
     def collect(self, msg_type: type, topic: str, qos: Any) -> list:
         received: list = []
-        self.node.create_subscription(msg_type, topic, received.append, qos)
+        self.main.create_subscription(msg_type, topic, received.append, qos)
         return received
-
-    def spin_until(
-        self, done: Callable[[], bool], timeout_s: float, each: Callable[[], Any] | None = None
-    ) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            if each is not None:
-                each()
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
-
-    def close(self) -> None:
-        self.executor.remove_node(self.node)
-        self.node.destroy_node()
-        self.executor.shutdown()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture

@@ -77,12 +77,12 @@ def _driver_cloud(stamp: object, fields_ok: bool = True) -> PointCloud2:
 
 
 def test_camera_node_conditions_a_live_best_effort_driver_topic(cell: Cell, listener: Listener) -> None:
-    driver = listener.node.create_publisher(
+    driver = listener.main.create_publisher(
         PointCloud2, REALSENSE_CLOUD_TOPIC, QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
     )
     scenes = listener.collect(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
     node = cell.start("pack_perception.camera_node", source="topic", max_rate_hz=20.0, n_points=5000)
-    now = listener.node.get_clock().now
+    now = listener.main.get_clock().now
     assert listener.spin_until(lambda: driver.get_subscription_count() > 0, 30.0), cell.log(node)
 
     broken = _driver_cloud(now().to_msg(), fields_ok=False)

@@ -97,7 +97,7 @@ def _item_msg(listener: Listener, name: str = "lemon") -> PointCloud2:
     from pack_sim.item_cloud import item_cloud
 
     c = item_cloud(name, 2000)
-    return cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=listener.node.get_clock().now())
+    return cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=listener.main.get_clock().now())
 
 
 def _scene_xyz_rgb(n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
@@ -108,15 +108,15 @@ def _scene_xyz_rgb(n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
 
 def test_affordance_node_survives_malformed_clouds(cell: Cell, listener: Listener) -> None:
     predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
-    scene_pub = listener.node.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
-    item_pub = listener.node.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
     node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
     assert listener.spin_until(lambda: "ready" in cell.log(node), 60.0), cell.log(node)
     assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
     item_pub.publish(_item_msg(listener))
 
     xyz, rgb = _scene_xyz_rgb()
-    now = listener.node.get_clock().now
+    now = listener.main.get_clock().now
     nan_xyz = xyz.copy()
     nan_xyz[:] = np.nan
     truncated = cloud_to_msg(xyz, rgb, stamp=now())
@@ -189,7 +189,7 @@ def test_bag_of_a_simulated_box_drives_camera_node_to_a_heatmap(
     bag = write_cloud_bag(tmp_path / "box_bag", "/camera/camera/depth/color/points", clouds, storage="mcap")
 
     heatmaps = listener.collect(PointCloud2, HEATMAP_TOPIC, latched_qos())
-    item_pub = listener.node.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
     camera = cell.start("pack_perception.camera_node", source="bag", bag_path=str(bag), bag_rate_hz=2.0)
     affordance = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
     item_pub.publish(_item_msg(listener, "orange"))

@@ -8,17 +8,12 @@ fixtures live in this file on purpose: tests/conftest.py belongs to another pack
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable, Iterator
-from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.context import Context
+from dds_helpers import Participant
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import QoSPolicyKind, QoSProfile
 from sensor_msgs.msg import PointCloud2
 
@@ -48,42 +43,6 @@ def isolated_domain() -> Iterator[None]:
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
-
-
-class Participant:
-    """One private rclpy Context with its executor and nodes."""
-
-    def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.nodes: list[Node] = []
-
-    def node(self, name: str) -> Node:
-        node = rclpy.create_node(name, context=self.context)
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
-    def spin_until(
-        self, done: Callable[[], bool], timeout_s: float = DEADLINE_S, each: Callable[[], Any] | None = None
-    ) -> bool:
-        """Spin until ``done()`` or the deadline; ``each`` runs between spins (e.g. a re-publish)."""
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            if each is not None:
-                each()
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
-
-    def close(self) -> None:
-        for node in self.nodes:
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture

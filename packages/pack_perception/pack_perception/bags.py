@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pack_msgs_py.pointcloud2 import FLOAT32, Cloud, CloudFormatError, FieldSpec, decode_cloud, pack_rgb
+from pack_msgs_py.pointcloud2 import FLOAT32, Cloud, CloudFormatError, FieldSpec, msg_to_cloud, pack_rgb
 
 REALSENSE_FRAME = "camera_depth_optical_frame"
 """realsense2_camera's cloud frame (x right, y down, z forward)."""
@@ -128,17 +128,7 @@ def read_cloud_bag(path: str | Path, topic: str) -> Iterator[BagCloud]:
         for conn, timestamp, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
             try:
-                cloud = decode_cloud(
-                    msg.fields,
-                    msg.point_step,
-                    msg.row_step,
-                    msg.height,
-                    msg.width,
-                    msg.is_bigendian,
-                    np.asarray(msg.data, np.uint8),
-                    frame_id=msg.header.frame_id,
-                    stamp=(int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)),
-                )
+                cloud = msg_to_cloud(msg)  # a rosbags message has the PointCloud2 attributes
             except CloudFormatError as exc:
                 raise BagError(f"{path} {topic} at {timestamp} ns: {exc}") from None
             yield BagCloud(cloud, int(msg.width) * int(msg.height), int(timestamp), topic)
