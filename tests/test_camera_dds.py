@@ -47,10 +47,17 @@ def test_camera_node_replays_a_realsense_recording_and_finds_the_box(
 
     scenes = listener.collect(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
     node = cell.start(
-        "pack_perception.camera_node", source="realsense_bag", bag_path=str(bag), bag_rate_hz=4.0
+        "pack_perception.camera_node",
+        source="realsense_bag",
+        bag_path=str(bag),
+        bag_rate_hz=4.0,
+        bag_loop=True,
+        box_frame="detect",
     )
-    assert listener.spin_until(lambda: len(scenes) >= 2, 60.0), cell.log(node)
+    # Latched, depth 1: a late match gets only the newest cloud, so wait for one after two replays.
+    assert listener.spin_until(lambda: "cloud 2:" in cell.log(node) and bool(scenes), 60.0), cell.log(node)
     _check_scene_cloud(scenes[-1])
+    assert "box found: rim 0.41" in cell.log(node)  # the frame came from the floor and the wall tops
     assert node.stop() == 0 and "Traceback" not in cell.log(node)  # Ctrl-C: a clean exit
 
 
