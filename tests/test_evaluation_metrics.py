@@ -1,0 +1,94 @@
+"""Evaluation metrics on hand-made configurations: MS/MD, the special case, n.a., centres, intervals."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pack_affordance.evaluation.metrics import (
+    after_all_ms_md,
+    cluster_centres,
+    difference_interval,
+    mean_interval,
+    mean_sd,
+    ms_md,
+    wilson_interval,
+)
+from pack_sim.plausibility import SceneItem
+
+
+def item(name: str, hard: bool, x: float, y: float, stackable: bool = False) -> SceneItem:
+    return SceneItem(name, f"{name}#0", hard, stackable, (x, y, 0.0), (0.07, 0.07, 0.07))
+
+
+CHIPS = item("chips_can", True, 0.1, 0.1)
+BLEACH = item("bleach_cleanser", True, 0.1, -0.1)
+APPLE = item("apple", False, -0.1, 0.1)
+SUGAR = item("sugar_box", True, -0.1, -0.1, stackable=True)
+
+
+def test_ms_and_md_are_nearest_centres_of_each_class() -> None:
+    d = ms_md((0.1, 0.0), True, [CHIPS, BLEACH, APPLE])
+    assert d.ms == pytest.approx(0.1) and d.md == pytest.approx(math.hypot(0.2, 0.1))
+    assert d.ms_lt_md is True and not d.special_case
+
+
+def test_absent_class_is_not_applicable() -> None:
+    d = ms_md((0.0, 0.0), False, [CHIPS, BLEACH])
+    assert d.ms is None and d.md == pytest.approx(math.hypot(0.1, 0.1)) and d.ms_lt_md is None
+    empty = ms_md((0.0, 0.0), True, [])
+    assert empty.ms is None and empty.md is None
+
+
+def test_soft_item_counts_hard_stackable_items_as_its_own_class() -> None:
+    # Thesis 3.3: an apple with a sugar box (hard, stackable) and an apple: all the same class.
+    d = ms_md((-0.1, -0.05), False, [SUGAR, APPLE])
+    assert d.special_case and d.md is None and d.ms == pytest.approx(0.05)
+    # A hard non-stackable item stays the other class.
+    d = ms_md((-0.1, -0.05), False, [SUGAR, APPLE, CHIPS])
+    assert d.special_case and d.ms == pytest.approx(0.05) and d.md == pytest.approx(math.hypot(0.2, 0.15))
+    # Hard acting items are not affected by stackability.
+    d = ms_md((-0.1, -0.05), True, [SUGAR, APPLE])
+    assert not d.special_case and d.ms == pytest.approx(0.05) and d.md == pytest.approx(0.15)
+
+
+def test_after_all_placed_distances_exclude_the_item_itself() -> None:
+    rows = after_all_ms_md([CHIPS, BLEACH, APPLE])
+    assert rows[0].ms == pytest.approx(0.2) and rows[0].md == pytest.approx(0.2)
+    assert rows[2].ms is None and rows[2].md == pytest.approx(0.2)
+
+
+def test_cluster_centres_and_their_separation() -> None:
+    c = cluster_centres([CHIPS, BLEACH, APPLE])
+    assert c.hard == pytest.approx((0.1, 0.0)) and c.soft == pytest.approx((-0.1, 0.1))
+    assert c.separation == pytest.approx(math.hypot(0.2, 0.1))
+    assert cluster_centres([APPLE]).separation is None
+
+
+def test_mean_and_sd_skip_not_applicable_values() -> None:
+    assert mean_sd([0.1, None, 0.3]) == (pytest.approx(0.2), pytest.approx(math.sqrt(0.02)), 2)
+    assert mean_sd([None]) == (None, None, 0)
+    assert mean_sd([0.4]) == (0.4, None, 1)
+
+
+def test_wilson_interval_matches_the_textbook_values() -> None:
+    low, high = wilson_interval(81, 263)  # Newcombe (1998) example: 0.2553 to 0.3662
+    assert low == pytest.approx(0.2553, abs=5e-4) and high == pytest.approx(0.3662, abs=5e-4)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        wilson_interval(3, 0)
+
+
+def test_difference_interval_matches_newcombe() -> None:
+    d, low, high = difference_interval(56, 70, 48, 80)  # Newcombe (1998) method 10: 0.0524 to 0.3339
+    assert (
+        d == pytest.approx(0.2)
+        and low == pytest.approx(0.0524, abs=5e-4)
+        and high == pytest.approx(0.3339, abs=5e-4)
+    )
+
+
+def test_mean_interval() -> None:
+    m, low, high = mean_interval([2, 4, 6, 8])
+    assert m == 5 and low < 5 < high and high - m == pytest.approx(1.96 * math.sqrt(20 / 3) / 2, rel=1e-3)
