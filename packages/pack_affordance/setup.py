@@ -34,6 +34,7 @@ setup(
             "affordance_node = pack_affordance.affordance_node:main",
             "packer_node = pack_affordance.packer_node:main",
             "pack_cell = pack_affordance.cell:main",
+            "evaluate_affordance = pack_affordance.evaluation.cli:main",
         ],
     },
 )

@@ -29,23 +29,33 @@ class Distances:
         return None if self.ms is None or self.md is None else self.ms < self.md
 
 
-def ms_md(xy: Sequence[float], hard: bool, scene: Sequence[SceneItem]) -> Distances:
-    """MS / MD of a position for an acting item of class ``hard`` among ``scene`` (special case
-    applied)."""
+def nearest_of_each_class(
+    xy: Sequence[float], hard: bool, scene: Sequence[SceneItem]
+) -> tuple[SceneItem | None, SceneItem | None, bool]:
+    """(nearest same-class item, nearest other-class item, special case applied) for a position."""
     p = np.asarray(xy[:2], float)
     special = not hard and any(s.hard and s.stackable for s in scene)
 
     def same_class(s: SceneItem) -> bool:
         return s.hard == hard or (special and s.hard and s.stackable)
 
-    def nearest(items: list[SceneItem]) -> float | None:
-        return min((float(np.linalg.norm(p - np.asarray(s.position[:2]))) for s in items), default=None)
+    def nearest(items: list[SceneItem]) -> SceneItem | None:
+        return min(items, key=lambda s: float(np.linalg.norm(p - np.asarray(s.position[:2]))), default=None)
 
-    return Distances(
-        nearest([s for s in scene if same_class(s)]),
-        nearest([s for s in scene if not same_class(s)]),
-        special,
-    )
+    same = nearest([s for s in scene if same_class(s)])
+    other = nearest([s for s in scene if not same_class(s)])
+    return same, other, special
+
+
+def ms_md(xy: Sequence[float], hard: bool, scene: Sequence[SceneItem]) -> Distances:
+    """MS / MD of a position for an acting item of class ``hard`` among ``scene`` (special case
+    applied)."""
+    same, other, special = nearest_of_each_class(xy, hard, scene)
+
+    def dist(s: SceneItem | None) -> float | None:
+        return None if s is None else float(math.dist(xy[:2], s.position[:2]))
+
+    return Distances(dist(same), dist(other), special)
 
 
 def after_all_ms_md(items: Sequence[SceneItem]) -> list[Distances]:

@@ -1,0 +1,183 @@
+"""Who decides where an item goes: the models, a random-stable placer and a rule-based oracle.
+
+Every placer drops the item into the PackingSim for real and keeps it where it comes to rest;
+``place`` returns a Placement judged the same way for all of them (stability from the trial,
+MS/MD with the special case, the data generator's plausibility rule), so the comparison is fair.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from pack_affordance.evaluation.metrics import Distances, ms_md
+from pack_affordance.inference import AffordancePredictor, Heatmap
+from pack_affordance.packing import clip_to_box
+from pack_sim.labels import judge_trial
+from pack_sim.packing_sim import PackingSim
+from pack_sim.plausibility import ActingItem, SceneItem
+from pack_sim.trial import TrialOutcome
+
+YAWS = (0.0, math.pi / 2)
+
+
+@dataclass
+class Placement:
+    """One item placed by one placer: where it was aimed, what happened, how it is judged."""
+
+    placer: str
+    item: str
+    hard: bool
+    xy: tuple[float, float]
+    yaw: float
+    outcome: TrialOutcome
+    scene_before: list[SceneItem]
+    distances: Distances
+    plausible: bool
+    clause: str
+    trials: int = 1  # simulated drops this placer needed to decide (the models need none)
+    heatmap: Heatmap | None = field(default=None, repr=False)
+    scene_rgb: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.outcome.stable)
+
+    @property
+    def success(self) -> bool:
+        """Stable and plausible by the rule: what a packer wants of every placement."""
+        return self.stable and self.plausible
+
+    def row(self) -> dict:
+        d = self.distances
+        return {
+            "placer": self.placer,
+            "item": self.item,
+            "hard": self.hard,
+            "x": round(self.xy[0], 4),
+            "y": round(self.xy[1], 4),
+            "yaw": round(self.yaw, 4),
+            "stable": self.stable,
+            "plausible": self.plausible,
+            "clause": self.clause,
+            "ms": d.ms,
+            "md": d.md,
+            "ms_lt_md": d.ms_lt_md,
+            "special_case": d.special_case,
+            "support": self.outcome.support,
+            "final_position": list(self.outcome.final_position),
+            "trials": self.trials,
+            "scene": [s.name for s in self.scene_before],
+        }
+
+
+def scene_items(sim: PackingSim) -> list[SceneItem]:
+    return [SceneItem.from_state(s) for s in sim.item_states()]
+
+
+def judge(
+    sim: PackingSim, name: str, x: float, y: float, outcome: TrialOutcome, scene: list[SceneItem]
+) -> tuple:
+    spec = sim.library.spec(name)
+    verdict = judge_trial(
+        ActingItem(spec.name, spec.hard, spec.stackable, spec.size),
+        outcome.final_position,
+        outcome.final_quaternion_wxyz,
+        outcome.support,
+        scene,
+        sim.world.box,
+    )
+    return ms_md((x, y), spec.hard, scene), bool(verdict.plausible), verdict.clause
+
+
+class Placer(Protocol):
+    name: str
+
+    def place(self, sim: PackingSim, item: str, seed: int) -> Placement: ...
+
+
+def _placement(
+    placer: str, sim: PackingSim, item: str, x: float, y: float, yaw: float, scene: list[SceneItem], **extra
+) -> Placement:
+    outcome = sim.place(item, x, y, yaw)
+    distances, plausible, clause = judge(sim, item, x, y, outcome, scene)
+    hard = sim.library.spec(item).hard
+    return Placement(placer, item, hard, (x, y), yaw, outcome, scene, distances, plausible, clause, **extra)
+
+
+class ModelPlacer:
+    """Thesis algorithm 1: observe, score every scene point, drop at the best one."""
+
+    def __init__(self, name: str, predictor: AffordancePredictor, item_points: int = 10000) -> None:
+        self.name, self.predictor, self.item_points = name, predictor, item_points
+
+    def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
+        cloud = sim.observe(seed=seed).cloud
+        it = sim.item_cloud(item, self.item_points)
+        heatmap = self.predictor.predict(cloud.xyz, cloud.rgb, it.xyz, it.rgb, YAWS, seed=seed)
+        x, y = clip_to_box(float(heatmap.best_xyz[0]), float(heatmap.best_xyz[1]), sim.world.box)
+        return _placement(
+            self.name,
+            sim,
+            item,
+            x,
+            y,
+            heatmap.best_yaw,
+            scene_items(sim),
+            trials=0,
+            heatmap=heatmap,
+            scene_rgb=cloud.rgb,
+        )
+
+
+class RandomStablePlacer:
+    """Random positions and yaws until a simulated drop is stable (at most ``max_tries``): what
+    stability alone buys, with no notion of the items' classes."""
+
+    name = "random_stable"
+
+    def __init__(self, max_tries: int = 50) -> None:
+        self.max_tries = max_tries
+
+    def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
+        rng = np.random.default_rng(seed)
+        box, scene = sim.world.box, scene_items(sim)
+        for tries in range(1, self.max_tries + 1):
+            x, y = rng.uniform(-box.half_x, box.half_x), rng.uniform(-box.half_y, box.half_y)
+            yaw = float(rng.choice(YAWS))
+            if sim.trial(item, x, y, yaw).stable or tries == self.max_tries:
+                return _placement(self.name, sim, item, float(x), float(y), yaw, scene, trials=tries)
+        raise AssertionError("unreachable")
+
+
+class OraclePlacer:
+    """The rule-based oracle with full state: simulates drops on a grid over the box (both yaws),
+    judges each with the data generator's plausibility rule, and takes the stable, plausible one
+    that is nearest its own class relative to the other (smallest MS - MD)."""
+
+    name = "oracle"
+
+    def __init__(self, grid: int = 7) -> None:
+        self.grid = grid
+
+    def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
+        box, scene = sim.world.box, scene_items(sim)
+        r = 0.8 * min(box.half_x, box.half_y)
+        best: tuple[tuple, tuple[float, float, float]] | None = None
+        tries = 0
+        for x in np.linspace(-r, r, self.grid):
+            for y in np.linspace(-r, r, self.grid):
+                for yaw in YAWS:
+                    tries += 1
+                    outcome = sim.trial(item, float(x), float(y), yaw)
+                    d, plausible, _ = judge(sim, item, float(x), float(y), outcome, scene)
+                    margin = (d.ms or 0.0) - (d.md or 0.0)
+                    key = (not (outcome.stable and plausible), not outcome.stable, margin)
+                    if best is None or key < best[0]:
+                        best = (key, (float(x), float(y), yaw))
+        assert best is not None
+        x, y, yaw = best[1]
+        return _placement(self.name, sim, item, x, y, yaw, scene, trials=tries)
