@@ -70,7 +70,15 @@ class Placement:
             "support": self.outcome.support,
             "final_position": list(self.outcome.final_position),
             "trials": self.trials,
-            "scene": [s.name for s in self.scene_before],
+            "scene": [
+                {
+                    "name": s.name,
+                    "hard": s.hard,
+                    "stackable": s.stackable,
+                    "position": [round(v, 5) for v in s.position],
+                }
+                for s in self.scene_before
+            ],
         }
 
 
