@@ -13,7 +13,7 @@ WORKERS ?= 2
 TRAIN_OUT ?= out/train
 CHECKPOINTS := packages/pack_affordance/pack_affordance/checkpoints
 
-.PHONY: setup demo test bench data train ship validate lint colcon clean
+.PHONY: setup demo test bench data train ship validate eval eval-quick lint colcon clean
 
 setup:
 	bash scripts/setup.sh
@@ -49,6 +49,14 @@ ship:
 validate: setup
 	$(VENV)/bin/validate_affordance data/semantic --checkpoint developed
 	$(VENV)/bin/validate_affordance data/stability --checkpoint baseline
+
+# The evaluation suite (thesis chapter 3 + success rates): report.md, results.json, figures/.
+EVAL_OUT ?= out/eval
+eval: setup
+	$(VENV)/bin/evaluate_affordance all --out $(EVAL_OUT)
+
+eval-quick: setup
+	$(VENV)/bin/evaluate_affordance all --quick --out $(EVAL_OUT)_quick
 
 lint: setup
 	$(VENV)/bin/ruff check packages tests scripts

@@ -24,7 +24,7 @@ def save_heatmap_png(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pack_sim.topview import draw_box_outline, save_figure
+    from pack_sim.topview import frame_box_axes, save_figure
 
     box = box or BoxConfig()
     xyz = heatmap.xyz
@@ -67,13 +67,7 @@ def save_heatmap_png(
         fontsize=10,
     )
     for a in axes:
-        draw_box_outline(a, box)
-        a.set_aspect("equal")
-        a.set_xlabel("x (m, box frame)")
-        a.set_ylabel("y (m)")
-        m = max(box.half_x, box.half_y) + 0.03
-        a.set_xlim(-m, m)
-        a.set_ylim(-m, m)
+        frame_box_axes(a, box)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

@@ -129,7 +129,7 @@ def save_packed_box_png(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pack_sim.topview import draw_box_outline, save_figure
+    from pack_sim.topview import frame_box_axes, save_figure
 
     box = box or BoxConfig()
     fig, ax = plt.subplots(figsize=(6.4, 6))
@@ -151,13 +151,6 @@ def save_packed_box_png(
         if i.placed:
             ax.scatter(i.x, i.y, marker="x", s=60, c="tab:red" if i.hard else "tab:green", zorder=5)
             ax.annotate(str(i.index + 1), (i.x, i.y), xytext=(4, -10), textcoords="offset points", fontsize=9)
-    draw_box_outline(ax, box)
-    m = max(box.half_x, box.half_y) + 0.03
-    ax.set_xlim(-m, m)
-    ax.set_ylim(-m, m)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m, box frame)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(title or "packed box (x: predicted positions, red hard, green soft)", fontsize=10)
+    frame_box_axes(ax, box, title or "packed box (x: predicted positions, red hard, green soft)")
     fig.tight_layout()
     return save_figure(fig, path)

@@ -27,6 +27,19 @@ def draw_box_outline(ax, box: BoxConfig) -> None:
     ax.plot([-hx, hx, hx, -hx, -hx], [-hy, -hy, hy, hy, -hy], color="saddlebrown", lw=1.5)
 
 
+def frame_box_axes(ax, box: BoxConfig, title: str = "", margin: float = 0.03) -> None:
+    """A top view in the box frame: the inner walls, equal axes, a margin around the box, labels."""
+    draw_box_outline(ax, box)
+    m = max(box.half_x, box.half_y) + margin
+    ax.set_xlim(-m, m)
+    ax.set_ylim(-m, m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, box frame)")
+    ax.set_ylabel("y (m)")
+    if title:
+        ax.set_title(title, fontsize=9)
+
+
 def save_topview_png(
     path: str | Path,
     image: np.ndarray,

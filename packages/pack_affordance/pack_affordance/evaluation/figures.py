@@ -14,21 +14,10 @@ import numpy as np  # noqa: E402
 from pack_affordance.evaluation.metrics import ClusterCentres, nearest_of_each_class  # noqa: E402
 from pack_affordance.evaluation.placers import Placement  # noqa: E402
 from pack_sim.plausibility import SceneItem  # noqa: E402
-from pack_sim.topview import draw_box_outline, save_figure  # noqa: E402
+from pack_sim.topview import frame_box_axes, save_figure  # noqa: E402
 from pack_sim.world import BoxConfig  # noqa: E402
 
 HARD, SOFT = "tab:red", "tab:green"
-
-
-def _frame(ax, box: BoxConfig, title: str) -> None:
-    draw_box_outline(ax, box)
-    m = max(box.half_x, box.half_y) + 0.03
-    ax.set_xlim(-m, m)
-    ax.set_ylim(-m, m)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m, box frame)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(title, fontsize=9)
 
 
 def draw_items(ax, items: Sequence[SceneItem], label: bool = True) -> None:
@@ -72,7 +61,7 @@ def save_placement_png(
         ax.scatter(*p.xy, marker="*", s=260, c="tab:blue", edgecolors="white", zorder=5)
         d = p.distances
         fmt = lambda v: "n.a." if v is None else f"{v:.3f}"  # noqa: E731
-        _frame(
+        frame_box_axes(
             ax,
             box,
             f"{p.placer}: {p.item} ({'hard' if p.hard else 'soft'}), MS {fmt(d.ms)} MD {fmt(d.md)}"
@@ -126,7 +115,7 @@ def save_clusters_png(
             if centre is not None:
                 ax.scatter(*centre, s=120, c=colour, edgecolors="k", zorder=5, label=label)
         sep = centres.separation
-        _frame(ax, box, f"{name}: centres {'n.a.' if sep is None else f'{sep:.3f} m'} apart")
+        frame_box_axes(ax, box, f"{name}: centres {'n.a.' if sep is None else f'{sep:.3f} m'} apart")
         ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(title)
     fig.tight_layout()
