@@ -21,8 +21,14 @@ from pack_sim.plausibility import SceneItem
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("eval") / "report"
-    assert main(["all", "--quick", "--out", str(out), "--threads", "2"]) == 0
+    """The quick run, with a user recording (a ROS 2 bag written by record_sim_bag) for 'real'."""
+    from pack_perception.cli.record_sim_bag import main as record
+
+    work = tmp_path_factory.mktemp("eval")
+    bag = work / "user_bag"
+    assert record(["--items", "cracker_box,apple", "--frames", "1", "--seed", "5", "--out", str(bag)]) == 0
+    out = work / "report"
+    assert main(["all", "--quick", "--out", str(out), "--threads", "2", "--recording", f"{bag}:orange"]) == 0
     return out
 
 
@@ -42,6 +48,7 @@ def test_report_has_every_experiment_and_its_figures(report: Path) -> None:
     for link in links:
         assert (report / link).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", link
     assert list((report / "recordings").glob("*.bag")), "the real experiment records its scenes"
+    assert "| user_bag: orange | developed | user recording |" in md
 
 
 def test_report_has_no_placeholders(report: Path) -> None:

@@ -176,10 +176,16 @@ def single_items(ev: Evaluation, novel: bool) -> Section:
             )
         )
         d, b = summaries["developed"], summaries["baseline"]
+        if d["defined"] or b["defined"]:
+            verdict = (
+                f"MS < MD in {pct(d['ms_lt_md'], d['defined'])} of the developed model's placements and "
+                f"{pct(b['ms_lt_md'], b['defined'])} of the baseline's"
+            )
+        else:
+            verdict = "MD n.a. (every scene item counts as its class: the special case)"
         section.findings.append(
-            f"{case.item}: MS < MD in {pct(d['ms_lt_md'], d['defined'])} of the developed model's placements "
-            f"and {pct(b['ms_lt_md'], b['defined'])} of the baseline's; mean MS {fmt(d['ms_mean'])} vs "
-            f"{fmt(b['ms_mean'])} m."
+            f"{case.item}: {verdict}; mean MS {fmt(d['ms_mean'])} m (developed) vs {fmt(b['ms_mean'])} m "
+            f"(baseline); plausible {pct(d['plausible'], d['n'])} vs {pct(b['plausible'], b['n'])}."
         )
     return section
 

@@ -162,7 +162,7 @@ class RandomStablePlacer:
 
 
 class OraclePlacer:
-    """The rule-based oracle with full state: simulates drops on a grid over the box (both yaws),
+    """The rule-based oracle with full state: simulates drops on a grid over the box floor (both yaws),
     judges each with the data generator's plausibility rule, and takes the stable, plausible one
     that is nearest its own class relative to the other (smallest MS - MD)."""
 
@@ -173,11 +173,13 @@ class OraclePlacer:
 
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
         box, scene = sim.world.box, scene_items(sim)
-        r = 0.8 * min(box.half_x, box.half_y)
+        # Centres from flush against one wall to flush against the other (corners included), for
+        # the item's larger side, so either yaw fits.
+        r = max(sim.library.spec(item).size[:2]) / 2 + 0.003
         best: tuple[tuple, tuple[float, float, float]] | None = None
         tries = 0
-        for x in np.linspace(-r, r, self.grid):
-            for y in np.linspace(-r, r, self.grid):
+        for x in np.linspace(-box.half_x + r, box.half_x - r, self.grid):
+            for y in np.linspace(-box.half_y + r, box.half_y - r, self.grid):
                 for yaw in YAWS:
                     tries += 1
                     outcome = sim.trial(item, float(x), float(y), yaw)
