@@ -374,6 +374,15 @@ def packing_lists(ev: Evaluation) -> Section:
         figure = ev.figure(f"list_{n}_items.png")
         save_clusters_png(figure, finals, f"{n} items packed from an empty box")
         section.figures.append(ev.rel(figure))
+        summary = []
+        for model in ev.models:
+            r = section.results[key]["models"][model]
+            am = (mean_sd([a["ms"] for a in r["after"]])[0], mean_sd([a["md"] for a in r["after"]])[0])
+            summary.append(
+                f"{model} mean MS {fmt(am[0])} / MD {fmt(am[1])} m after all, centres "
+                f"{fmt(r['separation'])} m apart, {r['stable']}/{n} stable, {r['plausible']}/{n} plausible"
+            )
+        section.findings.append(f"{n}-item order: " + "; ".join(summary) + ".")
     return section
 
 
@@ -481,9 +490,20 @@ def success_rates(ev: Evaluation) -> Section:
 
     dev = rates["developed"]
     met = dev["plausible"]["rate"] >= 0.9 and dev["stable"]["rate"] >= 0.95
+    bounds = dev["plausible"]["low"] >= 0.9 and dev["stable"]["low"] >= 0.95
     section.findings.append(
-        f"Targets (plausible >= 90 % with stable >= 95 %): {'MET' if met else 'NOT MET'}: the developed "
-        f"model is plausible in {cell(dev['plausible'])} and stable in {cell(dev['stable'])} of "
-        f"placements; the baseline {cell(rates['baseline']['plausible'])} plausible."
+        f"Targets (plausible >= 90 % with stable >= 95 %): {'MET' if met else 'NOT MET'} by the point "
+        f"estimates: the developed model is plausible in {cell(dev['plausible'])} and stable in "
+        f"{cell(dev['stable'])} of placements (stable and plausible {cell(dev['stable_and_plausible'])}); "
+        f"the lower 95 % bounds {'meet them too' if bounds else 'do not both meet them'}. The baseline is "
+        f"plausible in {cell(rates['baseline']['plausible'])}."
+    )
+    d, o = runs["developed"], runs["oracle"]
+    section.findings.append(
+        f"Whole orders: over {n_orders} orders of {order_len} items from an empty box the "
+        f"developed model places {d['mean']:.2f} [{d['low']:.2f}, {d['high']:.2f}] items before its first "
+        f"failure and completes {d['completed']}/{n_orders} (the oracle {o['mean']:.2f}, {o['completed']}/"
+        f"{n_orders}); it fails on the very first item in {sum(c == 0 for c in d['counts'])} orders "
+        "(an empty box wants a corner)."
     )
     return section
