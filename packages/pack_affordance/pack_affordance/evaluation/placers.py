@@ -15,10 +15,9 @@ import numpy as np
 
 from pack_affordance.evaluation.metrics import Distances, ms_md
 from pack_affordance.inference import AffordancePredictor, Heatmap
-from pack_affordance.packing import clip_to_box
-from pack_sim.labels import judge_trial
+from pack_affordance.packing import clip_to_box, judge_placement
 from pack_sim.packing_sim import PackingSim
-from pack_sim.plausibility import ActingItem, SceneItem
+from pack_sim.plausibility import SceneItem
 from pack_sim.trial import TrialOutcome
 
 YAWS = (0.0, math.pi / 2)
@@ -88,17 +87,11 @@ def scene_items(sim: PackingSim) -> list[SceneItem]:
 
 def judge(
     sim: PackingSim, name: str, x: float, y: float, outcome: TrialOutcome, scene: list[SceneItem]
-) -> tuple:
+) -> tuple[Distances, bool, str]:
+    """(MS/MD with the special case, plausible, clause): the packer's judgement plus the thesis metric."""
     spec = sim.library.spec(name)
-    verdict = judge_trial(
-        ActingItem(spec.name, spec.hard, spec.stackable, spec.size),
-        outcome.final_position,
-        outcome.final_quaternion_wxyz,
-        outcome.support,
-        scene,
-        sim.world.box,
-    )
-    return ms_md((x, y), spec.hard, scene), bool(verdict.plausible), verdict.clause
+    step = judge_placement(0, spec, (x, y, 0.0), 0.0, 0.0, 1, outcome.to_dict(), scene, sim.world.box)
+    return ms_md((x, y), spec.hard, scene), step.plausible, step.clause
 
 
 class Placer(Protocol):
