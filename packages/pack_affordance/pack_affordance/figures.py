@@ -10,6 +10,23 @@ from pack_affordance.inference import Heatmap
 from pack_sim.world import BoxConfig
 
 
+def draw_affordance(fig, ax, heatmap: Heatmap, size: float = 2.0) -> None:
+    """The scene points from above coloured by affordance (higher points drawn last), with a colour bar."""
+    xyz = heatmap.xyz
+    order = np.argsort(xyz[:, 2])
+    sc = ax.scatter(
+        xyz[order, 0],
+        xyz[order, 1],
+        c=heatmap.scores[order],
+        cmap="viridis",
+        vmin=0,
+        vmax=1,
+        s=size,
+        linewidths=0,
+    )
+    fig.colorbar(sc, ax=ax, fraction=0.046, pad=0.04, label="affordance")
+
+
 def save_heatmap_png(
     path: str | Path,
     heatmap: Heatmap,
@@ -36,17 +53,7 @@ def save_heatmap_png(
         axes[0].scatter(xyz[order, 0], xyz[order, 1], c=np.asarray(rgb)[order] / 255.0, s=2, linewidths=0)
         axes[0].set_title("scene (camera colours)")
     ax = axes[-1]
-    sc = ax.scatter(
-        xyz[order, 0],
-        xyz[order, 1],
-        c=heatmap.scores[order],
-        cmap="viridis",
-        vmin=0,
-        vmax=1,
-        s=2,
-        linewidths=0,
-    )
-    fig.colorbar(sc, ax=ax, fraction=0.046, pad=0.04, label="affordance")
+    draw_affordance(fig, ax, heatmap)
     top = heatmap.top_k(top_k)
     for rank, i in enumerate(top[1:], start=2):
         ax.scatter(*xyz[i, :2], s=110, facecolors="none", edgecolors="red", linewidths=1.5, zorder=4)

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from pack_affordance.evaluation.metrics import ClusterCentres, nearest_of_each_class  # noqa: E402
 from pack_affordance.evaluation.placers import Placement  # noqa: E402
+from pack_affordance.figures import draw_affordance  # noqa: E402
 from pack_sim.plausibility import SceneItem  # noqa: E402
 from pack_sim.topview import frame_box_axes, save_figure  # noqa: E402
 from pack_sim.world import BoxConfig  # noqa: E402
@@ -38,19 +39,7 @@ def save_placement_png(
     fig, axes = plt.subplots(1, len(placements), figsize=(5.2 * len(placements), 5.2), squeeze=False)
     for ax, p in zip(axes[0], placements):
         if p.heatmap is not None:
-            xyz = p.heatmap.xyz
-            order = np.argsort(xyz[:, 2])
-            sc = ax.scatter(
-                xyz[order, 0],
-                xyz[order, 1],
-                c=p.heatmap.scores[order],
-                cmap="viridis",
-                vmin=0,
-                vmax=1,
-                s=1.5,
-                linewidths=0,
-            )
-            fig.colorbar(sc, ax=ax, fraction=0.046, pad=0.04, label="affordance")
+            draw_affordance(fig, ax, p.heatmap, size=1.5)
         draw_items(ax, p.scene_before)
         same, other, special = nearest_of_each_class(p.xy, p.hard, p.scene_before)
         for target, colour in ((same, SOFT), (other, HARD)):  # MS green, MD red
