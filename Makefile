@@ -2,8 +2,9 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= out/demo
-# The thesis's packing order (section 3.6).
-DEMO_ITEMS ?= sugar_box,apple,bleach_cleanser,pudding_box,chips_can,peach,orange
+# The order: the thesis's (section 3.6), from packages/pack_cell/pack_cell/config/cell.yaml, unless
+# DEMO_ITEMS=apple,lemon,... is given.
+DEMO_ITEMS ?=
 
 # Training data (issue: interaction data at scale): scenes per dataset, 16 trials each, 2 workers.
 DATA_SCENES ?= 2000
@@ -20,7 +21,7 @@ setup:
 
 # The cell's nodes (sim, affordance, packer) as separate processes pack the order over DDS.
 demo: setup
-	$(VENV)/bin/pack_cell --order $(DEMO_ITEMS) --order-id thesis_order --report-dir $(OUT)
+	$(VENV)/bin/pack_cell $(if $(DEMO_ITEMS),--order $(DEMO_ITEMS)) --order-id thesis_order --report-dir $(OUT)
 	@echo "demo report: $(OUT)/thesis_order/report.md (node logs: $(OUT)/logs)"
 
 test: setup

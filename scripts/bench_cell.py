@@ -29,14 +29,14 @@ from pathlib import Path
 
 from bench_foundation import machine
 
-from pack_affordance.cell import THESIS_ORDER
+from pack_cell.config import load_cell_config
 
 STAGES = ("present_s", "predict_s", "place_s", "sense_s")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--order", default=",".join(THESIS_ORDER))
+    ap.add_argument("--order", default=",".join(load_cell_config().thesis_order))
     ap.add_argument("--repeat", type=int, default=2, help="orders packed (fresh cell each)")
     ap.add_argument("--checkpoint", default="developed")
     args = ap.parse_args()
@@ -46,7 +46,7 @@ def main() -> None:
     for r in range(args.repeat):
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
-            cmd = [sys.executable, "-m", "pack_affordance.cell", "--order", args.order, "--order-id", "bench",
+            cmd = [sys.executable, "-m", "pack_cell.bringup", "--order", args.order, "--order-id", "bench",
                    "--report-dir", tmp, "--seed", str(r), "--checkpoint", args.checkpoint, "--quiet",
                    "--domain-id", str(30 + os.getpid() % 60)]  # fmt: skip
             res = subprocess.run(cmd, capture_output=True, text=True)

@@ -17,8 +17,8 @@ import platform
 import tempfile
 import time
 
-from pack_sim.datagen import ShardGenerator, generate_dataset
-from pack_sim.dataset import DatasetConfig
+from pack_sim.datagen.dataset import DatasetConfig
+from pack_sim.datagen.generator import ShardGenerator, generate_dataset
 
 
 def steady_state(config: DatasetConfig, scenes: int) -> float:

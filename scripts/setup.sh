@@ -2,7 +2,7 @@
 # One-time (idempotent) set-up of a fresh Debian 12 / Ubuntu machine for the packing cell.
 #
 #   1. system libraries: libusb (open3d), the Vulkan loader
-#   2. the project venv (.venv) with pinned Python deps and the four packages (editable)
+#   2. the project venv (.venv) with pinned Python deps and the five packages (editable)
 #   3. a Vulkan device SAPIEN's renderer accepts: if none works, Mesa's lavapipe from
 #      Debian's bookworm-backports (Mesa >= 24.3; Debian 12's own 22.3 is too old)
 #
@@ -56,7 +56,7 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$req_hash" ]; then
   # torch first and alone, pinned: a resolver free to pick would fetch a multi-GB CUDA build.
   "$VENV/bin/python" -m pip install -q torch==2.13.0
   "$VENV/bin/python" -m pip install -q -r requirements.txt
-  for pkg in pack_msgs_py pack_sim pack_perception pack_affordance; do
+  for pkg in pack_msgs_py pack_sim pack_perception pack_affordance pack_cell; do
     "$VENV/bin/python" -m pip install -q --no-deps --no-build-isolation -e "packages/$pkg"
   done
   echo "$req_hash" > "$STAMP"

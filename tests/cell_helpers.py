@@ -16,7 +16,7 @@ import pytest
 from dds_helpers import Participant
 from rclpy.node import Node
 
-from pack_affordance.cell import NodeProcess
+from pack_cell.bringup import NodeProcess
 
 CELL_DOMAIN_ID = 20 + os.getpid() % 70  # 20..89: apart from test_msgs_dds's 100..200
 

@@ -32,8 +32,8 @@ def world() -> Iterator:
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory):
     """Ten one-scene shards (the tenth is the held-out split) of real simulated trials."""
-    from pack_sim.datagen import generate_dataset
-    from pack_sim.dataset import DatasetConfig
+    from pack_sim.datagen.dataset import DatasetConfig
+    from pack_sim.datagen.generator import generate_dataset
 
     out = tmp_path_factory.mktemp("affordance_data") / "semantic"
     config = DatasetConfig(

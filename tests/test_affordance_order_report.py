@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pack_affordance.order_report import order_summary, save_packed_box_png, write_order_report
+from pack_cell.order_report import order_summary, save_packed_box_png, write_order_report
 from pack_msgs_py.payloads import PackedItem, SceneItemState
 
 

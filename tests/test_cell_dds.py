@@ -52,7 +52,7 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
     sim = cell.start("pack_sim.sim_node", seed=1)
     affordance = cell.start("pack_affordance.affordance_node")
     packer = cell.start(
-        "pack_affordance.packer_node",
+        "pack_cell.packer_node",
         order=["cracker_box", "apple", "chips_can"],
         order_id="three",
         report_dir=str(tmp_path / "reports"),
@@ -65,9 +65,13 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
     assert result.completed and [p.item for p in result.items] == [p.item for p in packed]
     first, second, third = packed
     assert all(p.placed and p.attempts >= 1 and 0.0 <= p.score <= 1.0 for p in packed)
-    # MS/MD (eq. 3.1-3.2): nothing in the box for the first; the soft apple sees only the hard box.
+    # MS/MD (eq. 3.1-3.2, with thesis 3.3's special case, as the evaluation measures it): nothing in
+    # the box for the first; for the soft apple the hard stackable cracker box is its own class.
     assert first.ms is None and first.md is None and first.ms_lt_md is None
-    assert second.ms is None and second.md is not None and second.md > 0
+    assert second.md is None and second.ms is not None and second.ms > 0
+    assert np.isclose(
+        second.ms, np.hypot(second.x - first.final_position[0], second.y - first.final_position[1]), atol=0.02
+    )
     # The hard chips can: MS to the cracker box, MD to the apple, both measured from its position.
     assert third.ms is not None and third.md is not None
     assert third.ms_lt_md == (third.ms < third.md)
@@ -94,7 +98,7 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
 
 
 def _item_msg(listener: Listener, name: str = "lemon") -> PointCloud2:
-    from pack_sim.item_cloud import item_cloud
+    from pack_sim.assets.item_cloud import item_cloud
 
     c = item_cloud(name, 2000)
     return cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=listener.main.get_clock().now())
@@ -150,7 +154,7 @@ def test_packer_continues_after_the_affordance_node_is_restarted(
     cell.start("pack_sim.sim_node")
     affordance = cell.start("pack_affordance.affordance_node")
     packer = cell.start(
-        "pack_affordance.packer_node",
+        "pack_cell.packer_node",
         order=["sugar_box", "orange", "pudding_box"],
         order_id="restart",
         report_dir=str(tmp_path / "reports"),

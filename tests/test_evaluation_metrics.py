@@ -6,16 +6,15 @@ import math
 
 import pytest
 
-from pack_affordance.evaluation.metrics import (
+from pack_cell.evaluation.statistics import (
     after_all_ms_md,
     cluster_centres,
     difference_interval,
     mean_interval,
     mean_sd,
-    ms_md,
     wilson_interval,
 )
-from pack_sim.plausibility import SceneItem
+from pack_sim.plausibility import SceneItem, ms_md
 
 
 def item(name: str, hard: bool, x: float, y: float, stackable: bool = False) -> SceneItem:
@@ -43,13 +42,16 @@ def test_absent_class_is_not_applicable() -> None:
 
 def test_soft_item_counts_hard_stackable_items_as_its_own_class() -> None:
     # Thesis 3.3: an apple with a sugar box (hard, stackable) and an apple: all the same class.
-    d = ms_md((-0.1, -0.05), False, [SUGAR, APPLE])
+    d = ms_md((-0.1, -0.05), False, [SUGAR, APPLE], special_case=True)
     assert d.special_case and d.md is None and d.ms == pytest.approx(0.05)
+    # Without the special case (the plausibility rule's strict classes) the sugar box is hard.
+    d = ms_md((-0.1, -0.05), False, [SUGAR, APPLE])
+    assert not d.special_case and d.md == pytest.approx(0.05) and d.ms == pytest.approx(0.15)
     # A hard non-stackable item stays the other class.
-    d = ms_md((-0.1, -0.05), False, [SUGAR, APPLE, CHIPS])
+    d = ms_md((-0.1, -0.05), False, [SUGAR, APPLE, CHIPS], special_case=True)
     assert d.special_case and d.ms == pytest.approx(0.05) and d.md == pytest.approx(math.hypot(0.2, 0.15))
     # Hard acting items are not affected by stackability.
-    d = ms_md((-0.1, -0.05), True, [SUGAR, APPLE])
+    d = ms_md((-0.1, -0.05), True, [SUGAR, APPLE], special_case=True)
     assert not d.special_case and d.ms == pytest.approx(0.05) and d.md == pytest.approx(0.15)
 
 

@@ -14,9 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from pack_affordance.evaluation.cli import main
-from pack_affordance.evaluation.metrics import ms_md
-from pack_sim.plausibility import SceneItem
+from pack_cell.evaluation.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -84,14 +82,17 @@ def test_results_are_finite_and_recomputable(report: Path) -> None:
     ]
     assert len(rows) > 40
     for row in rows:
-        scene = [
-            SceneItem(
-                s["name"], s["name"], s["hard"], s["stackable"], tuple(s["position"]), (0.05, 0.05, 0.05)
+        # Eq. 3.1-3.2 by hand, with thesis 3.3's special case: for a soft item with a hard
+        # stackable item in the box, hard stackable items count as its own class.
+        special = not row["hard"] and any(s["hard"] and s["stackable"] for s in row["scene"])
+        assert row["special_case"] == special
+        same = [s for s in row["scene"] if s["hard"] == row["hard"] or (special and s["stackable"])]
+        other = [s for s in row["scene"] if s not in same]
+        for got, group in ((row["ms"], same), (row["md"], other)):
+            want = min(
+                (math.hypot(row["x"] - s["position"][0], row["y"] - s["position"][1]) for s in group),
+                default=None,
             )
-            for s in row["scene"]
-        ]
-        d = ms_md((row["x"], row["y"]), row["hard"], scene)
-        for got, want in ((row["ms"], d.ms), (row["md"], d.md)):
             assert (got is None and want is None) or got == pytest.approx(want, abs=1e-3)
 
 
@@ -105,5 +106,3 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
         both = rates["rates"][placer]["stable_and_plausible"]["k"]
         assert both == sum(p["stable"] and p["plausible"] for p in placements)
     assert set(rates["rates"]) == {"developed", "baseline", "random_stable", "oracle"}
-    md = rates and (Path(__file__))  # the table shows the same numbers
-    del md

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import pytest
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.validate_full_topic_name import validate_full_topic_name
 
 from pack_msgs_py import (
+    cloud_input_profiles,
     cloud_subscription_qos,
+    command_qos,
     latched_qos,
     names,
     reliability_from_string,
@@ -76,3 +78,43 @@ def test_cloud_subscription_qos() -> None:
     )
     with pytest.raises(ValueError, match="reliability must be"):
         cloud_subscription_qos("fast")
+
+
+def _shape(qos: QoSProfile) -> tuple:
+    return qos.reliability, qos.durability, qos.history, qos.depth
+
+
+LATCHED = (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, HistoryPolicy.KEEP_LAST, 1)
+SENSOR = (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_LAST, 2)
+RELIABLE = (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_LAST, 2)
+
+
+@pytest.mark.parametrize(
+    ("choice", "shapes"),
+    [
+        ("auto", [LATCHED, SENSOR]),  # a latched publisher's last cloud and a camera driver alike
+        ("latched", [LATCHED]),
+        ("sensor", [SENSOR]),
+        ("reliable", [RELIABLE]),
+    ],
+)
+def test_cloud_input_profiles(choice: str, shapes: list[tuple]) -> None:
+    assert [_shape(q) for q in cloud_input_profiles(choice)] == shapes
+
+
+@pytest.mark.parametrize("choice", ["", "Latched", "best_effort", "fast"])
+def test_cloud_input_profiles_reject_other_choices(choice: str) -> None:
+    with pytest.raises(
+        ValueError, match=r"cloud QoS must be one of \('auto', 'latched', 'sensor', 'reliable'\)"
+    ):
+        cloud_input_profiles(choice)
+
+
+def test_command_qos() -> None:
+    """Every command arrives, a burst is queued, and a late subscriber gets no stale command."""
+    assert _shape(command_qos()) == (
+        ReliabilityPolicy.RELIABLE,
+        DurabilityPolicy.VOLATILE,
+        HistoryPolicy.KEEP_LAST,
+        10,
+    )

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ["pack_msgs_py", "pack_sim", "pack_perception", "pack_affordance"]
+PACKAGES = ["pack_msgs_py", "pack_sim", "pack_perception", "pack_affordance", "pack_cell"]
 EXECUTABLES = {
     "pack_sim": ["build_scene", "run_trial", "generate_data", "dataset_stats", "sim_node"],
     "pack_perception": ["camera_node", "record_sim_bag"],
@@ -21,9 +21,8 @@ EXECUTABLES = {
         "predict_affordance",
         "validate_affordance",
         "affordance_node",
-        "packer_node",
-        "pack_cell",
     ],
+    "pack_cell": ["packer_node", "pack_cell", "evaluate_affordance"],
 }
 
 
@@ -136,18 +135,20 @@ def test_pip_install_provides_the_same_console_scripts():
 
 
 def test_install_tree_carries_the_launch_file(colcon_install):
-    assert (colcon_install / "pack_affordance/share/pack_affordance/launch/pack_cell.launch.py").is_file()
+    share = colcon_install / "pack_cell/share/pack_cell"
+    assert (share / "launch/pack_cell.launch.py").is_file()
+    assert (share / "config/cell.yaml").is_file()
 
 
 def test_installed_node_starts_like_ros2_run_and_rejects_a_bad_order(colcon_install, monkeypatch):
-    """`ros2 run pack_affordance packer_node` with an unknown item: one clear line, exit status 1."""
+    """`ros2 run pack_cell packer_node` with an unknown item: one clear line, exit status 1."""
     monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join(str(colcon_install / p) for p in PACKAGES))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
         str(p) for pkg in PACKAGES for p in (colcon_install / pkg / "lib").glob("python3*/site-packages")
     )
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    exe = colcon_install / "pack_affordance/lib/pack_affordance/packer_node"
+    exe = colcon_install / "pack_cell/lib/pack_cell/packer_node"
     res = subprocess.run(
         [str(exe), "--ros-args", "-p", "order:=[apple, durian]"],
         env=env,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pack_msgs_py.box import BoxSpec
 from pack_perception.box_detection import detect_box_frame, min_area_rectangle, pose_parameters
 from pack_perception.conditioning import ConditioningError, pose_matrix
 from pack_perception.sim_recording import SensorNoise, sensor_cloud
@@ -38,7 +39,7 @@ def test_detection_recovers_the_box_frame_of_a_tilted_turned_camera(wide_capture
     moved = pose_matrix(position, rpy)  # the same view from a camera moved by this transform
     xyz = xyz @ moved[:3, :3].T + moved[:3, 3]
     truth = wide_capture.box_from_optical @ np.linalg.inv(moved)
-    found = detect_box_frame(xyz, 0.4, 0.4, 0.3)
+    found = detect_box_frame(xyz, BoxSpec())
     assert np.allclose(found.rim_size, 0.41, atol=0.005)
     assert _error_up_to_symmetry(found.box_from_sensor, truth, xyz[::20]) < 0.006
     position_out, rpy_out = pose_parameters(found.box_from_sensor)
@@ -48,12 +49,12 @@ def test_detection_recovers_the_box_frame_of_a_tilted_turned_camera(wide_capture
 def test_a_box_of_the_wrong_size_or_out_of_view_is_reported(wide_capture) -> None:
     xyz, _ = sensor_cloud(wide_capture, SensorNoise(), np.random.default_rng(1))
     with pytest.raises(ConditioningError, match="not the configured box's 0.610 x 0.610 m"):
-        detect_box_frame(xyz, 0.6, 0.6, 0.3)
+        detect_box_frame(xyz, BoxSpec(0.6, 0.6, 0.3))
     with pytest.raises(ConditioningError, match="no wall tops found"):
-        detect_box_frame(xyz, 0.4, 0.4, 0.5)
+        detect_box_frame(xyz, BoxSpec(0.4, 0.4, 0.5))
     half = xyz[xyz[:, 0] < 0.0]  # only half the box in view
     with pytest.raises(ConditioningError, match="whole box in view"):
-        detect_box_frame(half, 0.4, 0.4, 0.3)
+        detect_box_frame(half, BoxSpec())
 
 
 def test_min_area_rectangle_of_a_turned_rectangle() -> None:

@@ -11,6 +11,7 @@ from pack_perception.conditioning import (
     ConditioningConfig,
     ConditioningError,
     condition_cloud,
+    crop_to_box,
     pose_matrix,
     remove_statistical_outliers,
 )
@@ -92,3 +93,65 @@ def test_a_cloud_with_nothing_in_the_box_names_the_likely_cause() -> None:
         condition_cloud(far, None, pose, ConditioningConfig())
     with pytest.raises(ConditioningError, match="shape"):
         condition_cloud(np.zeros((10, 2)), None, pose, ConditioningConfig())
+
+
+def _outlier_mask_by_definition(xyz: np.ndarray, k: int, std_ratio: float) -> np.ndarray:
+    """Brute force: mean distance to the k nearest other points <= mean + std_ratio * population std."""
+    d = np.linalg.norm(xyz[:, None, :] - xyz[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)  # the point itself is not its neighbour; its copies are
+    mean = np.sort(d, axis=1)[:, :k].mean(axis=1)
+    return mean <= mean.mean() + std_ratio * mean.std()
+
+
+@pytest.mark.parametrize(
+    ("n", "k", "std_ratio", "seed"), [(600, 16, 2.0, 0), (600, 4, 1.0, 1), (300, 1, 0.5, 2), (40, 8, 1.0, 42)]
+)
+def test_open3d_outlier_mask_is_the_plain_definition(n: int, k: int, std_ratio: float, seed: int) -> None:
+    # Varying density, so that points lie near the bound. Open3D's own parameters would get the
+    # k = 1 cloud wrong (it counts the point itself) and the 40-point one (its std divides by N - 1).
+    rng = np.random.default_rng(seed)
+    xyz = rng.normal(0.0, 0.05, (n, 3)) * rng.uniform(0.3, 3.0, (n, 1))
+    mask = remove_statistical_outliers(xyz, k, std_ratio)
+    np.testing.assert_array_equal(mask, _outlier_mask_by_definition(xyz, k, std_ratio))
+    assert 0 < mask.sum() < n
+
+
+def test_coincident_points_are_kept_as_the_definition_says() -> None:
+    # Open3D's filter alone drops points whose neighbours all coincide with them (mean distance 0).
+    rng = np.random.default_rng(7)
+    xyz = rng.normal(0.0, 0.05, (500, 3))
+    xyz[:20] = xyz[0]  # 20 copies: every copy's 16 nearest others are copies
+    mask = remove_statistical_outliers(xyz, 16, 2.0)
+    np.testing.assert_array_equal(mask, _outlier_mask_by_definition(xyz, 16, 2.0))
+    assert mask[:20].all()
+
+
+@pytest.mark.parametrize("colour_dtype", [np.uint8, np.uint16, np.float32, None])
+def test_open3d_crop_is_the_plain_crop(colour_dtype) -> None:
+    rng = np.random.default_rng(8)
+    pose = pose_matrix((0.02, -0.01, 0.72), (175.0, 4.0, 20.0))
+    sensor = _to_sensor(rng.uniform((-0.3, -0.3, -0.05), (0.3, 0.3, 0.7), (5000, 3)), pose)
+    sensor[::7, rng.integers(0, 3)] = np.nan
+    sensor[::11, 2] = np.inf
+    rgb = None if colour_dtype is None else rng.integers(0, 256, sensor.shape).astype(colour_dtype)
+    cfg = ConditioningConfig()
+    pts, colours, n_finite = crop_to_box(sensor, rgb, pose, cfg)
+
+    finite = np.isfinite(sensor).all(axis=1)
+    box = sensor[finite] @ pose[:3, :3].T + pose[:3, 3]
+    inside = (
+        (np.abs(box[:, 0]) < 0.2 - cfg.wall_margin)
+        & (np.abs(box[:, 1]) < 0.2 - cfg.wall_margin)
+        & (box[:, 2] > -cfg.below_floor)
+        & (box[:, 2] < cfg.box.inner_z + cfg.max_above_rim)
+    )
+    assert n_finite == finite.sum() and len(pts) == inside.sum() > 100
+    np.testing.assert_allclose(pts, box[inside], rtol=0, atol=1e-12)
+    if rgb is None:
+        assert colours is None
+    else:
+        assert colours.dtype == rgb.dtype
+        np.testing.assert_array_equal(colours, rgb[finite][inside])
+    # Walls thicker than half the box leave nothing inside (Open3D would swap the bounds).
+    empty, _, _ = crop_to_box(sensor, rgb, pose, ConditioningConfig(wall_margin=0.25))
+    assert empty.shape == (0, 3)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pack_sim.catalogue import get_item
+from pack_sim.assets.catalogue import get_item
 
 pytestmark = pytest.mark.render
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pack_sim.catalogue import CATALOGUE, NOVEL_ITEMS, TRAINING_ITEMS, UnknownItemError, get_item
+from pack_sim.assets.catalogue import CATALOGUE, NOVEL_ITEMS, TRAINING_ITEMS, UnknownItemError, get_item
 
 TABLE_2_1 = {  # name: (hard, stackable)
     "cracker_box": (True, True),

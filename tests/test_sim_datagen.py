@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pack_sim.datagen import acting_item_for, generate_dataset
-from pack_sim.dataset import DatasetConfig, DatasetError, DatasetReader, shard_name
+from pack_sim.datagen.dataset import DatasetConfig, DatasetError, DatasetReader, shard_name
+from pack_sim.datagen.generator import acting_item_for, generate_dataset
 
 TINY = DatasetConfig(
     labels="semantic",

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from pack_sim.catalogue import CATALOGUE
-from pack_sim.item_cloud import item_cloud
-from pack_sim.item_library import ItemLibrary
-from pack_sim.procedural_meshes import generate_item_mesh
+from pack_sim.assets.catalogue import CATALOGUE
+from pack_sim.assets.item_cloud import item_cloud
+from pack_sim.assets.item_library import ItemLibrary
+from pack_sim.assets.procedural_meshes import generate_item_mesh
 
 
 @pytest.mark.parametrize("name", sorted(CATALOGUE))

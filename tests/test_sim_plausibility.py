@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pack_sim.catalogue import get_item
+from pack_sim.assets.catalogue import get_item
 from pack_sim.plausibility import ActingItem, SceneItem, is_plausible
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pack_sim.catalogue import UnknownItemError
+from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.scene_generation import generate_scene
 from pack_sim.world import PackingWorld
 

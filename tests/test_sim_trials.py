@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pack_sim.catalogue import UnknownItemError
+from pack_msgs_py.box import PositionOutsideBoxError
+from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.scene_generation import drop_item
 from pack_sim.trial import run_trial
-from pack_sim.world import PositionOutsideBoxError
 
 
 def test_item_dropped_at_centre_rests_inside_on_the_floor(world):

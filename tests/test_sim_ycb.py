@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pack_sim.item_cloud import item_cloud
-from pack_sim.item_library import ItemLibrary
+from pack_sim.assets.item_cloud import item_cloud
+from pack_sim.assets.item_library import ItemLibrary
+from pack_sim.assets.ycb import YCBFormatError, load_ycb_mesh
 from pack_sim.trial import run_trial
 from pack_sim.world import PackingWorld
-from pack_sim.ycb import YCBFormatError, load_ycb_mesh
 
 # An L-shaped prism (x, y in metres; the reflex vertex first so a fan triangulates it).
 L_OUTLINE = [(0.02, 0.02), (0.02, 0.08), (0.0, 0.08), (0.0, 0.0), (0.08, 0.0), (0.08, 0.02)]

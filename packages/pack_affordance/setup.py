@@ -14,7 +14,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/launch", glob("launch/*launch.py")),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
         ("share/" + PACKAGE + "/checkpoints", glob(PACKAGE + "/checkpoints/*")),
     ],
@@ -23,7 +22,7 @@ setup(
     maintainer="Packing Cell Team",
     maintainer_email="dev@packing-cell.local",
     description=(
-        "Learned object-object affordance for placement: model, training, inference, packing and evaluation."
+        "Learned object-object affordance for placement: model, training, inference and the affordance node."
     ),
     license="Apache-2.0",
     entry_points={
@@ -32,9 +31,6 @@ setup(
             "predict_affordance = pack_affordance.cli.predict:main",
             "validate_affordance = pack_affordance.cli.validate:main",
             "affordance_node = pack_affordance.affordance_node:main",
-            "packer_node = pack_affordance.packer_node:main",
-            "pack_cell = pack_affordance.cell:main",
-            "evaluate_affordance = pack_affordance.evaluation.cli:main",
         ],
     },
 )

@@ -1,1 +1,2 @@
-"""Learned object-object affordance for placement: model, training, inference, packing, evaluation."""
+"""Learned object-object affordance for placement: model, point ops, checkpoints, training,
+inference, scoring and the affordance node. No SAPIEN, no perception, no cell orchestration."""

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pack_affordance.inference import Heatmap
-from pack_sim.world import BoxConfig
+from pack_msgs_py.box import BoxSpec
 
 
 def draw_affordance(fig, ax, heatmap: Heatmap, size: float = 2.0) -> None:
@@ -32,22 +32,18 @@ def save_heatmap_png(
     heatmap: Heatmap,
     rgb: np.ndarray | None,
     title: str = "",
-    box: BoxConfig | None = None,
+    box: BoxSpec | None = None,
     top_k: int = 5,
 ) -> Path:
     """Left: the scene's colours from above (if given); right: affordance, best (star) and top k."""
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from pack_sim.topview import frame_box_axes, new_figure, save_figure
 
-    from pack_sim.topview import frame_box_axes, save_figure
-
-    box = box or BoxConfig()
+    box = box or BoxSpec()
     xyz = heatmap.xyz
     order = np.argsort(xyz[:, 2])  # draw higher points last, as seen from above
     panels = 2 if rgb is not None else 1
-    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels + 1, 5.2), squeeze=False)
+    fig, axes = new_figure(1, panels, figsize=(5.5 * panels + 1, 5.2), squeeze=False)
     axes = axes[0]
     if rgb is not None:
         axes[0].scatter(xyz[order, 0], xyz[order, 1], c=np.asarray(rgb)[order] / 255.0, s=2, linewidths=0)

@@ -17,6 +17,7 @@ import torch
 from pack_affordance.checkpoint import load_checkpoint
 from pack_affordance.model import AffordanceNet, input_features
 from pack_affordance.point_ops import farthest_point_sample, gather_points, three_nn_interpolate
+from pack_msgs_py.payloads import PlacementCandidate
 
 
 class CloudInputError(ValueError):
@@ -64,6 +65,20 @@ class Heatmap:
     def top_k(self, k: int, min_distance: float = 0.03) -> np.ndarray:
         """Indices of up to k best points, each at least min_distance (m, in xy) from better ones."""
         return top_k_positions(self.xyz, self.scores, k, min_distance)
+
+    def candidates(self, k: int, min_distance: float = 0.03) -> tuple[PlacementCandidate, ...]:
+        """The top k as placement candidates (position, best yaw, score), best first: the one
+        heatmap-to-candidate step of the affordance node, the in-process cell and the evaluation."""
+        return tuple(
+            PlacementCandidate(
+                x=float(self.xyz[i, 0]),
+                y=float(self.xyz[i, 1]),
+                z=float(self.xyz[i, 2]),
+                yaw=float(self.yaws[self.yaw_index[i]]),
+                score=float(self.scores[i]),
+            )
+            for i in self.top_k(k, min_distance)
+        )
 
     def best_json(self, k: int = 5, min_distance: float = 0.03) -> dict:
         """The best placement and the top k distinct ones, as plain data."""

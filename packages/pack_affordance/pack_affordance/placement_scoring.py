@@ -15,7 +15,7 @@ import numpy as np
 
 from pack_affordance.inference import AffordancePredictor, Heatmap, subsample
 from pack_msgs_py.names import BOX_FRAME, ITEM_FRAME
-from pack_msgs_py.payloads import AffordancePrediction, PlacementCandidate
+from pack_msgs_py.payloads import AffordancePrediction
 from pack_msgs_py.pointcloud2 import Cloud
 
 
@@ -95,7 +95,6 @@ def pair_problem(scene: ReceivedCloud, item: ReceivedCloud, config: ScoringConfi
 class ScoredPair:
     heatmap: Heatmap
     scene_rgb: np.ndarray | None  # colours of heatmap.xyz
-    candidates: np.ndarray  # heatmap indices, best first
     prediction: AffordancePrediction
 
 
@@ -132,17 +131,7 @@ class PlacementScorer:
             tuple(math.radians(y) for y in cfg.yaws_deg),
             seed=cfg.seed,
         )
-        top = heatmap.top_k(cfg.top_k, cfg.min_distance)
-        candidates = tuple(
-            PlacementCandidate(
-                x=float(heatmap.xyz[k, 0]),
-                y=float(heatmap.xyz[k, 1]),
-                z=float(heatmap.xyz[k, 2]),
-                yaw=float(heatmap.yaws[heatmap.yaw_index[k]]),
-                score=float(heatmap.scores[k]),
-            )
-            for k in top
-        )
+        candidates = heatmap.candidates(cfg.top_k, cfg.min_distance)
         prediction = AffordancePrediction(
             scene_stamp=scene.stamp,
             item_stamp=item.stamp,
@@ -153,4 +142,4 @@ class PlacementScorer:
             checkpoint=self.checkpoint,
             seconds=time.perf_counter() - t,
         )
-        return ScoredPair(heatmap, scene_rgb, top, prediction)
+        return ScoredPair(heatmap, scene_rgb, prediction)

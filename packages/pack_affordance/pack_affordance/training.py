@@ -161,15 +161,11 @@ def fit_operating_threshold(
 
 
 def save_curves_png(path: Path, rows: list[dict], title: str) -> Path:
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from pack_sim.topview import save_figure
+    from pack_sim.topview import new_figure, save_figure
 
     ep = [int(r["epoch"]) for r in rows]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (a, b) = new_figure(1, 2, figsize=(11, 4))
     a.plot(ep, [float(r["train_loss"]) for r in rows], "o-", label="train (augmented)")
     a.plot(ep, [float(r["val_loss"]) for r in rows], "o-", label="validation")
     a.set_xlabel("epoch")

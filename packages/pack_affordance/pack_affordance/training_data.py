@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
 from pack_affordance.model import ModelConfig, input_features
-from pack_sim.dataset import MANIFEST, DatasetReader
+from pack_sim.datagen.dataset import MANIFEST, DatasetReader
 
 VALIDATION_EVERY = 10  # every 10th shard is held out: whole scenes the model never trains on
 

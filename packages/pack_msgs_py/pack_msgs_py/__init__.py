@@ -7,6 +7,7 @@ inside the functions that build or read messages, so the numeric codecs and payl
 
 from __future__ import annotations
 
+from .box import BoxSpec, PositionOutsideBoxError
 from .names import (
     BEST_PLACEMENT_TOPIC,
     BOX_FRAME,
@@ -62,12 +63,21 @@ from .poses import (
     pose_array_to_numpy,
     pose_stamped,
     pose_stamped_to_xyz_yaw,
+    quaternion_angle_deg,
     quaternion_to_yaw,
     wxyz_to_xyzw,
+    wxyz_to_yaw,
     xyzw_to_wxyz,
     yaw_to_quaternion,
 )
-from .qos import cloud_subscription_qos, latched_qos, reliability_from_string, sensor_data_qos
+from .qos import (
+    cloud_input_profiles,
+    cloud_subscription_qos,
+    command_qos,
+    latched_qos,
+    reliability_from_string,
+    sensor_data_qos,
+)
 
 __version__ = "0.1.0"
 
@@ -91,6 +101,7 @@ __all__ = [
     "SCENE_STATE_TOPIC",
     "TOP_K_TOPIC",
     "WORLD_FRAME",
+    "BoxSpec",
     "Cloud",
     "CloudFormatError",
     "AffordancePrediction",
@@ -104,11 +115,14 @@ __all__ = [
     "PlacementCandidate",
     "PlacementCommand",
     "PlacementResult",
+    "PositionOutsideBoxError",
     "ResetRequest",
     "SceneItemState",
     "SceneState",
+    "cloud_input_profiles",
     "cloud_subscription_qos",
     "cloud_to_msg",
+    "command_qos",
     "decode_cloud",
     "encode_cloud",
     "from_string_msg",
@@ -120,12 +134,14 @@ __all__ = [
     "pose_array_to_numpy",
     "pose_stamped",
     "pose_stamped_to_xyz_yaw",
+    "quaternion_angle_deg",
     "quaternion_to_yaw",
     "reliability_from_string",
     "sensor_data_qos",
     "to_string_msg",
     "unpack_rgb",
     "wxyz_to_xyzw",
+    "wxyz_to_yaw",
     "xyzw_to_wxyz",
     "yaw_to_quaternion",
 ]

@@ -22,12 +22,17 @@ __all__ = ["Param", "declare_parameters", "run_node", "stamp_seconds"]
 
 @dataclass(frozen=True)
 class Param:
-    """One node parameter. ``array_of`` types an empty-list default (str, int or float)."""
+    """One node parameter. ``array_of`` types an empty-list default (str, int or float).
+
+    ``read_only``: the node reads it only at start-up or configure time, so a later SetParameters
+    is refused (rather than accepted and silently ignored); a launch override still sets it.
+    """
 
     name: str
     default: Any
     description: str
     array_of: type | None = None
+    read_only: bool = False
 
 
 def _descriptor(param: Param) -> Any:
@@ -38,7 +43,7 @@ def _descriptor(param: Param) -> Any:
         int: ParameterType.PARAMETER_INTEGER_ARRAY,
         float: ParameterType.PARAMETER_DOUBLE_ARRAY,
     }
-    kwargs: dict[str, Any] = {"description": param.description}
+    kwargs: dict[str, Any] = {"description": param.description, "read_only": param.read_only}
     if param.array_of is not None:
         kwargs["type"] = arrays[param.array_of]
     return ParameterDescriptor(**kwargs)

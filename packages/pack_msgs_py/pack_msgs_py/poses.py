@@ -25,8 +25,10 @@ __all__ = [
     "pose_array_to_numpy",
     "pose_stamped",
     "pose_stamped_to_xyz_yaw",
+    "quaternion_angle_deg",
     "quaternion_to_yaw",
     "wxyz_to_xyzw",
+    "wxyz_to_yaw",
     "xyzw_to_wxyz",
     "yaw_to_quaternion",
 ]
@@ -52,6 +54,18 @@ def quaternion_to_yaw(q: Any) -> float:
     """Yaw in (-pi, pi] of an (x, y, z, w) quaternion (the z of a z-y-x Euler decomposition)."""
     x, y, z, w = _xyzw(q)
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def wxyz_to_yaw(quaternion_wxyz: Any) -> float:
+    """Yaw of a SAPIEN (w, x, y, z) quaternion: ``quaternion_to_yaw`` after reordering."""
+    return quaternion_to_yaw(wxyz_to_xyzw(quaternion_wxyz))
+
+
+def quaternion_angle_deg(q0: Any, q1: Any) -> float:
+    """Angle (degrees) of the rotation between two quaternions given in the same order (either)."""
+    a, b = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+    d = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return float(np.degrees(2.0 * np.arccos(min(1.0, d))))
 
 
 def _normalized(q: Any) -> Quaternion:

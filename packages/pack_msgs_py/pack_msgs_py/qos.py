@@ -19,7 +19,10 @@ if TYPE_CHECKING:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 __all__ = [
+    "CLOUD_INPUT_CHOICES",
+    "cloud_input_profiles",
     "cloud_subscription_qos",
+    "command_qos",
     "latched_qos",
     "reliability_from_string",
     "sensor_data_qos",
@@ -27,6 +30,15 @@ __all__ = [
 
 SENSOR_DATA_DEPTH = 5
 """History depth of the sensor-data profile (rclpy's qos_profile_sensor_data uses 5 too)."""
+
+CLOUD_INPUT_DEPTH = 2
+"""History depth of a cloud input: a node scores only the newest cloud, so two is plenty."""
+
+CLOUD_INPUT_CHOICES = ("auto", "latched", "sensor", "reliable")
+"""Values of a node's cloud-input QoS parameter (``scene_qos``, ``item_qos``)."""
+
+COMMAND_DEPTH = 10
+"""History depth of command/result topics: a burst of requests is queued, not dropped."""
 
 
 def sensor_data_qos(depth: int = SENSOR_DATA_DEPTH) -> QoSProfile:
@@ -100,3 +112,48 @@ def cloud_subscription_qos(
         reliability=policy,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE,
     )
+
+
+def command_qos() -> QoSProfile:
+    """Reliable, volatile, keep last 10: for std_msgs/String command and result topics.
+
+    Every command must arrive (reliable), but a node that starts later must not act on an old one
+    (volatile: no replay), and a short burst is queued rather than overwritten (depth 10).
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=COMMAND_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def cloud_input_profiles(choice: str) -> list[QoSProfile]:
+    """The profiles one cloud input subscribes with, for a node's ``*_qos`` parameter value.
+
+    * ``auto``: two subscriptions, latched (to receive a latched publisher's last cloud on
+      start-up; it would not match a volatile camera driver) and sensor (best effort + volatile,
+      to match a camera driver). A cloud may then arrive on both: the subscriber deduplicates.
+    * ``latched``: only the latched one (a simulator or a replayed, latched topic).
+    * ``sensor``: only the sensor one (a camera driver; no last cloud on start-up).
+    * ``reliable``: reliable + volatile, depth 2 (no drops, reliable publishers only).
+
+    Raises ValueError on any other choice, so a typo fails at configure time instead of
+    subscribing with a profile that never matches.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    if choice not in CLOUD_INPUT_CHOICES:
+        raise ValueError(f"cloud QoS must be one of {CLOUD_INPUT_CHOICES}, got {choice!r}")
+    latched = latched_qos()
+    sensor = sensor_data_qos(depth=CLOUD_INPUT_DEPTH)
+    reliable = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=CLOUD_INPUT_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    table = {"auto": [latched, sensor], "latched": [latched], "sensor": [sensor], "reliable": [reliable]}
+    return table[choice]

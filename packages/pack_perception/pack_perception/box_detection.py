@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pack_msgs_py.box import BoxSpec
 from pack_perception.conditioning import ConditioningError
 
 
@@ -28,7 +29,14 @@ class BoxDetection:
 def fit_plane(
     xyz: np.ndarray, axis: np.ndarray, rng: np.random.Generator, iterations: int = 300, tol: float = 0.004
 ) -> tuple[np.ndarray, float]:
-    """RANSAC plane n.p + d = 0 with most inliers among planes within 35 deg of ``axis``; n . axis > 0."""
+    """RANSAC plane n.p + d = 0 with most inliers among planes within 35 deg of ``axis``; n . axis > 0.
+
+    Not Open3D's ``segment_plane``: at the same 300 hypotheses it took 2-4x this time on box
+    detection's 20k sample (68 vs 20 ms, scripts/bench_conditioning.py); only its early stop
+    (probability < 1: about 70 hypotheses here) is faster (1.0-2.1x), and it then lands farther
+    from the true floor (0.056 deg, 0.57 mm against 0.016 deg, 0.13 mm). It has no constraint on
+    the normal either.
+    """
     best_n, best_d, best_count = None, 0.0, -1
     cos_limit = np.cos(np.radians(35.0))
     for _ in range(iterations):
@@ -57,7 +65,9 @@ def fit_plane(
 
 def min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float]]:
     """(centre, angle of the first side (rad), (side along angle, other side)) of the smallest
-    rectangle around 2D points (rotating calipers over the convex hull's edges)."""
+    rectangle around 2D points (rotating calipers over the convex hull's edges). Open3D's
+    ``get_minimal_oriented_bounding_box`` (of the points on a 1 mm slab) finds the same sides in
+    12x the time (20 vs 1.7 ms for 10k wall-top points, scripts/bench_conditioning.py)."""
     from scipy.spatial import ConvexHull
 
     hull = xy[ConvexHull(xy).vertices]
@@ -79,15 +89,13 @@ def min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, float, tuple[float, 
 
 def detect_box_frame(
     xyz_sensor: np.ndarray,
-    box_x: float,
-    box_y: float,
-    box_height: float,
-    wall: float = 0.005,
+    box: BoxSpec,
     size_tolerance: float = 0.03,
     seed: int = 0,
 ) -> BoxDetection:
     """The box frame in a sensor-frame cloud of an open carton seen from above (optical frame:
     the camera looks along +z). Raises ConditioningError naming what was not found."""
+    box_x, box_y, box_height, wall = box.inner_x, box.inner_y, box.inner_z, box.wall
     pts = np.asarray(xyz_sensor, np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
     if len(pts) < 1000:
@@ -104,7 +112,7 @@ def detect_box_frame(
     if len(rim) < 50:
         raise ConditioningError(
             f"no wall tops found {box_height:.2f} m above the floor plane ({len(rim)} points at rim height): "
-            "check box_height, or configure the camera pose instead"
+            "check box.inner_z, or configure the camera pose instead"
         )
     xy = np.column_stack([rim @ u, rim @ v])
     centre, angle, size = min_area_rectangle(xy)
@@ -119,7 +127,8 @@ def detect_box_frame(
     if not any(fits):
         raise ConditioningError(
             f"the wall tops form a {size[0]:.3f} x {size[1]:.3f} m rectangle, not the configured box's "
-            f"{outer[0]:.3f} x {outer[1]:.3f} m outer size: is the whole box in view? check box_x / box_y"
+            f"{outer[0]:.3f} x {outer[1]:.3f} m outer size: is the whole box in view? "
+            "check box.inner_x / box.inner_y"
         )
     ex = np.cos(angle) * u + np.sin(angle) * v
     ey = np.cross(up, ex)

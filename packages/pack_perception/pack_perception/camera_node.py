@@ -34,6 +34,7 @@ from pack_msgs_py import (
     msg_to_cloud,
     reliability_from_string,
 )
+from pack_msgs_py.box import box_from_parameters, box_parameter_table
 from pack_msgs_py.node_support import Param, declare_parameters, run_node
 from pack_msgs_py.pointcloud2 import Cloud
 from pack_perception.bags import REALSENSE_FRAME, BagCloud, BagError, read_cloud_bag
@@ -76,9 +77,6 @@ PARAMETERS = (
         "configured",
         "configured (camera_position, camera_rpy_deg) or detect (floor + wall tops in the first cloud).",
     ),
-    Param("box_x", 0.4, "Inner box size along x (m)."),
-    Param("box_y", 0.4, "Inner box size along y (m)."),
-    Param("box_height", 0.3, "Inner box height (m)."),
     Param("wall_margin", 0.005, "Points closer than this to the inner walls are dropped (m)."),
     Param("max_above_rim", 0.3, "Points up to this far above the rim are kept (m)."),
     Param("outlier_neighbors", 16, "Statistical outlier removal: neighbours per point (0 = off)."),
@@ -87,6 +85,7 @@ PARAMETERS = (
     Param("min_points", 100, "Fewer points inside the box than this: the cloud is skipped."),
     Param("stamp", "now", "Output stamp: now (publishing time) or source (the input's stamp)."),
     Param("seed", 0, "Seed of the resampling."),
+    *box_parameter_table(),
 )
 
 
@@ -104,10 +103,9 @@ class CameraNode(Node):
         if len(p["camera_position"]) != 3 or len(p["camera_rpy_deg"]) != 3:
             raise ValueError("camera_position and camera_rpy_deg need 3 numbers each")
         self.box_from_camera = pose_matrix(tuple(p["camera_position"]), tuple(p["camera_rpy_deg"]))
+        box = box_from_parameters(p)
         self.config = ConditioningConfig(
-            box_x=p["box_x"],
-            box_y=p["box_y"],
-            box_height=p["box_height"],
+            box=box,
             wall_margin=p["wall_margin"],
             max_above_rim=p["max_above_rim"],
             outlier_neighbors=p["outlier_neighbors"],
@@ -217,7 +215,7 @@ class CameraNode(Node):
         """Find the box in this cloud (once); False (logged) if it is not found, so the next is tried."""
         c = self.config
         try:
-            found = detect_box_frame(xyz, c.box_x, c.box_y, c.box_height, seed=c.seed)
+            found = detect_box_frame(xyz, c.box, seed=c.seed)
         except ConditioningError as exc:
             self.get_logger().warning(f"box not found in the cloud from {frame!r}: {exc}")
             return False

@@ -4,15 +4,40 @@ The model was trained on simulated clouds: box frame (origin at the centre of th
 up), only points inside the inner walls, a fixed point count. A real camera gives points in its
 optical frame, with the table, the box walls, flying pixels and NaNs. ``condition_cloud`` closes
 that gap: transform into the box frame, crop to the box, drop statistical outliers, downsample.
+
+Open3D does the crop and the outlier filter, with the old numpy/scipy results (the same points
+and masks; coordinates within 1e-15 m) in less time. On a 640 x 480 cloud (30 % NaN) and its 30k
+outlier pre-sample, scripts/bench_conditioning.py measured (2 shared cores) the crop at 2x numpy's
+speed on a quiet machine and 5-7x under load (numpy's matrix product waited on OpenBLAS threads),
+the filter at 1.8-2.3x scipy cKDTree's on one thread and 2.2-2.8x on two, condition_cloud as a
+whole at 1.7-3.8x. Open3D runs on its default threads (all cores); a process can cap them with
+``open3d.utility.set_max_threads``. The seeded sampling stays numpy: Open3D's
+``random_down_sample`` takes a ratio and draws from its own global generator, so it can give
+neither exactly ``n_points`` (with repeats) nor the draws of ``config.seed``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from types import ModuleType
 
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
+
+from pack_msgs_py.box import BoxSpec
+
+
+@contextmanager
+def open3d_quietly() -> Iterator[ModuleType]:
+    """The open3d module (imported on first use: it takes most of a second), its console output
+    silenced below errors while the block runs."""
+    import open3d as o3d
+
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        yield o3d
 
 
 class ConditioningError(ValueError):
@@ -21,11 +46,9 @@ class ConditioningError(ValueError):
 
 @dataclass(frozen=True)
 class ConditioningConfig:
-    """The box's inner size and the filter settings (defaults: the simulated carton)."""
+    """The box (the cell's BoxSpec) and the filter settings."""
 
-    box_x: float = 0.4
-    box_y: float = 0.4
-    box_height: float = 0.3
+    box: BoxSpec = field(default_factory=BoxSpec)
     wall_margin: float = 0.005  # drop points this close to the inner walls (the walls themselves)
     below_floor: float = 0.01  # keep points down to this far below the floor (depth noise)
     max_above_rim: float = 0.3  # and up to this far above the rim (stacked items)
@@ -36,8 +59,6 @@ class ConditioningConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if min(self.box_x, self.box_y, self.box_height) <= 0:
-            raise ValueError("box dimensions must be positive")
         if self.n_points < 1 or self.min_points < 1 or self.outlier_neighbors < 0 or self.outlier_std <= 0:
             raise ValueError("n_points and min_points must be >= 1, outlier settings non-negative")
 
@@ -64,12 +85,67 @@ DEFAULT_CAMERA_RPY_DEG = (180.0, 0.0, 0.0)
 
 
 def remove_statistical_outliers(xyz: np.ndarray, neighbors: int, std_ratio: float) -> np.ndarray:
-    """Mask of points whose mean distance to their neighbours is within mean + std_ratio * std."""
-    if neighbors <= 0 or len(xyz) <= neighbors:
-        return np.ones(len(xyz), bool)
+    """Mask of the (finite) points whose mean distance to their ``neighbors`` nearest other points
+    is at most mean + std_ratio * std of those means over the cloud (population std).
+
+    Open3D's ``remove_statistical_outlier`` computes it, with its parameters matched to this
+    definition: Open3D counts the point itself among ``nb_neighbors`` (so ``neighbors + 1``: its
+    zero distance scales every mean alike) and divides the std by N - 1 (so ``std_ratio`` times
+    sqrt((N - 1) / N)); its bound is strict, ours inclusive, which only a point on the bound to the
+    last bit tells apart. It also drops any point whose neighbours all coincide with it (mean
+    distance 0) and leaves those out of the statistics, which no parameter undoes: that needs
+    ``neighbors + 1`` copies of one point, all of them dropped, so this checks the dropped points
+    for such copies and computes the mask with scipy's cKDTree then.
+    """
+    n = len(xyz)
+    if neighbors <= 0 or n <= neighbors:
+        return np.ones(n, bool)
+    pts = np.ascontiguousarray(xyz, np.float64)
+    with open3d_quietly() as o3d:
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        _, kept = cloud.remove_statistical_outlier(neighbors + 1, std_ratio * np.sqrt((n - 1) / n))
+    mask = np.zeros(n, bool)
+    mask[np.asarray(kept, np.intp)] = True
+    dropped = pts[~mask]
+    if len(dropped) > neighbors and np.unique(dropped, axis=0, return_counts=True)[1].max() > neighbors:
+        return _statistical_inliers_kdtree(pts, neighbors, std_ratio)
+    return mask
+
+
+def _statistical_inliers_kdtree(xyz: np.ndarray, neighbors: int, std_ratio: float) -> np.ndarray:
+    """remove_statistical_outliers' definition, computed with scipy (the code before Open3D)."""
     dist, _ = cKDTree(xyz).query(xyz, k=neighbors + 1)
     mean = dist[:, 1:].mean(axis=1)
     return mean <= mean.mean() + std_ratio * mean.std()
+
+
+def crop_to_box(
+    xyz: np.ndarray, rgb: np.ndarray | None, box_from_sensor: np.ndarray, config: ConditioningConfig
+) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """(the finite points inside the box's inner walls, in the box frame, float64; their colours,
+    in rgb's dtype; how many of the points were finite): condition_cloud's first stage.
+
+    Open3D's ``remove_non_finite_points``, ``transform`` and ``crop`` do it, colours riding along
+    as doubles (exact for 8- and 16-bit or float32 colours). Its bounds are inclusive where numpy's
+    comparisons were strict: only a point exactly on one is kept now, not before.
+    """
+    rgb = None if rgb is None else np.asarray(rgb)
+    c = config
+    hx, hy = c.box.half_x - c.wall_margin, c.box.half_y - c.wall_margin
+    lo, hi = np.array([-hx, -hy, -c.below_floor]), np.array([hx, hy, c.box.inner_z + c.max_above_rim])
+    with open3d_quietly() as o3d:
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, np.float64)))
+        if rgb is not None:
+            cloud.colors = o3d.utility.Vector3dVector(np.asarray(rgb, np.float64))
+        cloud = cloud.remove_non_finite_points()
+        n_finite = len(cloud.points)
+        if (lo < hi).all():  # Open3D would swap inverted bounds: then nothing is inside
+            cloud = cloud.transform(box_from_sensor).crop(o3d.geometry.AxisAlignedBoundingBox(lo, hi))
+        else:
+            cloud = o3d.geometry.PointCloud()
+        pts = np.array(cloud.points).reshape(-1, 3)
+        colours = np.array(cloud.colors).reshape(-1, 3).astype(rgb.dtype) if rgb is not None else None
+    return pts, colours, n_finite
 
 
 def condition_cloud(
@@ -83,21 +159,9 @@ def condition_cloud(
     if colours is not None and colours.shape != pts.shape:
         raise ConditioningError(f"rgb shape {colours.shape} does not match xyz {pts.shape}")
     stats = {"received": len(pts)}
-    finite = np.isfinite(pts).all(axis=1)
-    pts = pts[finite] @ box_from_sensor[:3, :3].T + box_from_sensor[:3, 3]
-    colours = colours[finite] if colours is not None else None
-    stats["finite"] = len(pts)
-
-    c = config
-    hx, hy = c.box_x / 2 - c.wall_margin, c.box_y / 2 - c.wall_margin
-    inside = (
-        (np.abs(pts[:, 0]) < hx)
-        & (np.abs(pts[:, 1]) < hy)
-        & (pts[:, 2] > -c.below_floor)
-        & (pts[:, 2] < c.box_height + c.max_above_rim)
-    )
-    pts, colours = pts[inside], (colours[inside] if colours is not None else None)
+    pts, colours, stats["finite"] = crop_to_box(pts, colours, box_from_sensor, config)
     stats["in_box"] = len(pts)
+    c = config
     if len(pts) < c.min_points:
         raise ConditioningError(
             f"only {len(pts)} of {stats['received']} points lie inside the box "

@@ -12,8 +12,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.poses import wxyz_to_yaw
 from pack_sim.plausibility import ActingItem, RuleConfig, SceneItem, Verdict, is_plausible
-from pack_sim.world import BoxConfig, quaternion_yaw
 
 
 def judge_trial(
@@ -22,13 +23,11 @@ def judge_trial(
     final_quaternion_wxyz: Sequence[float],
     support: str,
     scene: Sequence[SceneItem],
-    box: BoxConfig | None = None,
+    box: BoxSpec | None = None,
     rule: RuleConfig | None = None,
 ) -> Verdict:
     """The plausibility verdict of where a trial's item came to rest."""
-    return is_plausible(
-        acting, final_position, support, scene, box, quaternion_yaw(final_quaternion_wxyz), rule
-    )
+    return is_plausible(acting, final_position, support, scene, box, wxyz_to_yaw(final_quaternion_wxyz), rule)
 
 
 def label_of(labels: str, stable: bool, plausible: bool) -> bool:
@@ -41,7 +40,7 @@ def label_of(labels: str, stable: bool, plausible: bool) -> bool:
 
 
 def relabel_shard(
-    arrays: dict[str, np.ndarray], labels: str, rule: RuleConfig | None = None, box: BoxConfig | None = None
+    arrays: dict[str, np.ndarray], labels: str, rule: RuleConfig | None = None, box: BoxSpec | None = None
 ) -> dict[str, np.ndarray]:
     """A copy of the shard's arrays with plausible / clause / ms / md / label recomputed."""
     scenes = [[SceneItem.from_state(s) for s in json.loads(text)] for text in arrays["scene_items"]]

@@ -8,11 +8,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.payloads import PlacementResult, SceneItemState, SceneState
+from pack_sim.assets.catalogue import TRAINING_ITEMS
+from pack_sim.assets.item_cloud import ItemCloud, item_cloud
+from pack_sim.assets.item_library import ItemLibrary
 from pack_sim.camera import CameraConfig, CameraFrame, SceneCloud, TopDownCamera, scene_cloud
-from pack_sim.catalogue import TRAINING_ITEMS
-from pack_sim.item_cloud import ItemCloud, item_cloud
-from pack_sim.item_library import ItemLibrary
 from pack_sim.scene_generation import GeneratedScene, SceneMode, generate_scene
 from pack_sim.trial import TrialConfig, TrialOutcome, run_trial
 from pack_sim.world import PackingWorld
@@ -41,10 +42,11 @@ class PackingSim:
         ycb_root: str | Path | None = None,
         trial: TrialConfig | None = None,
         library: ItemLibrary | None = None,
+        box: BoxSpec | None = None,
     ) -> None:
         self.library = library or ItemLibrary(ycb_root=ycb_root)
-        self.world = PackingWorld(self.library)
-        self.view = PackingWorld(self.library)
+        self.world = PackingWorld(self.library, box)
+        self.view = PackingWorld(self.library, box)
         self.camera = TopDownCamera(self.view, camera)
         self.n_points = n_points
         self.trial_config = trial or TrialConfig()

@@ -22,13 +22,15 @@ Distances are between xy centres in the box frame, as in the thesis's MS/MD metr
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from pack_sim.catalogue import footprint_radius
-from pack_sim.world import BoxConfig, footprint_half_extents, quaternion_yaw
+from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.poses import wxyz_to_yaw
+from pack_sim.geometry import footprint_radius, in_corner
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,7 @@ class SceneItem:
             bool(state["stackable"]),
             tuple(state["position"]),
             tuple(state["size"]),
-            quaternion_yaw(state.get("quaternion_wxyz", (1.0, 0.0, 0.0, 0.0))),
+            wxyz_to_yaw(state.get("quaternion_wxyz", (1.0, 0.0, 0.0, 0.0))),
         )
 
     @property
@@ -92,26 +94,65 @@ class Verdict:
     md: float = float("nan")  # min xy distance to other-class centres
 
 
-def in_corner(
-    xy: Sequence[float], size: Sequence[float], yaw: float, box: BoxConfig, tolerance: float
-) -> bool:
-    """The footprint touches (within tolerance) one x wall and one y wall."""
-    hx, hy = footprint_half_extents(size, yaw)
-    gap_x = box.half_x - (abs(xy[0]) + hx)
-    gap_y = box.half_y - (abs(xy[1]) + hy)
-    return gap_x <= tolerance and gap_y <= tolerance
+@dataclass(frozen=True)
+class Distances:
+    """MS / MD of one position (thesis eq. 3.1-3.2); None ('n.a.') where the box holds no such item."""
+
+    ms: float | None
+    md: float | None
+    special_case: bool = False  # hard stackable items counted as the soft acting item's class
+
+    @property
+    def ms_lt_md(self) -> bool | None:
+        """MS < MD (thesis eq. 3.3); None where one class is absent."""
+        return None if self.ms is None or self.md is None else self.ms < self.md
 
 
-def class_distances(xy: Sequence[float], hard: bool, scene: Sequence[SceneItem]) -> tuple[float, float]:
-    """(MS, MD): xy distance to the nearest scene item centre of the same and of the other
-    hard/soft class (thesis eq. 3.1-3.2); inf where the box holds no item of that class."""
+def nearest_of_each_class(
+    xy: Sequence[float], hard: bool, scene: Sequence[SceneItem], special_case: bool = False
+) -> tuple[SceneItem | None, SceneItem | None, bool]:
+    """(nearest same-class item, nearest other-class item, special case applied) for a position.
+
+    ``special_case`` is thesis 3.3: a soft item may go on hard stackable items, so for a soft
+    acting item those count as its own class (with only stackable hard items in the box, the
+    thesis counts "all scene objects as the same class", and MD becomes n.a.).
+    """
     p = np.asarray(xy[:2], dtype=float)
-    same = [np.linalg.norm(p - np.asarray(s.position[:2])) for s in scene if s.hard == hard]
-    other = [np.linalg.norm(p - np.asarray(s.position[:2])) for s in scene if s.hard != hard]
-    return float(min(same, default=np.inf)), float(min(other, default=np.inf))
+    special = special_case and not hard and any(s.hard and s.stackable for s in scene)
+
+    def same_class(s: SceneItem) -> bool:
+        return s.hard == hard or (special and s.hard and s.stackable)
+
+    def nearest(items: list[SceneItem]) -> SceneItem | None:
+        return min(items, key=lambda s: float(np.linalg.norm(p - np.asarray(s.position[:2]))), default=None)
+
+    same = nearest([s for s in scene if same_class(s)])
+    other = nearest([s for s in scene if not same_class(s)])
+    return same, other, special
 
 
-def best_far_distance(acting: ActingItem, others: np.ndarray, box: BoxConfig, step: float) -> float:
+def ms_md(
+    xy: Sequence[float], hard: bool, scene: Sequence[SceneItem], special_case: bool = False
+) -> Distances:
+    """MS / MD: the xy distance from a position to the nearest centre of a scene item of the same /
+    the other hard-soft class (thesis eq. 3.1-3.2); None where the box holds no item of that class.
+
+    The one implementation of the metric: the rule (strict classes), the packer and the
+    evaluation (``special_case=True``, see ``nearest_of_each_class``) all call it.
+    """
+    same, other, special = nearest_of_each_class(xy, hard, scene, special_case)
+
+    def dist(s: SceneItem | None) -> float | None:
+        return (
+            None
+            if s is None
+            else float(np.linalg.norm(np.asarray(xy[:2], float) - np.asarray(s.position[:2])))
+        )
+
+    return Distances(dist(same), dist(other), special)
+
+
+def best_far_distance(acting: ActingItem, others: np.ndarray, box: BoxSpec, step: float) -> float:
     """Largest min-distance to `others` (xy centres) over floor positions where the item fits."""
     r = acting.footprint_radius * 0.7  # between inscribed and circumscribed, yaw-agnostic
     xs = np.arange(-box.half_x + r, box.half_x - r + 1e-9, step)
@@ -128,7 +169,7 @@ def is_plausible(
     rest_position: Sequence[float],
     support: str,
     scene: Sequence[SceneItem],
-    box: BoxConfig | None = None,
+    box: BoxSpec | None = None,
     yaw: float = 0.0,
     config: RuleConfig | None = None,
 ) -> Verdict:
@@ -137,7 +178,7 @@ def is_plausible(
     `support` is what the item rests on: 'floor', an instance name from `scene`, or 'wall' /
     'ground' / 'none'. `scene` holds the items in the box other than the acting item.
     """
-    box = box or BoxConfig()
+    box = box or BoxSpec()
     cfg = config or RuleConfig()
     xy = np.asarray(rest_position[:2], dtype=float)
     by_instance = {s.instance: s for s in scene}
@@ -160,7 +201,8 @@ def is_plausible(
     centres = np.array([s.position[:2] for s in scene], dtype=float)
     same = np.array([s.hard == acting.hard for s in scene])
     dist = np.linalg.norm(centres - xy, axis=1)
-    ms, md = class_distances(xy, acting.hard, scene)
+    d = ms_md(xy, acting.hard, scene)
+    ms, md = (math.inf if v is None else v for v in (d.ms, d.md))
     if same.any():
         nearest = scene[int(np.flatnonzero(same)[np.argmin(dist[same])])]
         reach = acting.footprint_radius + nearest.footprint_radius + cfg.neighbourhood_slack

@@ -16,8 +16,10 @@ from typing import Literal
 
 import numpy as np
 
-from pack_sim.catalogue import TRAINING_ITEMS, ItemSpec
-from pack_sim.world import PackingWorld, PlacedItem, footprint_half_extents, quaternion_yaw
+from pack_msgs_py.poses import wxyz_to_yaw
+from pack_sim.assets.catalogue import TRAINING_ITEMS, ItemSpec
+from pack_sim.geometry import footprint_half_extents
+from pack_sim.world import PackingWorld, PlacedItem
 
 SceneMode = Literal["semantic", "random"]
 ROUND_SHAPES = ("sphere", "ellipsoid", "pear", "strawberry")
@@ -150,7 +152,7 @@ class ScenePlanner:
             if same:
                 base = same[int(self.rng.integers(len(same)))]
                 jitter = self.rng.uniform(-0.005, 0.005, 2)
-                yaw = quaternion_yaw(base.quaternion_wxyz)
+                yaw = wxyz_to_yaw(base.quaternion_wxyz)
                 x, y = self.clamp_inside(spec, yaw, base.position[:2] + jitter)
                 return "stack_same", x, y, yaw
         same_class = np.array([p.position[:2] for p in placed if p.spec.hard == spec.hard]).reshape(-1, 2)
@@ -174,7 +176,7 @@ class ScenePlanner:
                     "on_hard_stackable",
                     float(base.position[0]),
                     float(base.position[1]),
-                    quaternion_yaw(base.quaternion_wxyz),
+                    wxyz_to_yaw(base.quaternion_wxyz),
                 )
         return "skipped", 0.0, 0.0, 0.0
 

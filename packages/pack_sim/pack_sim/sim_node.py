@@ -46,11 +46,11 @@ from pack_msgs_py import (
     latched_qos,
     to_string_msg,
 )
+from pack_msgs_py.box import PositionOutsideBoxError, box_from_parameters, box_parameter_table
 from pack_msgs_py.node_support import Param, declare_parameters, run_node, stamp_seconds
+from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.camera import CameraConfig
-from pack_sim.catalogue import UnknownItemError
 from pack_sim.packing_sim import PackingSim, placement_result
-from pack_sim.world import PositionOutsideBoxError
 
 PARAMETERS = (
     Param("seed", 0, "Seed of the initial scene and of the cloud sampling."),
@@ -66,6 +66,7 @@ PARAMETERS = (
     Param("camera_fx", 615.0, "Focal length x (px)."),
     Param("camera_fy", 615.0, "Focal length y (px)."),
     Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue."),
+    *box_parameter_table(),
 )
 
 
@@ -88,7 +89,12 @@ class SimNode(Node):
             height_above_floor=p["camera_z"],
         )
         t = time.perf_counter()
-        self.sim = PackingSim(camera=camera, n_points=p["scene_points"], ycb_root=p["ycb_root"] or None)
+        self.sim = PackingSim(
+            camera=camera,
+            n_points=p["scene_points"],
+            ycb_root=p["ycb_root"] or None,
+            box=box_from_parameters(p),
+        )
         self.scene_pub = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
         self.state_pub = self.create_publisher(String, SCENE_STATE_TOPIC, latched_qos())
         self.item_pub = self.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())

@@ -3,31 +3,33 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from pack_msgs_py.cloud_files import atomic_write  # noqa: E402
-from pack_sim.world import BoxConfig  # noqa: E402
+from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.cloud_files import atomic_write
 
 
-def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
-    """Write a matplotlib figure as PNG atomically (no half-written image), then close it."""
-    try:
-        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
-    finally:
-        plt.close(fig)
+def new_figure(*grid: int, figsize: tuple[float, float], **subplots: Any) -> tuple[Figure, Any]:
+    """A figure and its axes (``Figure.subplots`` arguments) without pyplot: no global backend to
+    choose at import, no figure registry to leak from a long-running node."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **subplots)
 
 
-def draw_box_outline(ax, box: BoxConfig) -> None:
+def save_figure(fig: Figure, path: str | Path, dpi: int = 100) -> Path:
+    """Write a figure as PNG atomically (no half-written image)."""
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+
+
+def draw_box_outline(ax, box: BoxSpec) -> None:
     hx, hy = box.half_x, box.half_y
     ax.plot([-hx, hx, hx, -hx, -hx], [-hy, -hy, hy, hy, -hy], color="saddlebrown", lw=1.5)
 
 
-def frame_box_axes(ax, box: BoxConfig, title: str = "", margin: float = 0.03) -> None:
+def frame_box_axes(ax, box: BoxSpec, title: str = "", margin: float = 0.03) -> None:
     """A top view in the box frame: the inner walls, equal axes, a margin around the box, labels."""
     draw_box_outline(ax, box)
     m = max(box.half_x, box.half_y) + margin
@@ -46,14 +48,14 @@ def save_topview_png(
     xyz: np.ndarray,
     rgb: np.ndarray,
     items: list[dict],
-    box: BoxConfig,
+    box: BoxSpec,
     title: str = "",
 ) -> Path:
     """Camera image (left) and the scene cloud from above in the box frame (right), items labelled.
 
     `items` are item-state dicts (instance, hard, stackable, position) as PackingWorld.item_states gives.
     """
-    fig, (ax_img, ax_cloud) = plt.subplots(1, 2, figsize=(12, 5.4))
+    fig, (ax_img, ax_cloud) = new_figure(1, 2, figsize=(12, 5.4))
     ax_img.imshow(image)
     ax_img.set_title("camera image")
     ax_img.axis("off")

@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from pack_sim.world import PackingWorld, quaternion_angle_deg
+from pack_msgs_py.poses import quaternion_angle_deg
+from pack_sim.world import PackingWorld
 
 
 @dataclass(frozen=True)

@@ -13,42 +13,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import sapien
 
-from pack_sim.catalogue import ItemSpec
-from pack_sim.item_library import ItemLibrary
-
-
-class PositionOutsideBoxError(ValueError):
-    """A requested placement position that is not inside the box's inner floor."""
-
-
-@dataclass(frozen=True)
-class BoxConfig:
-    """The open carton: inner size, wall and floor thickness, cardboard colour."""
-
-    inner_x: float = 0.4
-    inner_y: float = 0.4
-    inner_z: float = 0.3
-    wall: float = 0.005
-    floor: float = 0.005
-    color: tuple[float, float, float] = (0.72, 0.55, 0.36)
-
-    @property
-    def half_x(self) -> float:
-        return self.inner_x / 2
-
-    @property
-    def half_y(self) -> float:
-        return self.inner_y / 2
-
-    def contains_xy(self, x: float, y: float, margin: float = 0.0) -> bool:
-        return abs(x) <= self.half_x - margin and abs(y) <= self.half_y - margin
-
-    def check_inside(self, x: float, y: float) -> None:
-        if not (np.isfinite(x) and np.isfinite(y)) or not self.contains_xy(x, y):
-            raise PositionOutsideBoxError(
-                f"position ({x:.3f}, {y:.3f}) is outside the box floor "
-                f"(|x| <= {self.half_x:.3f}, |y| <= {self.half_y:.3f} m in the box frame)"
-            )
+from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.poses import quaternion_angle_deg, xyzw_to_wxyz, yaw_to_quaternion
+from pack_sim.assets.catalogue import ItemSpec
+from pack_sim.assets.item_library import ItemLibrary
 
 
 @dataclass(frozen=True)
@@ -84,40 +52,17 @@ class PlacedItem:
         return np.asarray(self.entity.pose.q, dtype=float)
 
 
-def quaternion_angle_deg(q0: np.ndarray, q1: np.ndarray) -> float:
-    """Angle of the rotation between two unit quaternions (any convention, the same for both)."""
-    d = abs(float(np.dot(q0, q1)) / (np.linalg.norm(q0) * np.linalg.norm(q1)))
-    return float(np.degrees(2.0 * np.arccos(min(1.0, d))))
-
-
-def quaternion_yaw(quaternion_wxyz) -> float:
-    """Yaw of a (nearly upright) orientation given as a SAPIEN (w, x, y, z) quaternion."""
-    w, _x, _y, z = quaternion_wxyz
-    return float(2 * np.arctan2(z, w))
-
-
-def footprint_half_extents(size, yaw: float) -> tuple[float, float]:
-    """Half extents along box x and y of an item's footprint turned by yaw."""
-    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
-    return 0.5 * (c * size[0] + s * size[1]), 0.5 * (s * size[0] + c * size[1])
-
-
-def yaw_quaternion(yaw: float) -> np.ndarray:
-    """SAPIEN (w, x, y, z) quaternion of a rotation about z."""
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-
-
 class PackingWorld:
     """A SAPIEN scene with the carton box; add, remove, settle items; save and restore exact state."""
 
     def __init__(
         self,
         library: ItemLibrary | None = None,
-        box: BoxConfig | None = None,
+        box: BoxSpec | None = None,
         physics: PhysicsConfig | None = None,
     ) -> None:
         self.library = library or ItemLibrary()
-        self.box = box or BoxConfig()
+        self.box = box or BoxSpec()
         self.physics = physics or PhysicsConfig()
         scene_config = sapien.physx.PhysxSceneConfig()
         scene_config.enable_enhanced_determinism = True
@@ -192,7 +137,7 @@ class PackingWorld:
             builder.add_convex_collision_from_file(str(path), material=mat, density=density)
         builder.add_visual_from_file(str(asset.visual_path))
         entity = builder.build(name=instance)
-        entity.set_pose(sapien.Pose(np.asarray(position, dtype=float), yaw_quaternion(yaw)))
+        entity.set_pose(sapien.Pose(np.asarray(position, dtype=float), xyzw_to_wxyz(yaw_to_quaternion(yaw))))
         body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
         placed = PlacedItem(instance, spec, entity, body)
         self.items[instance] = placed

@@ -24,7 +24,7 @@ from pack_affordance.checkpoint import CheckpointError, resolve_checkpoint
 from pack_affordance.figures import save_heatmap_png
 from pack_affordance.inference import AffordancePredictor, CloudInputError
 from pack_msgs_py.cloud_files import CloudFileError, atomic_write, load_cloud
-from pack_sim.catalogue import UnknownItemError
+from pack_sim.assets.catalogue import UnknownItemError
 
 
 def parse_yaws(text: str) -> tuple[float, ...]:
@@ -42,7 +42,7 @@ def item_arrays(args: argparse.Namespace) -> tuple[str, np.ndarray, np.ndarray]:
     if args.item_cloud:
         cloud = load_cloud(args.item_cloud)
         return Path(args.item_cloud).stem, cloud.xyz, cloud.rgb
-    from pack_sim.item_cloud import item_cloud
+    from pack_sim.assets.item_cloud import item_cloud
 
     cloud = item_cloud(args.item, args.item_points, seed=0)
     return args.item, cloud.xyz, cloud.rgb

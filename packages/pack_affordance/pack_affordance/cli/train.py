@@ -25,7 +25,7 @@ from pack_affordance.checkpoint import CheckpointError
 from pack_affordance.model import ModelConfig
 from pack_affordance.training import TrainConfig, train
 from pack_affordance.training_data import load_dataset, manifest_digest, split_scenes
-from pack_sim.dataset import DatasetError, Manifest
+from pack_sim.datagen.dataset import DatasetError, Manifest
 
 
 def load_config(path: str | None) -> tuple[dict, dict]:

@@ -21,7 +21,7 @@ from pack_affordance.checkpoint import CheckpointError, load_checkpoint, resolve
 from pack_affordance.metrics import binary_metrics
 from pack_affordance.training import evaluate
 from pack_affordance.training_data import load_dataset, split_scenes
-from pack_sim.dataset import DatasetError
+from pack_sim.datagen.dataset import DatasetError
 
 
 def validate(dataset: str, checkpoint: str, all_scenes: bool = False, progress: bool = True) -> dict:

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from pack_msgs_py.cloud_files import CloudFile, save_cloud, save_ply
-from pack_sim.catalogue import label_text
+from pack_sim.assets.catalogue import label_text
 from pack_sim.cli.common import add_scene_arguments, camera_config, parse_items, run_cli
 from pack_sim.packing_sim import PackingSim
 from pack_sim.topview import save_topview_png

@@ -7,10 +7,10 @@ import json
 import sys
 from collections.abc import Callable
 
+from pack_msgs_py.box import PositionOutsideBoxError
+from pack_sim.assets.catalogue import UnknownItemError
+from pack_sim.assets.ycb import YCBFormatError
 from pack_sim.camera import CameraConfig
-from pack_sim.catalogue import UnknownItemError
-from pack_sim.world import PositionOutsideBoxError
-from pack_sim.ycb import YCBFormatError
 
 USER_ERRORS = (UnknownItemError, PositionOutsideBoxError, YCBFormatError, ValueError, FileNotFoundError)
 

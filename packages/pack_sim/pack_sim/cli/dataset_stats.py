@@ -11,8 +11,8 @@ import json
 import sys
 from pathlib import Path
 
-from pack_sim.dataset import DatasetError, DatasetReader
-from pack_sim.dataset_stats import dataset_stats, format_stats, save_stats_png
+from pack_sim.datagen.dataset import DatasetError, DatasetReader
+from pack_sim.datagen.stats import dataset_stats, format_stats, save_stats_png
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,7 +17,7 @@ import sys
 import time
 
 from pack_sim.cli.common import USER_ERRORS
-from pack_sim.dataset import DatasetConfig, DatasetError
+from pack_sim.datagen.dataset import DatasetConfig, DatasetError
 
 
 def parse_shards(text: str | None) -> list[int] | None:
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
-        from pack_sim.datagen import generate_dataset
+        from pack_sim.datagen.generator import generate_dataset
 
         config = DatasetConfig(
             labels=args.labels,

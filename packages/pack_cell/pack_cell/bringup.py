@@ -1,0 +1,224 @@
+"""pack_cell: bring the whole cell up from a venv (no ros2 launch needed) and pack one order.
+
+Starts the nodes that ``ros2 launch pack_cell pack_cell.launch.py`` starts in a ROS install (the
+same plan, ``pack_cell.launch_plan``, from the same config file, config/cell.yaml): sim_node (and
+camera_node for a camera scene source), affordance_node and packer_node, as separate processes
+talking over DDS. It waits for the packer to finish the order, then stops the other nodes with
+SIGINT (as Ctrl-C would). Each node's output goes to <report-dir>/logs/<node>.log and, prefixed,
+to this terminal. Every launch argument is an option here (scene_source -> --scene-source).
+
+    pack_cell                                   # the thesis's 7-item order into an empty box
+    pack_cell --order apple,lemon --report-dir out/cell
+    pack_cell --checkpoint baseline --seed 3 --scene-items cracker_box,orange
+    pack_cell --scene-source realsense_bag --bag-path box.bag --order apple
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pack_cell.config import CellConfig, CellConfigError, load_cell_config
+from pack_cell.launch_plan import NodeLaunch, cell_nodes
+
+
+@dataclass
+class NodeProcess:
+    """One node running as a child process, its output copied to a log file and the terminal."""
+
+    name: str
+    argv: list[str]
+    log_path: Path
+    echo: bool = True
+    proc: subprocess.Popen | None = None
+    _pump: threading.Thread | None = field(default=None, repr=False)
+
+    def start(self, env: dict[str, str]) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self.proc = subprocess.Popen(
+            self.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+        )
+        self._pump = threading.Thread(target=self._copy_output, daemon=True)
+        self._pump.start()
+
+    def _copy_output(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        with open(self.log_path, "w") as log:
+            for line in self.proc.stdout:
+                log.write(line)
+                log.flush()
+                if self.echo:
+                    print(f"[{self.name}] {line}", end="", flush=True)
+
+    def stop(self, grace_s: float = 10.0) -> int | None:
+        """SIGINT (a clean shutdown), then SIGKILL after ``grace_s``; the exit status."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self._pump is not None:
+            self._pump.join(timeout=2.0)
+        return self.proc.returncode
+
+
+def nested(params: dict[str, Any]) -> dict[str, Any]:
+    """Dotted parameter names (box.inner_x) as the nested mappings a ROS params file uses."""
+    out: dict[str, Any] = {}
+    for name, value in params.items():
+        *groups, leaf = name.split(".")
+        level = out
+        for g in groups:
+            level = level.setdefault(g, {})
+        level[leaf] = value
+    return out
+
+
+def write_params_file(path: Path, nodes: list[NodeLaunch]) -> Path:
+    """One ROS 2 parameters file for the nodes (the same file works with ``ros2 run ... --params-file``)."""
+    doc = {n.name: {"ros__parameters": nested(n.parameters)} for n in nodes}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("# Written by pack_cell from the cell config.\n" + yaml.safe_dump(doc, sort_keys=False))
+    tmp.replace(path)
+    return path
+
+
+def node_command(node: NodeLaunch, params: Path) -> list[str]:
+    argv = [sys.executable, "-u", "-m", node.module, "--ros-args", "--params-file", str(params)]
+    for source, target in node.remappings:
+        argv += ["-r", f"{source}:={target}"]
+    return argv
+
+
+def option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, CellConfig]:
+    """The config's launch arguments as options, plus the bring-up's own."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--config", default="")
+    known, _ = pre.parse_known_args(argv)
+    config = load_cell_config(known.config or None)
+    ap = argparse.ArgumentParser(
+        prog="pack_cell", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--config", default="", help="cell config file (default: the shipped config/cell.yaml)")
+    for a in config.arguments.values():
+        shown = ",".join(a.default) if isinstance(a.default, list) else a.default
+        extra = " (comma-separated)" if isinstance(a.default, list) else ""
+        ap.add_argument(
+            option(a.name), default=None, choices=a.choices, help=f"{a.description}{extra} [{shown}]"
+        )
+    ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
+    ap.add_argument("--timeout", type=float, default=900.0, help="give up after this many seconds")
+    ap.add_argument("--quiet", action="store_true", help="only the packer's output on the terminal")
+    return ap.parse_args(argv), config
+
+
+def plan(args: argparse.Namespace, config: CellConfig) -> list[NodeLaunch]:
+    """The launch plan for these options; the packer exits after the order, reports go to an
+    absolute folder (the nodes may run elsewhere)."""
+    given = {a: getattr(args, a) for a in config.arguments if getattr(args, a) is not None}
+    nodes = cell_nodes(config, given)
+    for n in nodes:
+        if n.executable == "packer_node":
+            n.parameters.update(
+                exit_when_done=True, report_dir=str(Path(n.parameters["report_dir"]).resolve())
+            )
+    return nodes
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args, config = parse_args(argv)
+        nodes_plan = plan(args, config)
+    except CellConfigError as exc:
+        print(f"pack_cell: {exc}", file=sys.stderr)
+        return 1
+    packer_params = next(n for n in nodes_plan if n.executable == "packer_node").parameters
+    if not packer_params["order"]:
+        print("pack_cell: --order is empty", file=sys.stderr)
+        return 1
+    order_id = packer_params["order_id"]
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", order_id) or order_id in (".", ".."):
+        print(f"pack_cell: --order-id {order_id!r} may only use letters, digits, _ . -", file=sys.stderr)
+        return 1
+    report_dir = Path(packer_params["report_dir"])
+    logs = report_dir / "logs"
+    params = write_params_file(logs / "cell_params.yaml", nodes_plan)
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    procs = {
+        n.executable: NodeProcess(
+            n.executable.removesuffix("_node"),
+            node_command(n, params),
+            logs / f"{n.executable}.log",
+            echo=not args.quiet or n.executable == "packer_node",
+        )
+        for n in nodes_plan
+    }
+    packer = procs.pop("packer_node")
+    nodes = list(procs.values())
+    t0 = time.monotonic()
+    status = 1
+    try:
+        for node in nodes + [packer]:
+            node.start(env)
+        deadline = t0 + args.timeout
+        while packer.proc is not None and packer.proc.poll() is None:
+            dead = [n.name for n in nodes if n.proc is not None and n.proc.poll() is not None]
+            if dead:
+                print(f"pack_cell: {', '.join(dead)} node exited early; see {logs}", file=sys.stderr)
+                break
+            if time.monotonic() > deadline:
+                print(f"pack_cell: timed out after {args.timeout:.0f} s", file=sys.stderr)
+                break
+            time.sleep(0.2)
+        status = _summarise(report_dir / order_id, time.monotonic() - t0)
+    except KeyboardInterrupt:
+        print("pack_cell: interrupted", file=sys.stderr)
+    finally:
+        for node in [packer] + nodes:
+            node.stop()
+    return status
+
+
+def _summarise(folder: Path, seconds: float) -> int:
+    """Print the order's outcome; 0 if every item was placed, 2 if not, 1 if there is no report."""
+    results = folder / "results.json"
+    if not results.is_file():
+        print(f"pack_cell: no report in {folder}", file=sys.stderr)
+        return 1
+    data = json.loads(results.read_text())
+    s = data["summary"]
+    pct = lambda v: "n.a." if v is None else f"{100 * v:.0f} %"  # noqa: E731
+    print(
+        f"pack_cell: {s['placed']}/{s['items']} items placed in {seconds:.1f} s "
+        f"(stable {pct(s['stable_rate'])}, plausible {pct(s['plausible_rate'])}, "
+        f"MS < MD {pct(s['ms_lt_md_rate'])}); report: {folder / 'report.md'}"
+    )
+    return 0 if s["placed"] == s["items"] else 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,69 @@
+# The packing cell's one configuration: the box, the thesis order, the launch arguments and each
+# node's fixed parameters. Both bring-ups read it: `pack_cell` (a venv, no ros2 launch) and
+# `ros2 launch pack_cell pack_cell.launch.py`. Each launch argument is also a pack_cell option
+# (scene_source -> --scene-source). To change the cell, copy this file, edit it, and pass it with
+# `pack_cell --config FILE` or `ros2 launch pack_cell pack_cell.launch.py config:=FILE`.
+
+# The carton (m; box frame: origin at the inner floor centre, z up). Every node gets it as its
+# box.* parameters.
+box:
+  inner_x: 0.4
+  inner_y: 0.4
+  inner_z: 0.3
+  wall: 0.005
+  floor: 0.005
+  color: [0.72, 0.55, 0.36]
+
+# Thesis section 3.6: the 7-item order of the list experiment and of `make demo`.
+thesis_order: &thesis_order [sugar_box, apple, bleach_cleanser, pudding_box, chips_can, peach, orange]
+
+arguments:
+  scene_source:
+    default: sim
+    choices: [sim, bag, realsense_bag, topic]
+    description: >-
+      Where the scene cloud comes from: sim (the simulator renders it), bag (a ROS 2 bag of
+      PointCloud2), realsense_bag (a RealSense .bag recording), topic (a live driver cloud).
+  order:
+    default: *thesis_order
+    description: Items to pack once at start-up; [] = wait for orders on the order topic.
+  order_id:
+    default: thesis_order
+    description: Name of the start-up order (its report subfolder).
+  report_dir:
+    default: pack_reports
+    description: Folder for the order reports (one subfolder per order).
+  checkpoint:
+    default: developed
+    description: Affordance model, developed, baseline or a checkpoint path.
+  device:
+    default: cpu
+    description: Torch device of the affordance node (cpu, cuda).
+  seed:
+    default: 0
+    description: Seed of the reset scene and of the cloud sampling.
+  scene_items:
+    default: []
+    description: Items in the box before the order (the simulator builds that scene).
+  retries:
+    default: 2
+    description: Further top-k candidates tried after an unstable drop.
+  bag_path:
+    default: ""
+    description: The recording, for scene_source bag or realsense_bag.
+  camera_topic:
+    default: /camera/camera/depth/color/points
+    description: The driver's cloud topic, for scene_source topic.
+
+# Fixed parameters per node (each node's table in the README lists them all); the launch
+# arguments above set the ones they name.
+nodes:
+  sim_node: {}
+  affordance_node:
+    k: 5
+    yaws_deg: [0.0, 90.0]
+  packer_node:
+    reset_before_order: true
+    prediction_attempts: 3
+    heatmap_png: true
+  camera_node: {}

@@ -1,0 +1,111 @@
+"""The evaluation's PNG figures: placements with MS/MD arrows, rates with error bars, clusters."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.patches import Circle
+
+from pack_affordance.figures import draw_affordance
+from pack_cell.evaluation.placers import Placement
+from pack_cell.evaluation.statistics import ClusterCentres
+from pack_msgs_py.box import BoxSpec
+from pack_sim.plausibility import (
+    SceneItem,
+    nearest_of_each_class,
+)
+from pack_sim.topview import frame_box_axes, new_figure, save_figure
+
+HARD, SOFT = "tab:red", "tab:green"
+
+
+def draw_items(ax, items: Sequence[SceneItem], label: bool = True) -> None:
+    """Scene items as footprint circles coloured by class (red hard, green soft)."""
+    for s in items:
+        colour = HARD if s.hard else SOFT
+        ax.add_patch(Circle(s.position[:2], s.footprint_radius * 0.7, fc=colour, alpha=0.25, ec=colour))
+        if label:
+            ax.annotate(s.name, s.position[:2], ha="center", va="center", fontsize=6)
+
+
+def save_placement_png(
+    path: str | Path, placements: Sequence[Placement], title: str = "", box: BoxSpec | None = None
+) -> Path:
+    """One panel per placer: the scene (its cloud where the placer saw one), the position it chose
+    (star), and the MS (green) and MD (red) arrows to the nearest item of each class."""
+    box = box or BoxSpec()
+    fig, axes = new_figure(1, len(placements), figsize=(5.2 * len(placements), 5.2), squeeze=False)
+    for ax, p in zip(axes[0], placements):
+        if p.heatmap is not None:
+            draw_affordance(fig, ax, p.heatmap, size=1.5)
+        draw_items(ax, p.scene_before)
+        same, other, special = nearest_of_each_class(p.xy, p.hard, p.scene_before, special_case=True)
+        for target, colour in ((same, SOFT), (other, HARD)):  # MS green, MD red
+            if target is not None:
+                ax.annotate(
+                    "", target.position[:2], p.xy, arrowprops=dict(arrowstyle="->", color=colour, lw=2)
+                )
+        ax.scatter(*p.xy, marker="*", s=260, c="tab:blue", edgecolors="white", zorder=5)
+        d = p.distances
+        fmt = lambda v: "n.a." if v is None else f"{v:.3f}"  # noqa: E731
+        frame_box_axes(
+            ax,
+            box,
+            f"{p.placer}: {p.item} ({'hard' if p.hard else 'soft'}), MS {fmt(d.ms)} MD {fmt(d.md)}"
+            f"{' *' if special else ''}\n{'stable' if p.stable else 'UNSTABLE'}, "
+            f"{'plausible' if p.plausible else 'implausible'} ({p.clause})",
+        )
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def save_rates_png(
+    path: str | Path, rates: dict[str, dict[str, dict]], metrics: Sequence[str], title: str
+) -> Path:
+    """Grouped bars: one group per metric, one bar per placer, 95 % interval as error bars."""
+    placers = list(rates)
+    fig, ax = new_figure(figsize=(2.2 + 1.9 * len(metrics), 4.6))
+    width = 0.8 / len(placers)
+    for i, name in enumerate(placers):
+        values = [rates[name][m]["rate"] for m in metrics]
+        low = [v - rates[name][m]["low"] for v, m in zip(values, metrics)]
+        high = [rates[name][m]["high"] - v for v, m in zip(values, metrics)]
+        x = np.arange(len(metrics)) + (i - (len(placers) - 1) / 2) * width
+        ax.bar(x, values, width, yerr=[low, high], capsize=3, label=name)
+    ax.set_xticks(np.arange(len(metrics)), [m.replace("_", " ") for m in metrics], fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("rate (95 % Wilson interval)")
+    ax.axhline(0.9, color="0.5", lw=0.8, ls="--")
+    ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.06), ncol=len(placers), frameon=False)
+    ax.set_title(title, fontsize=10, pad=26)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def save_clusters_png(
+    path: str | Path,
+    finals: dict[str, tuple[list[SceneItem], ClusterCentres]],
+    title: str,
+    box: BoxSpec | None = None,
+) -> Path:
+    """The box after a whole order, per placer, with the hard (blue) and soft (orange) cluster centres."""
+    box = box or BoxSpec()
+    fig, axes = new_figure(1, len(finals), figsize=(5 * len(finals), 5), squeeze=False)
+    for ax, (name, (items, centres)) in zip(axes[0], finals.items()):
+        draw_items(ax, items)
+        for centre, colour, label in (
+            (centres.hard, "tab:blue", "hard centre"),
+            (centres.soft, "tab:orange", "soft centre"),
+        ):
+            if centre is not None:
+                ax.scatter(*centre, s=120, c=colour, edgecolors="k", zorder=5, label=label)
+        sep = centres.separation
+        frame_box_axes(ax, box, f"{name}: centres {'n.a.' if sep is None else f'{sep:.3f} m'} apart")
+        ax.legend(fontsize=7, loc="upper right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -1,0 +1,514 @@
+"""The experiments of thesis chapter 3, reproduced in the simulator, plus success rates.
+
+Each experiment takes an ``Evaluation`` (the simulator, the placers, the output folder, the
+sizes) and returns a ``Section`` of the report: tables of computed numbers (the thesis's own
+figures beside them where it has them, labelled as such), figure paths and plain-data results.
+Everything is seeded: the same command gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from pack_affordance.figures import save_heatmap_png
+from pack_cell.evaluation import reference
+from pack_cell.evaluation.experiment_figures import save_clusters_png, save_placement_png, save_rates_png
+from pack_cell.evaluation.placers import ModelPlacer, Placement, Placer, scene_items
+from pack_cell.evaluation.statistics import (
+    after_all_ms_md,
+    cluster_centres,
+    difference_interval,
+    mean_interval,
+    mean_sd,
+    wilson_interval,
+)
+from pack_cell.sim_cell import YAWS
+from pack_sim.assets.catalogue import TRAINING_ITEMS
+from pack_sim.packing_sim import PackingSim
+from pack_sim.plausibility import ms_md
+
+
+@dataclass
+class Table:
+    title: str
+    header: list[str]
+    rows: list[list]
+    note: str = ""
+
+
+@dataclass
+class Section:
+    name: str
+    title: str
+    intro: str
+    tables: list[Table] = field(default_factory=list)
+    figures: list[str] = field(default_factory=list)
+    results: dict = field(default_factory=dict)
+    findings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Evaluation:
+    sim: PackingSim
+    models: dict[str, ModelPlacer]  # "developed", "baseline"
+    baselines: dict[str, Placer]  # "random_stable", "oracle"
+    out: Path
+    quick: bool = False
+    seed: int = 0
+
+    def figure(self, name: str) -> Path:
+        (self.out / "figures").mkdir(parents=True, exist_ok=True)
+        return self.out / "figures" / name
+
+    def rel(self, path: Path) -> str:
+        return str(path.relative_to(self.out))
+
+
+def fmt(v: float | None, digits: int = 3) -> str:
+    return "n.a." if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def pct(k: int, n: int) -> str:
+    return "n.a." if n == 0 else f"{100 * k / n:.0f} % ({k}/{n})"
+
+
+def place_in_scene(
+    ev: Evaluation, placer: Placer, item: str, scene: Sequence[str] | None, seed: int
+) -> Placement:
+    """Build the scene (``None``: 1-5 items sampled from the seed) and let the placer place the item."""
+    ev.sim.reset(seed=seed, items=None if scene is None else list(scene))
+    return placer.place(ev.sim, item, seed)
+
+
+def load_recording(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """The first cloud of a user recording: a librealsense .bag file or a ROS 2 bag folder."""
+    from pack_msgs_py.names import REALSENSE_CLOUD_TOPIC
+    from pack_perception.bags import read_cloud_bag
+    from pack_perception.realsense_bag import read_realsense_bag
+
+    if path.is_file():
+        frame = next(iter(read_realsense_bag(path)))
+        return frame.xyz, frame.rgb
+    first = next(iter(read_cloud_bag(path, REALSENSE_CLOUD_TOPIC)))
+    return first.cloud.xyz, first.cloud.rgb
+
+
+# --- 1 and 2: single items (known and novel) -------------------------------------------------------
+
+
+def _case_summary(placements: list[Placement]) -> dict:
+    ms = mean_sd([p.distances.ms for p in placements])
+    md = mean_sd([p.distances.md for p in placements])
+    defined = [p for p in placements if p.distances.ms_lt_md is not None]
+    return {
+        "first": {"ms": placements[0].distances.ms, "md": placements[0].distances.md},
+        "ms_mean": ms[0],
+        "ms_sd": ms[1],
+        "md_mean": md[0],
+        "md_sd": md[1],
+        "ms_lt_md": sum(bool(p.distances.ms_lt_md) for p in defined),
+        "defined": len(defined),
+        "stable": sum(p.stable for p in placements),
+        "plausible": sum(p.plausible for p in placements),
+        "n": len(placements),
+        "special_case": placements[0].distances.special_case,
+        "placements": [p.row() for p in placements],
+    }
+
+
+def single_items(ev: Evaluation, novel: bool) -> Section:
+    cases = reference.NOVEL_CASES if novel else reference.SINGLE_CASES
+    repeats = 2 if ev.quick else 10
+    if ev.quick:
+        cases = cases[:2]
+    name = "novel" if novel else "single"
+    section = Section(
+        name,
+        "Novel items (thesis 3.4)" if novel else "Single known items (thesis 3.3)",
+        f"Each case: the acting item placed at the best point of each model in {repeats} scenes with "
+        "the same items (scene seeds 0.., so the items lie differently each time); MS/MD of the "
+        "predicted position (eq. 3.1-3.2; * = the special case of a soft item with hard stackable "
+        "items, counted as its own class). 'first' is the first scene, shown in the figure."
+        + (" The acting items were never seen in training." if novel else ""),
+    )
+    for case in cases:
+        by_model: dict[str, list[Placement]] = {m: [] for m in ev.models}
+        for r in tqdm(range(repeats), desc=f"{name}: {case.item}", leave=False):
+            for model, placer in ev.models.items():
+                by_model[model].append(place_in_scene(ev, placer, case.item, case.scene, ev.seed + r))
+        figure = ev.figure(f"{name}_{case.item}.png")
+        save_placement_png(
+            figure, [ps[0] for ps in by_model.values()], f"{case.item} in {', '.join(case.scene)}"
+        )
+        section.figures.append(ev.rel(figure))
+        summaries = {m: _case_summary(ps) for m, ps in by_model.items()}
+        section.results[case.item] = {"scene": list(case.scene), "models": summaries}
+        star = " *" if summaries["developed"]["special_case"] else ""
+        rows = []
+        for model, s in summaries.items():
+            rows.append([model, "first", fmt(s["first"]["ms"]), fmt(s["first"]["md"]), "", ""])
+            rows.append(
+                [
+                    model,
+                    "mean",
+                    fmt(s["ms_mean"]),
+                    fmt(s["md_mean"]),
+                    pct(s["ms_lt_md"], s["defined"]),
+                    pct(s["stable"], s["n"]),
+                ]
+            )
+            rows.append([model, "SD", fmt(s["ms_sd"]), fmt(s["md_sd"]), "", ""])
+        for model, ref in case.thesis.items():
+            for label, (ms, md) in ref.items():
+                rows.append([f"thesis {model}", label, fmt(ms), fmt(md), "", ""])
+        section.tables.append(
+            Table(
+                f"{case.item} ({'hard' if summaries['developed']['placements'][0]['hard'] else 'soft'}) in "
+                f"{', '.join(case.scene)}{star}",
+                ["model", "", "MS (m)", "MD (m)", "MS < MD", "stable"],
+                rows,
+                case.note,
+            )
+        )
+        d, b = summaries["developed"], summaries["baseline"]
+        if d["defined"] or b["defined"]:
+            verdict = (
+                f"MS < MD in {pct(d['ms_lt_md'], d['defined'])} of the developed model's placements and "
+                f"{pct(b['ms_lt_md'], b['defined'])} of the baseline's"
+            )
+        else:
+            verdict = "MD n.a. (every scene item counts as its class: the special case)"
+        section.findings.append(
+            f"{case.item}: {verdict}; mean MS {fmt(d['ms_mean'])} m (developed) vs {fmt(b['ms_mean'])} m "
+            f"(baseline); plausible {pct(d['plausible'], d['n'])} vs {pct(b['plausible'], b['n'])}."
+        )
+    return section
+
+
+# --- 3: real data through the camera path -------------------------------------------------------------
+
+
+def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Section:
+    from pack_perception.conditioning import (
+        DEFAULT_CAMERA_POSITION,
+        DEFAULT_CAMERA_RPY_DEG,
+        ConditioningConfig,
+        condition_cloud,
+        pose_matrix,
+    )
+    from pack_perception.realsense_bag import read_realsense_bag, write_realsense_bag
+    from pack_perception.sim_recording import SensorNoise, pixel_index_intrinsics, sensor_images
+
+    section = Section(
+        "real",
+        "Recorded scenes through the camera path (thesis 3.5)",
+        "No real camera is available here, so each scene of thesis 3.5 is recorded from the simulator as a "
+        "librealsense .bag with sensor-like noise (depth noise growing with distance squared, flying and "
+        "invalid pixels, colour noise; `recordings/`), read back, deprojected, and conditioned by the "
+        "camera_node's code (box frame, crop, outlier removal, 10,000 points). MS/MD use the known item "
+        "positions. 'clean' is the same scene's noiseless simulator cloud. User recordings given with "
+        "--recording are scored the same way (MS/MD n.a.: their item positions are unknown).",
+    )
+    rec_dir = ev.out / "recordings"
+    rec_dir.mkdir(parents=True, exist_ok=True)
+    box_from_camera = pose_matrix(DEFAULT_CAMERA_POSITION, DEFAULT_CAMERA_RPY_DEG)
+    rows = []
+    cases = reference.REAL_CASES[:1] if ev.quick else reference.REAL_CASES
+    for k, case in enumerate(tqdm(cases, desc="real", leave=False)):
+        ev.sim.reset(seed=ev.seed + k, items=list(case.scene))
+        obs = ev.sim.observe(seed=ev.seed + k)
+        scene = scene_items(ev.sim)
+        depth, colour = sensor_images(obs.frame, SensorNoise(), np.random.default_rng(ev.seed + k))
+        intrinsics = pixel_index_intrinsics(ev.sim.camera.config.intrinsic_matrix())
+        bag = rec_dir / f"scene_{k + 1}_{case.item}.bag"
+        if bag.exists():
+            bag.unlink()
+        write_realsense_bag(bag, [(10**18, depth, colour)], intrinsics, intrinsics)
+        frame = next(read_realsense_bag(bag))
+        cloud = condition_cloud(
+            frame.xyz, frame.rgb, box_from_camera, ConditioningConfig(box=ev.sim.world.box, seed=ev.seed)
+        )
+        item = ev.sim.item_cloud(case.item, 10000)
+        hard = ev.sim.library.spec(case.item).hard
+        result = {"item": case.item, "scene": list(case.scene), "bag": ev.rel(bag), "models": {}}
+        for model, placer in ev.models.items():
+            for source, (xyz, rgb) in (
+                ("recording", (cloud.xyz, cloud.rgb)),
+                ("clean", (obs.cloud.xyz, obs.cloud.rgb)),
+            ):
+                heatmap = placer.predictor.predict(xyz, rgb, item.xyz, item.rgb, YAWS, seed=ev.seed)
+                d = ms_md(heatmap.best_xyz[:2], hard, scene, special_case=True)
+                result["models"].setdefault(model, {})[source] = {
+                    "best": [round(float(v), 4) for v in heatmap.best_xyz],
+                    "score": heatmap.best_score,
+                    "ms": d.ms,
+                    "md": d.md,
+                    "ms_lt_md": d.ms_lt_md,
+                }
+                rows.append(
+                    [
+                        f"{k + 1}: {case.item}",
+                        model,
+                        source,
+                        fmt(d.ms),
+                        fmt(d.md),
+                        "n.a." if d.ms_lt_md is None else ("yes" if d.ms_lt_md else "no"),
+                        f"{heatmap.best_score:.2f}",
+                    ]
+                )
+                if source == "recording":
+                    fig = ev.figure(f"real_{k + 1}_{case.item}_{model}.png")
+                    save_heatmap_png(fig, heatmap, rgb, f"recorded scene {k + 1}: {case.item} ({model})")
+                    section.figures.append(ev.rel(fig))
+        result["points"] = frame.received_points
+        section.results[f"scene_{k + 1}"] = result
+    for path, item_name in recordings:
+        xyz, rgb = load_recording(path)
+        cloud = condition_cloud(
+            xyz, rgb, box_from_camera, ConditioningConfig(box=ev.sim.world.box, seed=ev.seed)
+        )
+        item = ev.sim.item_cloud(item_name, 10000)
+        for model, placer in ev.models.items():
+            heatmap = placer.predictor.predict(cloud.xyz, cloud.rgb, item.xyz, item.rgb, YAWS, seed=ev.seed)
+            fig = ev.figure(f"user_{path.stem}_{item_name}_{model}.png")
+            save_heatmap_png(fig, heatmap, cloud.rgb, f"{path.name}: {item_name} ({model})")
+            section.figures.append(ev.rel(fig))
+            rows.append(
+                [
+                    f"{path.name}: {item_name}",
+                    model,
+                    "user recording",
+                    "n.a.",
+                    "n.a.",
+                    "n.a.",
+                    f"{heatmap.best_score:.2f}",
+                ]
+            )
+    section.tables.append(
+        Table(
+            "Predicted positions",
+            ["scene: item", "model", "cloud", "MS (m)", "MD (m)", "MS < MD", "best score"],
+            rows,
+            "Thesis 3.5 reports these scenes qualitatively (figures 3.6-3.8), without distances.",
+        )
+    )
+    return section
+
+
+# --- 4: packing lists --------------------------------------------------------------------------------
+
+
+def packing_lists(ev: Evaluation) -> Section:
+    orders = reference.LIST_ORDERS[:1] if ev.quick else reference.LIST_ORDERS
+    section = Section(
+        "list",
+        "Packing lists of items from an empty box (thesis 3.6)",
+        "Each order is packed item by item into an empty box at each model's best point (no retries). "
+        "'During' distances are measured when the item is placed (to the items already in the box); "
+        "'after' distances once every item lies where it came to rest. Cluster centres: the mean position "
+        "of the hard and of the soft items at the end.",
+    )
+    for order in orders:
+        finals = {}
+        key = f"{len(order.items)}_items"
+        section.results[key] = {"order": list(order.items), "models": {}}
+        during_rows, after_rows = [], []
+        for model, placer in ev.models.items():
+            ev.sim.reset(seed=ev.seed, items=[])
+            placements = [
+                placer.place(ev.sim, name, ev.seed + i)
+                for i, name in enumerate(
+                    tqdm(order.items, desc=f"list {len(order.items)} {model}", leave=False)
+                )
+            ]
+            final = scene_items(ev.sim)
+            after = after_all_ms_md(final)
+            centres = cluster_centres(final)
+            finals[model] = (final, centres)
+            during = [p.distances for p in placements]
+            section.results[key]["models"][model] = {
+                "placements": [p.row() for p in placements],
+                "after": [{"item": s.name, "ms": a.ms, "md": a.md} for s, a in zip(final, after)],
+                "hard_centre": centres.hard,
+                "soft_centre": centres.soft,
+                "separation": centres.separation,
+                "stable": sum(p.stable for p in placements),
+                "plausible": sum(p.plausible for p in placements),
+            }
+            for p, d in zip(placements, during):
+                during_rows.append(
+                    [
+                        model,
+                        p.item,
+                        fmt(d.ms),
+                        fmt(d.md),
+                        "n.a." if d.ms_lt_md is None else ("yes" if d.ms_lt_md else "no"),
+                        "yes" if p.stable else "no",
+                        "yes" if p.plausible else "no",
+                    ]
+                )
+            m = (mean_sd([d.ms for d in during])[0], mean_sd([d.md for d in during])[0])
+            during_rows.append([model, "**mean**", fmt(m[0]), fmt(m[1]), "", "", ""])
+            for s, a in zip(final, after):
+                after_rows.append([model, s.name, fmt(a.ms), fmt(a.md)])
+            am = (mean_sd([a.ms for a in after])[0], mean_sd([a.md for a in after])[0])
+            after_rows.append([model, "**mean**", fmt(am[0]), fmt(am[1])])
+            after_rows.append([model, "cluster centres apart (m)", fmt(centres.separation), ""])
+        for model, rows in order.thesis_during.items():
+            during_rows += [[f"thesis {model}", n, fmt(ms), fmt(md), "", "", ""] for n, ms, md in rows]
+        for model, rows in order.thesis_after.items():
+            after_rows += [[f"thesis {model}", n, fmt(ms), fmt(md)] for n, ms, md in rows]
+        n = len(order.items)
+        section.tables.append(
+            Table(
+                f"{n} items, during placement: {', '.join(order.items)}",
+                ["model", "item", "MS (m)", "MD (m)", "MS < MD", "stable", "plausible"],
+                during_rows,
+                order.note,
+            )
+        )
+        section.tables.append(
+            Table(f"{n} items, after all are placed", ["model", "item", "MS (m)", "MD (m)"], after_rows)
+        )
+        figure = ev.figure(f"list_{n}_items.png")
+        save_clusters_png(figure, finals, f"{n} items packed from an empty box")
+        section.figures.append(ev.rel(figure))
+        summary = []
+        for model in ev.models:
+            r = section.results[key]["models"][model]
+            am = (mean_sd([a["ms"] for a in r["after"]])[0], mean_sd([a["md"] for a in r["after"]])[0])
+            summary.append(
+                f"{model} mean MS {fmt(am[0])} / MD {fmt(am[1])} m after all, centres "
+                f"{fmt(r['separation'])} m apart, {r['stable']}/{n} stable, {r['plausible']}/{n} plausible"
+            )
+        section.findings.append(f"{n}-item order: " + "; ".join(summary) + ".")
+    return section
+
+
+# --- 5: success rates -----------------------------------------------------------------------------------
+
+RATE_METRICS = ("stable", "ms_lt_md", "plausible", "stable_and_plausible")
+
+
+def _rate(k: int, n: int) -> dict:
+    low, high = wilson_interval(k, n) if n else (0.0, 0.0)
+    return {"k": k, "n": n, "rate": k / n if n else 0.0, "low": low, "high": high}
+
+
+def success_rates(ev: Evaluation) -> Section:
+    n_scenes = 12 if ev.quick else 200
+    n_orders, order_len = (2, 4) if ev.quick else (30, 10)
+    placers: dict[str, Placer] = {**ev.models, **ev.baselines}
+    section = Section(
+        "rates",
+        "Success rates over random scenes (beyond the thesis)",
+        f"{n_scenes} scenes from the generator (seeds {ev.seed + 10_000}.., 1-5 items from the training "
+        "pool) each get one random training item, placed by each placer: the developed model, the baseline, "
+        "random_stable (random positions until a simulated drop is stable) and oracle (the data's "
+        "plausibility rule with full state, over a 7 x 7 grid and two yaws). Stable: the drop came to rest "
+        "in the box; MS < MD: over placements where both classes are present (special case applied); "
+        "plausible: the data generator's rule where the item came to rest. Packing runs: "
+        f"{n_orders} random orders of {order_len} items into an empty box; count of items placed stably and "
+        "plausibly before the first failure. Intervals: 95 % (Wilson for rates, normal for means).",
+    )
+    rng = np.random.default_rng(ev.seed + 10_000)
+    acting = [str(rng.choice(TRAINING_ITEMS)) for _ in range(n_scenes)]
+    rates: dict[str, dict[str, dict]] = {}
+    raw: dict[str, list[dict]] = {}
+    for name, placer in placers.items():
+        placements = [
+            place_in_scene(ev, placer, acting[i], None, ev.seed + 10_000 + i)
+            for i in tqdm(range(n_scenes), desc=f"rates: {name}", leave=False)
+        ]
+        raw[name] = [p.row() for p in placements]
+        defined = [p for p in placements if p.distances.ms_lt_md is not None]
+        rates[name] = {
+            "stable": _rate(sum(p.stable for p in placements), len(placements)),
+            "ms_lt_md": _rate(sum(bool(p.distances.ms_lt_md) for p in defined), len(defined)),
+            "plausible": _rate(sum(p.plausible for p in placements), len(placements)),
+            "stable_and_plausible": _rate(sum(p.success for p in placements), len(placements)),
+        }
+    runs: dict[str, dict] = {}
+    orders = [
+        [str(x) for x in np.random.default_rng(ev.seed + 20_000 + j).choice(TRAINING_ITEMS, order_len)]
+        for j in range(n_orders)
+    ]
+    for name, placer in placers.items():
+        counts = []
+        for j, order in enumerate(tqdm(orders, desc=f"runs: {name}", leave=False)):
+            ev.sim.reset(seed=ev.seed + 20_000 + j, items=[])
+            count = 0
+            for i, item in enumerate(order):
+                if not placer.place(ev.sim, item, ev.seed + 20_000 + 100 * j + i).success:
+                    break
+                count += 1
+            counts.append(count)
+        m, low, high = mean_interval(counts)
+        runs[name] = {
+            "counts": counts,
+            "mean": m,
+            "low": low,
+            "high": high,
+            "completed": sum(c == order_len for c in counts),
+        }
+    section.results = {"rates": rates, "runs": runs, "placements": raw, "acting": acting, "orders": orders}
+
+    def cell(r: dict) -> str:
+        return f"{100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}] (n={r['n']})"
+
+    section.tables.append(
+        Table(
+            "Placement rates with 95 % intervals",
+            ["placer", *RATE_METRICS],
+            [[name, *(cell(r[m]) for m in RATE_METRICS)] for name, r in rates.items()],
+        )
+    )
+    gaps = []
+    for metric in ("ms_lt_md", "plausible", "stable_and_plausible"):
+        a, b = rates["developed"][metric], rates["baseline"][metric]
+        if a["n"] and b["n"]:
+            d, low, high = difference_interval(a["k"], a["n"], b["k"], b["n"])
+            gaps.append([metric, f"{100 * d:+.1f} points", f"[{100 * low:+.1f}, {100 * high:+.1f}]"])
+            section.results.setdefault("gaps", {})[metric] = {"difference": d, "low": low, "high": high}
+    section.tables.append(
+        Table("Developed minus baseline", ["metric", "difference", "95 % interval (Newcombe)"], gaps)
+    )
+    section.tables.append(
+        Table(
+            f"Items packed before the first failure ({n_orders} orders of {order_len})",
+            ["placer", "mean", "95 % interval", "orders completed"],
+            [
+                [n, f"{r['mean']:.2f}", f"[{r['low']:.2f}, {r['high']:.2f}]", f"{r['completed']}/{n_orders}"]
+                for n, r in runs.items()
+            ],
+        )
+    )
+    figure = ev.figure("rates.png")
+    save_rates_png(figure, rates, RATE_METRICS, f"{n_scenes} placements on random scenes")
+    section.figures.append(ev.rel(figure))
+
+    dev = rates["developed"]
+    met = dev["plausible"]["rate"] >= 0.9 and dev["stable"]["rate"] >= 0.95
+    bounds = dev["plausible"]["low"] >= 0.9 and dev["stable"]["low"] >= 0.95
+    section.findings.append(
+        f"Targets (plausible >= 90 % with stable >= 95 %): {'MET' if met else 'NOT MET'} by the point "
+        f"estimates: the developed model is plausible in {cell(dev['plausible'])} and stable in "
+        f"{cell(dev['stable'])} of placements (stable and plausible {cell(dev['stable_and_plausible'])}); "
+        f"the lower 95 % bounds {'meet them too' if bounds else 'do not both meet them'}. The baseline is "
+        f"plausible in {cell(rates['baseline']['plausible'])}."
+    )
+    d, o = runs["developed"], runs["oracle"]
+    section.findings.append(
+        f"Whole orders: over {n_orders} orders of {order_len} items from an empty box the "
+        f"developed model places {d['mean']:.2f} [{d['low']:.2f}, {d['high']:.2f}] items before its first "
+        f"failure and completes {d['completed']}/{n_orders} (the oracle {o['mean']:.2f}, {o['completed']}/"
+        f"{n_orders}); it fails on the very first item in {sum(c == 0 for c in d['counts'])} orders "
+        "(an empty box wants a corner)."
+    )
+    return section

@@ -1,0 +1,49 @@
+"""How a placement is judged, the same for the packer node, the in-process packer and the evaluation.
+
+Two questions about one drop: how it scores on the thesis's metric (MS / MD of the aimed position
+against the box before the drop, eq. 3.1-3.2, with the special case of thesis 3.3), and whether
+where the item came to rest is plausible by the rule that labels the training data. ROS- and
+SAPIEN-free: the outcome is any mapping with a placement result's fields.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from pack_msgs_py.box import BoxSpec
+from pack_sim.assets.catalogue import ItemSpec
+from pack_sim.labels import judge_trial
+from pack_sim.plausibility import ActingItem, Distances, SceneItem, ms_md
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """The verdict on one placement: the thesis metric and the plausibility rule."""
+
+    distances: Distances  # MS / MD of the aimed position, special case applied
+    plausible: bool  # the rule, on where the item came to rest
+    clause: str  # which clause of the rule decided
+    reason: str
+
+
+def judge_placement(
+    spec: ItemSpec,
+    aimed_xy: Sequence[float],
+    outcome: Mapping[str, Any],
+    scene_before: Sequence[SceneItem],
+    box: BoxSpec,
+) -> Judgement:
+    """Judge one drop. ``outcome`` has ``final_position``, ``final_quaternion_wxyz`` and ``support``
+    (a TrialOutcome or PlacementResult as a dict); ``scene_before`` is the box before the drop."""
+    verdict = judge_trial(
+        ActingItem(spec.name, spec.hard, spec.stackable, spec.size),
+        outcome["final_position"],
+        outcome["final_quaternion_wxyz"],
+        outcome["support"],
+        scene_before,
+        box,
+    )
+    distances = ms_md(aimed_xy, spec.hard, scene_before, special_case=True)
+    return Judgement(distances, bool(verdict.plausible), verdict.clause, verdict.reason)

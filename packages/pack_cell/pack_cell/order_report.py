@@ -1,0 +1,152 @@
+"""The report of one packed order: results.json, report.md (a table per item) and PNG figures.
+
+ROS-free: it takes the PackedItem payloads the packer node publishes, so the same report can be
+written from a recorded topic or a notebook. Files are written atomically (temporary + rename).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.cloud_files import atomic_write
+from pack_msgs_py.payloads import PackedItem, SceneItemState
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return (
+        "n.a." if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}f}"
+    )
+
+
+def _yes(flag: bool | None) -> str:
+    return "n.a." if flag is None else ("yes" if flag else "no")
+
+
+def order_summary(items: Sequence[PackedItem]) -> dict:
+    """Rates and mean timings over an order's items (n.a. rates are over the items where defined)."""
+    placed = [i for i in items if i.placed]
+    defined = [i for i in placed if i.ms_lt_md is not None]
+
+    def rate(hits: int, n: int) -> float | None:
+        return hits / n if n else None
+
+    def mean(values: list[float]) -> float | None:
+        return float(np.mean(values)) if values else None
+
+    return {
+        "items": len(items),
+        "placed": len(placed),
+        "stable_rate": rate(sum(i.stable for i in placed), len(placed)),
+        "plausible_rate": rate(sum(i.plausible for i in placed), len(placed)),
+        "stable_and_plausible_rate": rate(sum(i.stable and i.plausible for i in placed), len(placed)),
+        "ms_lt_md_rate": rate(sum(bool(i.ms_lt_md) for i in defined), len(defined)),
+        "ms_lt_md_defined": len(defined),
+        "mean_ms": mean([i.ms for i in placed if i.ms is not None]),
+        "mean_md": mean([i.md for i in placed if i.md is not None]),
+        "mean_total_s": mean([i.total_s for i in placed]),
+        "mean_predict_s": mean([i.predict_s for i in placed]),
+    }
+
+
+def markdown_report(order_id: str, order: Sequence[str], items: Sequence[PackedItem], meta: dict) -> str:
+    s = order_summary(items)
+    lines = [
+        f"# Packing report: order {order_id}",
+        "",
+        f"Order ({len(order)} items): {', '.join(order)}.",
+        f"Model: {meta.get('checkpoint', '?')}; scene reset: {meta.get('reset', '?')}; "
+        f"packed {s['placed']} of {s['items']} items in {meta.get('seconds', float('nan')):.1f} s.",
+        "",
+        "MS / MD (thesis eq. 3.1-3.2): xy distance (m) from the predicted position to the nearest centre "
+        "of an item of the same / the other class already in the box; n.a. where the box holds none. "
+        "Plausible: the training data's rule, judged where the item came to rest.",
+        "",
+        "| # | item | class | x | y | yaw (deg) | score | attempts | stable | MS | MD | MS < MD "
+        "| plausible | clause | predict (s) | total (s) | note |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for i in items:
+        lines.append(
+            f"| {i.index + 1} | {i.item} | {'hard' if i.hard else 'soft'} | {i.x:+.3f} | {i.y:+.3f} "
+            f"| {math.degrees(i.yaw):.0f} | {i.score:.2f} | {i.attempts} | {_yes(i.stable)} | {_fmt(i.ms)} "
+            f"| {_fmt(i.md)} | {_yes(i.ms_lt_md)} | {_yes(i.plausible)} | {i.clause} | {i.predict_s:.2f} "
+            f"| {i.total_s:.2f} | {i.error or ('' if i.placed else 'not placed')} |"
+        )
+    pct = lambda v: "n.a." if v is None else f"{100 * v:.0f} %"  # noqa: E731
+    lines += [
+        "",
+        "| stable | plausible | stable and plausible | MS < MD | mean MS | mean MD | mean total (s) |",
+        "|---|---|---|---|---|---|---|",
+        f"| {pct(s['stable_rate'])} | {pct(s['plausible_rate'])} | {pct(s['stable_and_plausible_rate'])} "
+        f"| {pct(s['ms_lt_md_rate'])} (of {s['ms_lt_md_defined']}) | {_fmt(s['mean_ms'])} "
+        f"| {_fmt(s['mean_md'])} | {_fmt(s['mean_total_s'], 2)} |",
+        "",
+    ]
+    figures = meta.get("figures", [])
+    if figures:
+        lines += ["## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figures] + [""]
+    return "\n".join(lines)
+
+
+def write_order_report(
+    folder: str | Path, order_id: str, order: Sequence[str], items: Sequence[PackedItem], meta: dict
+) -> Path:
+    """Write results.json and report.md into ``folder``; returns report.md's path."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    data = {
+        "order_id": order_id,
+        "order": list(order),
+        "meta": meta,
+        "summary": order_summary(items),
+        "items": [i.to_dict() for i in items],
+    }
+    text = json.dumps(data, indent=2, allow_nan=False)
+    atomic_write(out / "results.json", lambda tmp: tmp.write_text(text + "\n"))
+    md = markdown_report(order_id, order, items, meta)
+    return atomic_write(out / "report.md", lambda tmp: tmp.write_text(md))
+
+
+def save_packed_box_png(
+    path: str | Path,
+    xyz: np.ndarray,
+    rgb: np.ndarray | None,
+    state: Sequence[SceneItemState],
+    items: Sequence[PackedItem],
+    box: BoxSpec | None = None,
+    title: str = "",
+) -> Path:
+    """The box from above after the order: the scene cloud, every item labelled with its class, and
+    each packed item's predicted position numbered in placement order."""
+
+    from pack_sim.topview import frame_box_axes, new_figure, save_figure
+
+    box = box or BoxSpec()
+    fig, ax = new_figure(figsize=(6.4, 6))
+    order = np.argsort(xyz[:, 2])
+    colours = np.asarray(rgb)[order] / 255.0 if rgb is not None else "0.6"
+    ax.scatter(xyz[order, 0], xyz[order, 1], c=colours, s=3, linewidths=0)
+    for s in state:
+        ax.annotate(
+            s.instance,
+            s.position[:2],
+            ha="center",
+            va="center",
+            fontsize=7,
+            bbox=dict(
+                boxstyle="round,pad=0.2", fc="white", alpha=0.7, ec="tab:red" if s.hard else "tab:green"
+            ),
+        )
+    for i in items:
+        if i.placed:
+            ax.scatter(i.x, i.y, marker="x", s=60, c="tab:red" if i.hard else "tab:green", zorder=5)
+            ax.annotate(str(i.index + 1), (i.x, i.y), xytext=(4, -10), textcoords="offset points", fontsize=9)
+    frame_box_axes(ax, box, title or "packed box (x: predicted positions, red hard, green soft)")
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -1,0 +1,462 @@
+"""packer_node: packs an order through the cell (thesis algorithm 1 over DDS).
+
+For each item: present it (/pack/sim/present), wait for a prediction on the current scene and
+this item (/pack/affordance/prediction), command the drop at the best candidate (/pack/sim/place),
+wait for the outcome, retry at the next candidate if it was unstable, judge it (MS/MD, the
+plausibility rule) and publish a PackedItem (/pack/packer/item_result). After the order: an
+OrderResult (/pack/packer/result) and a report folder (report.md, results.json, PNGs).
+
+Orders come from the ``order`` parameter (packed once at start-up) or as Order JSON on
+/pack/packer/order. Every wait has a timeout; a missing prediction is asked for again (the
+affordance node may be restarting), and an item that still fails is reported, not hung on.
+The order runs in a worker thread; callbacks only store messages and wake it. The placement
+itself is ``pack_cell.placement_loop`` (thesis algorithm 1), the code the evaluation and the
+tests run in-process: this node is its CellClient over the cell's topics.
+"""
+
+from __future__ import annotations
+
+import queue
+import re
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+
+from pack_affordance.figures import save_heatmap_png
+from pack_affordance.inference import Heatmap
+from pack_cell.order_report import save_packed_box_png, write_order_report
+from pack_cell.placement_loop import PlacementFailed, Prediction, failed_item, place_item
+from pack_msgs_py import (
+    HEATMAP_TOPIC,
+    ORDER_TOPIC,
+    PACK_ITEM_RESULT_TOPIC,
+    PACK_RESULT_TOPIC,
+    PLACE_COMMAND_TOPIC,
+    PLACE_RESULT_TOPIC,
+    PREDICTION_TOPIC,
+    PRESENT_TOPIC,
+    RESET_TOPIC,
+    SCENE_CLOUD_TOPIC,
+    SCENE_STATE_TOPIC,
+    AffordancePrediction,
+    CloudFormatError,
+    ItemRequest,
+    Order,
+    OrderResult,
+    PackedItem,
+    Payload,
+    PayloadError,
+    PlacementCommand,
+    PlacementResult,
+    ResetRequest,
+    SceneState,
+    command_qos,
+    from_string_msg,
+    latched_qos,
+    msg_to_cloud,
+    to_string_msg,
+)
+from pack_msgs_py.box import box_from_parameters, box_parameter_table
+from pack_msgs_py.node_support import Param, declare_parameters, run_node, stamp_seconds
+from pack_sim.assets.catalogue import ItemSpec, UnknownItemError
+from pack_sim.assets.item_library import ItemLibrary
+from pack_sim.plausibility import SceneItem
+
+T = TypeVar("T")
+STAMP_TOLERANCE_S = 1e-6
+
+PARAMETERS = (
+    Param(
+        "order",
+        [],
+        "Items to pack once at start-up (catalogue names); [] = wait for orders on the topic.",
+        str,
+    ),
+    Param("order_id", "", "Name of the start-up order (report folder); empty = a timestamped name."),
+    Param("reset_before_order", True, "Reset the simulated box before each order."),
+    Param("reset_seed", 0, "Seed of the reset scene."),
+    Param("reset_items", [], "Items placed by the reset (scene generator); [] = an empty box.", str),
+    Param("report_dir", "pack_reports", "Folder for the order reports (one subfolder per order)."),
+    Param("retries", 2, "Further top-k candidates tried after an unstable drop (0 = keep the first)."),
+    Param("prediction_attempts", 3, "Times an item is presented before it is reported as failed."),
+    Param("sim_ready_timeout_s", 120.0, "Wait for the simulator's first scene state (s)."),
+    Param("prediction_timeout_s", 20.0, "Wait for a prediction after presenting an item (s)."),
+    Param("place_timeout_s", 60.0, "Wait for a placement result (s)."),
+    Param("state_timeout_s", 20.0, "Wait for the scene state after a reset or a placement (s)."),
+    Param("heatmap_png", True, "Save the heatmap of every step as a PNG in the report."),
+    Param("exit_when_done", False, "Shut the node down after the start-up order (for scripted runs)."),
+    Param("ycb_root", "", "Folder with YCB meshes (must match the simulator's); empty = procedural."),
+    *box_parameter_table(),
+)
+
+
+class WaitTimeout(RuntimeError):
+    """A wait ran past its deadline; the message says what was awaited."""
+
+
+def _safe_name(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "order"
+
+
+class PackerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("packer_node")
+        self.p = p = declare_parameters(self, PARAMETERS)
+        self.library = ItemLibrary(ycb_root=p["ycb_root"] or None)
+        self.box = box_from_parameters(p)
+        self._cond = threading.Condition()
+        self.state: SceneState | None = None
+        self.prediction: AffordancePrediction | None = None
+        self.results: dict[str, PlacementResult] = {}
+        self.heatmaps: dict[float, PointCloud2] = {}
+        self.scene_cloud: PointCloud2 | None = None
+        self.orders: queue.Queue[Order | None] = queue.Queue()
+        self._stopping = False
+        self._scene_stamp = 0.0  # the scene state the current item is placed into
+        self._step_heatmap: PointCloud2 | None = None
+
+        self.present_pub = self.create_publisher(String, PRESENT_TOPIC, command_qos())
+        self.place_pub = self.create_publisher(String, PLACE_COMMAND_TOPIC, command_qos())
+        self.reset_pub = self.create_publisher(String, RESET_TOPIC, command_qos())
+        self.item_result_pub = self.create_publisher(String, PACK_ITEM_RESULT_TOPIC, command_qos())
+        self.order_result_pub = self.create_publisher(String, PACK_RESULT_TOPIC, latched_qos())
+        self.create_subscription(String, SCENE_STATE_TOPIC, self.on_state, latched_qos())
+        self.create_subscription(String, PREDICTION_TOPIC, self.on_prediction, latched_qos())
+        self.create_subscription(String, PLACE_RESULT_TOPIC, self.on_place_result, command_qos())
+        self.create_subscription(PointCloud2, HEATMAP_TOPIC, self.on_heatmap, latched_qos())
+        self.create_subscription(PointCloud2, SCENE_CLOUD_TOPIC, self.on_scene_cloud, latched_qos())
+        self.create_subscription(String, ORDER_TOPIC, self.on_order, command_qos())
+        if p["order"]:
+            self.orders.put(self._validated(Order(items=tuple(p["order"]), order_id=p["order_id"])))
+            if p["exit_when_done"]:
+                self.orders.put(None)
+        self._worker = threading.Thread(target=self._work, name="packer_worker", daemon=True)
+        self._worker.start()
+        start = f"packing {', '.join(p['order'])}" if p["order"] else f"waiting for orders on {ORDER_TOPIC}"
+        self.get_logger().info(f"ready: {start}")
+
+    def _validated(self, order: Order) -> Order:
+        for name in order.items:
+            self.library.spec(name)  # UnknownItemError names the known items
+        return order
+
+    # --- callbacks: store and wake the worker ---------------------------------------------------
+
+    def _store(self, setter: Callable[[], None]) -> None:
+        with self._cond:
+            setter()
+            self._cond.notify_all()
+
+    def _payload(self, msg: String, cls: type[T], what: str) -> T | None:
+        try:
+            return from_string_msg(msg, cls)  # type: ignore[type-var, return-value]
+        except PayloadError as exc:
+            self.get_logger().warning(f"{what} ignored: {exc}")
+            return None
+
+    def on_state(self, msg: String) -> None:
+        state = self._payload(msg, SceneState, "scene state")
+        if state is not None:
+            self._store(lambda: setattr(self, "state", state))
+
+    def on_prediction(self, msg: String) -> None:
+        prediction = self._payload(msg, AffordancePrediction, "prediction")
+        if prediction is not None:
+            self._store(lambda: setattr(self, "prediction", prediction))
+
+    def on_place_result(self, msg: String) -> None:
+        result = self._payload(msg, PlacementResult, "placement result")
+        if result is not None:
+            self._store(lambda: self.results.__setitem__(result.request_id, result))
+
+    def on_heatmap(self, msg: PointCloud2) -> None:
+        def keep() -> None:
+            self.heatmaps[stamp_seconds(msg.header.stamp)] = msg
+            while len(self.heatmaps) > 4:
+                self.heatmaps.pop(next(iter(self.heatmaps)))
+
+        self._store(keep)
+
+    def on_scene_cloud(self, msg: PointCloud2) -> None:
+        self._store(lambda: setattr(self, "scene_cloud", msg))
+
+    def on_order(self, msg: String) -> None:
+        order = self._payload(msg, Order, "order")
+        if order is None:
+            return
+        try:
+            self.orders.put(self._validated(order))
+        except UnknownItemError as exc:
+            self.get_logger().error(f"order {order.order_id or '(unnamed)'} rejected: {exc}")
+            return
+        self.get_logger().info(f"order queued: {', '.join(order.items)}")
+
+    # --- waiting ---------------------------------------------------------------------------------
+
+    def _wait(self, ready: Callable[[], T | None], timeout_s: float, what: str) -> T:
+        """Block the worker until ``ready()`` returns something, or raise WaitTimeout."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                if self._stopping or not rclpy.ok(context=self.context):
+                    raise WaitTimeout(f"shutting down while waiting for {what}")
+                value = ready()
+                if value is not None:
+                    return value
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise WaitTimeout(f"no {what} within {timeout_s:.0f} s")
+                self._cond.wait(timeout=min(left, 0.5))
+
+    def _publish(self, publisher: Any, payload: Payload, what: str) -> None:
+        """Publish a command once the receiver is matched (a command sent into nothing is lost)."""
+        self._wait(
+            lambda: True if publisher.get_subscription_count() > 0 else None, 10.0, f"subscriber of {what}"
+        )
+        publisher.publish(to_string_msg(payload))
+
+    def _now(self) -> float:
+        return stamp_seconds(self.get_clock().now().to_msg())
+
+    def _state_after(self, t: float, timeout_s: float, what: str) -> SceneState:
+        return self._wait(
+            lambda: self.state if self.state and self.state.stamp >= t else None, timeout_s, what
+        )
+
+    # --- the order ---------------------------------------------------------------------------------
+
+    def _work(self) -> None:
+        count = 0
+        while not self._stopping:
+            order = self.orders.get()
+            if order is None:
+                break
+            count += 1
+            try:
+                self.pack(order, count)
+            except WaitTimeout as exc:
+                if self._stopping:
+                    return
+                self.get_logger().error(f"order aborted: {exc}")
+            except Exception as exc:  # keep serving later orders whatever went wrong with this one
+                self.get_logger().error(f"order aborted: {type(exc).__name__}: {exc}")
+        if self.p["exit_when_done"] and not self._stopping:
+            self.get_logger().info("done; shutting down (exit_when_done)")
+            rclpy.try_shutdown(context=self.context)
+
+    def pack(self, order: Order, count: int) -> OrderResult:
+        p = self.p
+        order_id = order.order_id or time.strftime(f"order_%Y%m%d_%H%M%S_{count}")
+        folder = Path(p["report_dir"]) / _safe_name(order_id)
+        t0 = time.perf_counter()
+        self.get_logger().info(f"order {order_id}: {len(order.items)} items -> {folder}")
+        self._wait(
+            lambda: self.state, p["sim_ready_timeout_s"], "scene state from the simulator (is sim_node up?)"
+        )
+        if p["reset_before_order"]:
+            t = self._now()
+            self._publish(
+                self.reset_pub, ResetRequest(seed=p["reset_seed"], items=tuple(p["reset_items"])), "reset"
+            )
+            self._state_after(t, p["state_timeout_s"], "scene state after the reset")
+        items: list[PackedItem] = []
+        heatmaps: list[tuple[int, str, PointCloud2]] = []
+        for index, name in enumerate(order.items):
+            item, heatmap = self.pack_item(order_id, index, name)
+            items.append(item)
+            heatmaps += [(index, name, heatmap)] if heatmap is not None else []
+            self.item_result_pub.publish(to_string_msg(item))
+            self.get_logger().info(self._describe(item))
+        seconds = time.perf_counter() - t0
+        # Figures after the order, so drawing them never adds to an item's latency.
+        figures = [
+            f for index, name, msg in heatmaps if (f := self._heatmap_figure(folder, index, name, msg))
+        ]
+        figures += self._final_figure(folder, order_id, items)
+        meta = {
+            "checkpoint": self.prediction.checkpoint if self.prediction else "",
+            "reset": f"seed {p['reset_seed']}, items {list(p['reset_items'])}"
+            if p["reset_before_order"]
+            else "no",
+            "seconds": seconds,
+            "figures": figures,
+        }
+        report = write_order_report(folder, order_id, order.items, items, meta)
+        result = OrderResult(
+            order_id=order_id,
+            items=tuple(items),
+            completed=all(i.placed for i in items),
+            report_dir=str(folder.resolve()),
+            seconds=seconds,
+        )
+        self.order_result_pub.publish(to_string_msg(result))
+        self.get_logger().info(
+            f"order {order_id}: {sum(i.placed for i in items)}/{len(items)} placed, "
+            f"{sum(i.placed and i.stable for i in items)} stable, in {seconds:.1f} s; report {report}"
+        )
+        return result
+
+    def _prediction_for(self, t_request: float, scene_stamp: float) -> AffordancePrediction | None:
+        pr = self.prediction
+        if pr is None or pr.item_stamp < t_request or pr.scene_stamp < scene_stamp - STAMP_TOLERANCE_S:
+            return None
+        return pr
+
+    # --- the placement loop's CellClient over the cell's topics ------------------------------------
+
+    def item_spec(self, name: str) -> ItemSpec:
+        return self.library.spec(name)
+
+    def scene_items(self) -> list[SceneItem]:
+        state = self.state
+        assert state is not None  # pack() waited for the simulator's first state
+        self._scene_stamp = state.stamp
+        return [SceneItem.from_state(s.to_dict()) for s in state.items]
+
+    def predict(self, name: str, request_id: str, seed: int) -> Prediction:
+        """Present the item and wait for a prediction on this scene and this item (asked again if
+        none comes: the affordance node may be restarting). ``seed`` is the affordance node's."""
+        attempts = self.p["prediction_attempts"]
+        t0 = time.perf_counter()
+        for attempt in range(1, attempts + 1):
+            t_request = self._now()
+            self._publish(self.present_pub, ItemRequest(item=name, request_id=request_id), "present")
+            try:
+                prediction = self._wait(
+                    lambda t=t_request: self._prediction_for(t, self._scene_stamp),
+                    self.p["prediction_timeout_s"],
+                    f"prediction for {name}",
+                )
+            except WaitTimeout as exc:
+                if self._stopping:
+                    raise
+                self.get_logger().warning(
+                    f"{exc} (attempt {attempt}/{attempts}): is affordance_node running?"
+                )
+                continue
+            self._step_heatmap = self._heatmap_for(prediction) if self.p["heatmap_png"] else None
+            present_s = max(time.perf_counter() - t0 - prediction.seconds, 0.0)
+            return Prediction(prediction.candidates, prediction.seconds, present_s, prediction.checkpoint)
+        raise PlacementFailed("no prediction")
+
+    def place(self, command: PlacementCommand) -> PlacementResult:
+        """Command the drop and wait for its result (and, if the item stays, the new scene state)."""
+        t_command = self._now()
+        try:
+            self._publish(self.place_pub, command, "place")
+            result = self._wait(
+                lambda r=command.request_id: self.results.pop(r, None),
+                self.p["place_timeout_s"],
+                "placement result",
+            )
+            if result.kept:
+                self._state_after(t_command, self.p["state_timeout_s"], "scene state after the placement")
+        except WaitTimeout as exc:
+            if self._stopping:
+                raise
+            raise PlacementFailed(str(exc)) from exc
+        return result
+
+    def pack_item(self, order_id: str, index: int, name: str) -> tuple[PackedItem, PointCloud2 | None]:
+        """One item through the placement loop; and the heatmap cloud its prediction came with."""
+        t0 = time.perf_counter()
+        self._step_heatmap = None
+        try:
+            step = place_item(
+                self,
+                index,
+                name,
+                retries=self.p["retries"],
+                request_id=f"{order_id}/{index}",
+                on_unstable=self.get_logger().warning,
+            )
+            item = step.packed_item(order_id)
+        except PlacementFailed as exc:
+            self.get_logger().error(f"{name}: not placed: {exc}")
+            item = failed_item(order_id, index, self.library.spec(name), str(exc), time.perf_counter() - t0)
+        return item, self._step_heatmap
+
+    @staticmethod
+    def _describe(i: PackedItem) -> str:
+        if not i.placed:
+            return f"#{i.index + 1} {i.item}: NOT PLACED ({i.error})"
+        fmt = lambda v: "n.a." if v is None else f"{v:.3f}"  # noqa: E731
+        return (
+            f"#{i.index + 1} {i.item} ({'hard' if i.hard else 'soft'}) at ({i.x:+.3f}, {i.y:+.3f}): "
+            f"{'stable' if i.stable else 'UNSTABLE'}, MS {fmt(i.ms)} MD {fmt(i.md)}, "
+            f"{'plausible' if i.plausible else 'implausible'} ({i.clause}); {i.total_s:.2f} s"
+        )
+
+    # --- figures -------------------------------------------------------------------------------------
+
+    def _heatmap_for(self, prediction: AffordancePrediction) -> PointCloud2 | None:
+        """The heatmap cloud the prediction came from (published just before it), if it arrives."""
+
+        def matching() -> PointCloud2 | None:
+            for stamp, msg in self.heatmaps.items():
+                if abs(stamp - prediction.scene_stamp) < STAMP_TOLERANCE_S:
+                    return msg
+            return None
+
+        try:
+            return self._wait(matching, 2.0, "heatmap cloud")
+        except WaitTimeout as exc:
+            if self._stopping:
+                raise
+            self.get_logger().warning(f"no heatmap figure for this step: {exc}")
+            return None
+
+    def _heatmap_figure(self, folder: Path, index: int, name: str, msg: PointCloud2) -> str:
+        """One step's heatmap as a PNG ("" with a warning if the cloud cannot be drawn)."""
+        try:
+            cloud = msg_to_cloud(msg, fields=("affordance", "yaw"))
+            heatmap = Heatmap.from_point_scores(cloud.xyz, cloud.fields["affordance"], cloud.fields["yaw"])
+            path = folder / f"step_{index + 1:02d}_{_safe_name(name)}.png"
+            save_heatmap_png(path, heatmap, cloud.rgb, f"step {index + 1}: {name}", self.box)
+            return str(path)
+        except (CloudFormatError, ValueError, KeyError) as exc:
+            self.get_logger().warning(f"no heatmap figure for step {index + 1}: {exc}")
+            return ""
+
+    def _final_figure(self, folder: Path, order_id: str, items: list[PackedItem]) -> list[str]:
+        with self._cond:
+            msg, state = self.scene_cloud, self.state
+        if msg is None or state is None:
+            return []
+        try:
+            cloud = msg_to_cloud(msg)
+            path = save_packed_box_png(
+                folder / "packed_box.png",
+                cloud.xyz,
+                cloud.rgb,
+                state.items,
+                items,
+                self.box,
+                f"order {order_id}",
+            )
+            return [str(path)]
+        except (CloudFormatError, ValueError) as exc:
+            self.get_logger().warning(f"no packed-box figure: {exc}")
+            return []
+
+    def close(self) -> None:
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self.orders.put(None)
+        self._worker.join(timeout=5.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PackerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

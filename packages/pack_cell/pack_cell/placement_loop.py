@@ -1,0 +1,227 @@
+"""Thesis algorithm 1, once: sense, predict, place at the best point, retry the next, judge.
+
+The loop talks to a cell through ``CellClient``, a small interface with two implementations: the
+in-process ``SimCell`` (a PackingSim and an AffordancePredictor: the evaluation, tests, scripts)
+and the packer node (the same four calls over the cell's ROS topics). So the packer node, the
+evaluation's model placer and the tests run the same placement code and judge it the same way.
+
+For each item: note the box contents, get the ranked candidates for the item, drop it at the best
+one (clipped into the inner walls), and if the drop was unstable take it out again and try the
+next candidate, keeping the last attempt wherever it comes to rest; then judge the placement.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from pack_affordance.inference import Heatmap
+from pack_cell.judgement import Judgement, judge_placement
+from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.payloads import PackedItem, PlacementCandidate, PlacementCommand, PlacementResult
+from pack_sim.assets.catalogue import ItemSpec
+from pack_sim.plausibility import SceneItem
+
+
+class PlacementFailed(RuntimeError):
+    """The cell could not place the item (no prediction, a timeout, a simulator error): says why."""
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """What the model proposes for one item in the current box: ranked, distinct candidates."""
+
+    candidates: tuple[PlacementCandidate, ...]  # best first
+    predict_s: float  # the network
+    present_s: float = 0.0  # presenting the item and sensing the scene, before the network
+    checkpoint: str = ""
+    heatmap: Heatmap | None = field(default=None, repr=False)  # for figures, where the client has it
+    scene_rgb: np.ndarray | None = field(default=None, repr=False)
+
+
+class CellClient(Protocol):
+    """The four things algorithm 1 asks of a cell."""
+
+    box: BoxSpec
+
+    def item_spec(self, name: str) -> ItemSpec: ...
+
+    def scene_items(self) -> list[SceneItem]:
+        """The items in the box now (ground truth of the simulator)."""
+        ...
+
+    def predict(self, name: str, request_id: str, seed: int) -> Prediction:
+        """Present the item, sense the box and score it; raises PlacementFailed."""
+        ...
+
+    def place(self, command: PlacementCommand) -> PlacementResult:
+        """Drop the item; raises PlacementFailed when no result comes."""
+        ...
+
+
+@dataclass
+class PackStep:
+    """One item placed by the loop: where it was aimed, what the drop did, how it is judged."""
+
+    index: int
+    spec: ItemSpec
+    aimed: PlacementCandidate  # the candidate of the final attempt, x/y clipped into the box
+    attempts: int
+    result: PlacementResult
+    judgement: Judgement
+    scene_before: list[SceneItem]
+    prediction: Prediction
+    seconds: dict[str, float]  # present, predict, place, sense, total
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.result.stable)
+
+    @property
+    def success(self) -> bool:
+        """Stable and plausible by the rule: what a packer wants of every placement."""
+        return self.stable and self.judgement.plausible
+
+    def packed_item(self, order_id: str) -> PackedItem:
+        """This step as the cell's PackedItem payload (what the packer publishes and reports)."""
+        a, d, s = self.aimed, self.judgement.distances, self.seconds
+        return PackedItem(
+            order_id=order_id,
+            index=self.index,
+            item=self.spec.name,
+            hard=self.spec.hard,
+            placed=True,
+            x=a.x,
+            y=a.y,
+            z=a.z,
+            yaw=a.yaw,
+            score=a.score,
+            attempts=self.attempts,
+            stable=self.stable,
+            ms=d.ms,
+            md=d.md,
+            ms_lt_md=d.ms_lt_md,
+            plausible=self.judgement.plausible,
+            clause=self.judgement.clause,
+            final_position=self.result.final_position,
+            present_s=s["present"],
+            predict_s=s["predict"],
+            place_s=s["place"],
+            sense_s=s["sense"],
+            total_s=s["total"],
+        )
+
+
+def failed_item(order_id: str, index: int, spec: ItemSpec, error: str, total_s: float) -> PackedItem:
+    """An item the cell could not place, as a PackedItem with the reason."""
+    return PackedItem(
+        order_id=order_id,
+        index=index,
+        item=spec.name,
+        hard=spec.hard,
+        placed=False,
+        x=0.0,
+        y=0.0,
+        z=0.0,
+        yaw=0.0,
+        score=0.0,
+        attempts=0,
+        stable=False,
+        ms=None,
+        md=None,
+        ms_lt_md=None,
+        plausible=False,
+        clause="",
+        final_position=(0.0, 0.0, 0.0),
+        present_s=0.0,
+        predict_s=0.0,
+        place_s=0.0,
+        sense_s=0.0,
+        total_s=total_s,
+        error=error,
+    )
+
+
+def place_item(
+    client: CellClient,
+    index: int,
+    name: str,
+    *,
+    retries: int = 0,
+    request_id: str = "",
+    seed: int = 0,
+    on_unstable: Callable[[str], None] | None = None,
+) -> PackStep:
+    """Algorithm 1 for one item: up to ``retries`` further candidates after an unstable drop."""
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0, got {retries}")
+    spec = client.item_spec(name)
+    t0 = time.perf_counter()
+    scene_before = client.scene_items()
+    prediction = client.predict(name, request_id or f"{index}", seed)
+    candidates = prediction.candidates[: retries + 1]
+    if not candidates:
+        raise PlacementFailed(f"the prediction for {name} has no candidates")
+    place_s = sense_s = 0.0
+    for attempt, c in enumerate(candidates, start=1):
+        x, y = client.box.clip_xy(c.x, c.y)
+        last = attempt == len(candidates)
+        command = PlacementCommand(
+            item=name, x=x, y=y, yaw=c.yaw, request_id=f"{request_id}/{attempt}", keep_if_unstable=last
+        )
+        result = client.place(command)
+        place_s, sense_s = place_s + result.physics_s, sense_s + result.render_s
+        if result.error:
+            raise PlacementFailed(result.error)
+        if result.stable:
+            break
+        if on_unstable is not None:
+            note = "trying the next" if not last else "left where it came to rest"
+            on_unstable(
+                f"{name}: unstable at candidate {attempt}/{len(candidates)} ({x:+.3f}, {y:+.3f}); {note}"
+            )
+    aimed = PlacementCandidate(x=x, y=y, z=c.z, yaw=c.yaw, score=c.score)
+    judgement = judge_placement(spec, (x, y), result.to_dict(), scene_before, client.box)
+    seconds = {
+        "present": prediction.present_s,
+        "predict": prediction.predict_s,
+        "place": place_s,
+        "sense": sense_s,
+        "total": time.perf_counter() - t0,
+    }
+    return PackStep(index, spec, aimed, attempt, result, judgement, scene_before, prediction, seconds)
+
+
+def pack_order(
+    client: CellClient,
+    items: Sequence[str],
+    *,
+    order_id: str = "order",
+    retries: int = 0,
+    seed: int = 0,
+    on_item: Callable[[PackedItem, PackStep | None], None] | None = None,
+) -> list[tuple[PackedItem, PackStep | None]]:
+    """Place the items one after another into the client's current box (reset it first).
+
+    An item that cannot be placed is reported (PackedItem with ``error``) and the order goes on.
+    Unknown items fail before anything is placed.
+    """
+    specs = [client.item_spec(name) for name in items]
+    out: list[tuple[PackedItem, PackStep | None]] = []
+    for index, spec in enumerate(specs):
+        t0 = time.perf_counter()
+        try:
+            step: PackStep | None = place_item(
+                client, index, spec.name, retries=retries, request_id=f"{order_id}/{index}", seed=seed + index
+            )
+            item = step.packed_item(order_id)
+        except PlacementFailed as exc:
+            step, item = None, failed_item(order_id, index, spec, str(exc), time.perf_counter() - t0)
+        out.append((item, step))
+        if on_item is not None:
+            on_item(item, step)
+    return out

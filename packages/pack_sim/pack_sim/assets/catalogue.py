@@ -1,0 +1,144 @@
+"""The grocery item catalogue: thesis table 2.1 items with YCB sizes and masses, plus held-out novel items.
+
+Every item carries the two labels the semantic rules use (hard/soft, stackable/nonstackable), its
+physical size in its canonical resting orientation (the pose a packer puts it down in: boxes lie on
+their largest face, cans and bottles stand upright, fruit rests on its side), its mass, and the
+parameters the procedural mesh generator needs (shape kind and colours). Sizes are in metres, x/y
+the footprint, z the height, all in the box frame's axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from pack_sim.geometry import footprint_radius
+
+ShapeKind = Literal["box", "cylinder", "bottle", "sphere", "ellipsoid", "pear", "strawberry", "banana"]
+RGB = tuple[int, int, int]
+
+
+class UnknownItemError(KeyError):
+    """Raised for an item name that is not in the catalogue; the message lists the known names."""
+
+    def __str__(self) -> str:  # KeyError would otherwise print the repr with quotes
+        return str(self.args[0])
+
+
+@dataclass(frozen=True)
+class ItemSpec:
+    """One catalogue entry: labels, physical size and mass, and how to draw it."""
+
+    name: str
+    hard: bool
+    stackable: bool
+    size: tuple[float, float, float]  # x, y, z extents of the resting pose (m)
+    mass: float  # kg
+    shape: ShapeKind
+    colors: tuple[RGB, ...]  # base colour first, then print / accent colours
+    novel: bool = False  # held out of training data
+    ycb_id: str = ""  # YCB folder name (e.g. "003_cracker_box") for the real-model loader
+    friction: float = 0.6
+    extra: dict[str, float] = field(default_factory=dict)  # shape-specific parameters
+
+    @property
+    def label(self) -> str:
+        """Human-readable labels, e.g. 'hard stackable'."""
+        return label_text(self.hard, self.stackable)
+
+    @property
+    def height(self) -> float:
+        return self.size[2]
+
+    @property
+    def footprint_radius(self) -> float:
+        return footprint_radius(self.size)
+
+
+def label_text(hard: bool, stackable: bool) -> str:
+    """The table 2.1 labels as text, e.g. 'hard stackable'."""
+    return f"{'hard' if hard else 'soft'} {'stackable' if stackable else 'nonstackable'}"
+
+
+# Base colour first, then print / accent colours (what the procedural textures are painted with).
+COLOURS: dict[str, tuple[RGB, ...]] = {
+    "cracker_box": ((200, 30, 35), (250, 205, 40), (255, 255, 255)),
+    "sugar_box": ((245, 240, 225), (235, 190, 30), (40, 80, 160)),
+    "chips_can": ((190, 25, 30), (250, 245, 235), (240, 190, 60)),
+    "bleach_cleanser": ((240, 240, 245), (30, 90, 190), (230, 80, 40)),
+    "pudding_box": ((110, 65, 40), (40, 110, 200), (250, 250, 250)),
+    "gelatin_box": ((220, 60, 90), (250, 250, 250), (40, 110, 200)),
+    "banana": ((235, 205, 50), (120, 90, 30)),
+    "apple": ((200, 30, 35), (240, 200, 60)),
+    "orange": ((245, 140, 20), (250, 175, 60)),
+    "lemon": ((245, 225, 50), (220, 200, 40)),
+    "strawberry": ((210, 25, 40), (60, 140, 40), (250, 230, 120)),
+    "peach": ((245, 160, 90), (220, 70, 60)),
+    "pear": ((185, 200, 60), (150, 120, 40)),
+    "plum": ((110, 30, 80), (70, 20, 60)),
+    "choco_pie_box": ((200, 20, 40), (90, 50, 30), (250, 240, 220)),
+    "cleanser_bottle": ((60, 150, 220), (250, 250, 250), (20, 60, 140)),
+}
+
+
+def _item(
+    name: str, labels: str, size_mm: tuple[float, float, float], grams: float, shape: ShapeKind, **kw
+) -> ItemSpec:
+    """One catalogue row: labels as in table 2.1 ('hard stackable'), size in mm, mass in g."""
+    hard, stackable = labels.split()
+    return ItemSpec(
+        name,
+        hard == "hard",
+        stackable == "stackable",
+        tuple(v / 1000.0 for v in size_mm),
+        grams / 1000.0,
+        shape,
+        COLOURS[name],
+        **kw,
+    )
+
+
+# fmt: off
+_ITEMS: tuple[ItemSpec, ...] = (
+    # Hard stackable boxes (YCB food set), lying on their largest face.
+    _item("cracker_box", "hard stackable", (158, 210, 60), 411, "box", ycb_id="003_cracker_box"),
+    _item("sugar_box", "hard stackable", (89, 175, 38), 514, "box", ycb_id="004_sugar_box"),
+    # Hard nonstackable: an upright can and bottle.
+    _item("chips_can", "hard nonstackable", (75, 75, 250), 205, "cylinder", ycb_id="001_chips_can"),
+    _item("bleach_cleanser", "hard nonstackable", (98, 65, 250), 1131, "bottle",
+          ycb_id="021_bleach_cleanser", extra={"neck_ratio": 0.35, "shoulder": 0.72}),
+    # Soft stackable boxes.
+    _item("pudding_box", "soft stackable", (110, 89, 35), 187, "box", ycb_id="008_pudding_box"),
+    _item("gelatin_box", "soft stackable", (85, 73, 28), 97, "box", ycb_id="009_gelatin_box"),
+    # Soft nonstackable fruit, resting on its side.
+    _item("banana", "soft nonstackable", (190, 60, 36), 66, "banana", ycb_id="011_banana",
+          extra={"radius": 0.018}),
+    _item("apple", "soft nonstackable", (75, 75, 72), 68, "sphere", ycb_id="013_apple",
+          extra={"dimple": 0.12}),
+    _item("orange", "soft nonstackable", (73, 73, 71), 47, "sphere", ycb_id="017_orange",
+          extra={"dimple": 0.02}),
+    _item("lemon", "soft nonstackable", (68, 54, 54), 29, "ellipsoid", ycb_id="014_lemon"),
+    _item("strawberry", "soft nonstackable", (44, 44, 55), 18, "strawberry", ycb_id="012_strawberry"),
+    _item("peach", "soft nonstackable", (59, 59, 57), 33, "sphere", ycb_id="015_peach",
+          extra={"dimple": 0.05}),
+    _item("pear", "soft nonstackable", (66, 66, 100), 49, "pear", ycb_id="016_pear"),
+    _item("plum", "soft nonstackable", (52, 52, 50), 25, "sphere", ycb_id="018_plum", extra={"dimple": 0.04}),
+    # Novel items, never in training data: one soft, one hard (thesis 3.4: chocolate pie, cleanser).
+    _item("choco_pie_box", "soft stackable", (160, 120, 45), 230, "box", novel=True),
+    _item("cleanser_bottle", "hard nonstackable", (80, 80, 210), 650, "bottle", novel=True,
+          extra={"neck_ratio": 0.3, "shoulder": 0.78}),
+)
+# fmt: on
+
+CATALOGUE: dict[str, ItemSpec] = {item.name: item for item in _ITEMS}
+TRAINING_ITEMS: tuple[str, ...] = tuple(i.name for i in _ITEMS if not i.novel)
+NOVEL_ITEMS: tuple[str, ...] = tuple(i.name for i in _ITEMS if i.novel)
+
+
+def get_item(name: str, catalogue: dict[str, ItemSpec] | None = None) -> ItemSpec:
+    """Look an item up by name, with an error that lists what exists instead of a bare KeyError."""
+    cat = CATALOGUE if catalogue is None else catalogue
+    try:
+        return cat[name]
+    except KeyError:
+        raise UnknownItemError(f"unknown item {name!r}; known items: {', '.join(sorted(cat))}") from None

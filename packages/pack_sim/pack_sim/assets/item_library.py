@@ -1,0 +1,129 @@
+"""Where item geometry comes from: the procedural generator, or real YCB models when a user has them.
+
+The library hands out an ItemMesh (for item clouds) and an ItemAsset (mesh files SAPIEN loads) per
+catalogue item. Asset files are written once into a cache folder keyed by the generator's source,
+atomically (temporary folder, then rename), so parallel workers never see a half-written asset.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from pack_sim.assets import procedural_meshes, textures
+from pack_sim.assets.catalogue import CATALOGUE, ItemSpec, get_item
+from pack_sim.assets.procedural_meshes import ItemMesh
+
+
+@dataclass(frozen=True)
+class ItemAsset:
+    """Files SAPIEN builds an actor from, plus what the world needs to size and weigh it."""
+
+    name: str
+    visual_path: Path
+    collision_paths: tuple[Path, ...]
+    extents: tuple[float, float, float]
+    collision_volume: float
+
+
+def default_asset_dir() -> Path:
+    env = os.environ.get("PACK_SIM_ASSET_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "pack_sim" / "assets"
+
+
+def _generator_version() -> str:
+    h = hashlib.sha256()
+    for mod in (procedural_meshes, textures):
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()[:12]
+
+
+class ItemLibrary:
+    """Meshes and SAPIEN assets for catalogue items, from YCB models when configured, else generated."""
+
+    def __init__(
+        self,
+        catalogue: dict[str, ItemSpec] | None = None,
+        ycb_root: str | Path | None = None,
+        asset_dir: str | Path | None = None,
+    ) -> None:
+        self.catalogue = dict(CATALOGUE if catalogue is None else catalogue)
+        self.ycb_root = Path(ycb_root) if ycb_root else None
+        if self.ycb_root is not None and not self.ycb_root.is_dir():
+            from pack_sim.assets.ycb import YCBFormatError
+
+            raise YCBFormatError(f"YCB root {self.ycb_root} does not exist or is not a folder")
+        self.asset_dir = Path(asset_dir) if asset_dir else default_asset_dir()
+        self._meshes: dict[str, ItemMesh] = {}
+        self._assets: dict[str, ItemAsset] = {}
+
+    def spec(self, name: str) -> ItemSpec:
+        """The catalogue entry; for a real YCB model its size is the model's measured extents."""
+        spec = get_item(name, self.catalogue)
+        if self._ycb_folder(spec) is None:
+            return spec
+        extents = tuple(float(e) for e in self.mesh(name).extents)
+        return replace(spec, size=extents)
+
+    def mesh(self, name: str) -> ItemMesh:
+        if name not in self._meshes:
+            spec = get_item(name, self.catalogue)
+            ycb_folder = self._ycb_folder(spec)
+            if ycb_folder is not None:
+                from pack_sim.assets.ycb import load_ycb_mesh  # coacd is only needed on this path
+
+                self._meshes[name] = load_ycb_mesh(ycb_folder, name)
+            else:
+                self._meshes[name] = procedural_meshes.generate_item_mesh(spec)
+        return self._meshes[name]
+
+    def _ycb_folder(self, spec: ItemSpec) -> Path | None:
+        if self.ycb_root is None or not spec.ycb_id:
+            return None
+        folder = self.ycb_root / spec.ycb_id
+        return folder if folder.exists() else None
+
+    def _cache_key(self, name: str) -> str:
+        spec = get_item(name, self.catalogue)
+        source = f"ycb:{self._ycb_folder(spec).resolve()}" if self._ycb_folder(spec) else _generator_version()
+        return hashlib.sha256(f"{spec!r}|{source}".encode()).hexdigest()[:16]
+
+    def asset(self, name: str) -> ItemAsset:
+        if name in self._assets:
+            return self._assets[name]
+        folder = self.asset_dir / f"{name}-{self._cache_key(name)}"
+        if not (folder / "done").exists():
+            self._write_asset(name, folder)
+        mesh = self.mesh(name)
+        parts = tuple(sorted(folder.glob("collision_*.obj")))
+        volume = float(sum(trimesh.convex.convex_hull(p).volume for p in mesh.collision_parts))
+        asset = ItemAsset(name, folder / "visual.obj", parts, tuple(float(e) for e in mesh.extents), volume)
+        self._assets[name] = asset
+        return asset
+
+    def _write_asset(self, name: str, folder: Path) -> None:
+        mesh = self.mesh(name)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=folder.parent))
+        try:
+            mesh.visual.export(tmp / "visual.obj")
+            for k, part in enumerate(mesh.collision_parts):
+                trimesh.convex.convex_hull(np.asarray(part)).export(tmp / f"collision_{k:02d}.obj")
+            (tmp / "done").write_text(name)
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o777 & ~mask)  # mkdtemp makes folders private; a cache may be shared
+            try:
+                os.rename(tmp, folder)
+            except OSError:  # another worker finished first: theirs is identical
+                shutil.rmtree(tmp, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise

@@ -1,0 +1,71 @@
+"""Loader for real YCB object models in the standard download layout.
+
+    <ycb_root>/NNN_name/google_16k/textured.obj (+ textured.mtl) + texture_map.png
+
+The scans are non-convex, so their collision geometry is a CoACD convex decomposition (cached by the
+item library's asset folder), not one hull. Colours come from the texture map.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from pack_sim.assets.procedural_meshes import ItemMesh
+
+
+class YCBFormatError(ValueError):
+    """A YCB folder that does not follow the standard layout or whose mesh cannot be used."""
+
+
+def ycb_mesh_paths(folder: str | Path) -> tuple[Path, Path]:
+    """The textured OBJ and texture image of one YCB object folder, checked to exist."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise YCBFormatError(f"YCB folder {folder} does not exist")
+    obj = folder / "google_16k" / "textured.obj"
+    tex = folder / "google_16k" / "texture_map.png"
+    for path in (obj, tex):
+        if not path.is_file():
+            raise YCBFormatError(
+                f"YCB folder {folder}: missing {path.relative_to(folder)} "
+                "(expected NNN_name/google_16k/textured.obj + texture_map.png)"
+            )
+    return obj, tex
+
+
+def load_ycb_mesh(
+    folder: str | Path, name: str, decompose_threshold: float = 0.08, max_parts: int = 16
+) -> ItemMesh:
+    """Load a YCB object as an ItemMesh: bottom centre at the origin, convex parts from CoACD."""
+    obj, _tex = ycb_mesh_paths(folder)
+    try:
+        loaded = trimesh.load(obj, process=False)
+    except Exception as exc:  # trimesh raises many types for broken files
+        raise YCBFormatError(f"YCB model {obj} cannot be read: {exc}") from exc
+    mesh = loaded.to_mesh() if isinstance(loaded, trimesh.Scene) else loaded
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise YCBFormatError(f"YCB model {obj} holds no triangle mesh")
+    if not isinstance(mesh.visual, trimesh.visual.TextureVisuals) or mesh.visual.uv is None:
+        raise YCBFormatError(f"YCB model {obj} has no texture coordinates / material")
+    lo, hi = mesh.bounds
+    mesh.vertices = mesh.vertices - np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    return ItemMesh(name, mesh, convex_decomposition(mesh, decompose_threshold, max_parts))
+
+
+def convex_decomposition(
+    mesh: trimesh.Trimesh, threshold: float = 0.08, max_parts: int = 16
+) -> list[np.ndarray]:
+    """Approximate convex decomposition with CoACD; returns each part's vertices."""
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+        threshold=threshold,
+        max_convex_hull=max_parts,
+        seed=0,
+    )
+    return [np.asarray(v, dtype=float) for v, _f in parts if len(v) >= 4]

@@ -1,0 +1,2 @@
+"""Interaction data: the sharded dataset format, the generator that fills it from simulated
+placement trials, and its statistics."""

@@ -1,0 +1,435 @@
+"""Interaction data generation: scenes, K placement trials per scene, labels, shards, resume, workers.
+
+Scene i of a dataset is fully determined by (config.seed, i): its items, its acting item (the
+training items taken in a seeded shuffled round-robin, so every item acts equally often), the cloud
+downsampling and the trial positions. A shard is a range of scene indices, so shards are independent
+tasks: any number of local workers, or a cluster running one shard per job, produce the same files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import queue
+import subprocess
+import time
+import warnings
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from pack_sim.datagen.dataset import (
+    FORMAT_VERSION,
+    DatasetConfig,
+    DatasetError,
+    Manifest,
+    ShardRecord,
+    file_sha256,
+    read_shard_file,
+    shard_name,
+    validate_shard_arrays,
+    write_shard,
+)
+from pack_sim.labels import judge_trial, label_of
+from pack_sim.packing_sim import PackingSim
+from pack_sim.plausibility import ActingItem, SceneItem
+from pack_sim.scene_generation import ROUND_SHAPES, sample_scene_items
+
+ITEM_CLOUD_SEED = 0
+
+
+def code_version() -> str:
+    """Hash of the pack_sim sources (plus the git commit when available): what made the data."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.read_bytes())
+    version = h.hexdigest()[:12]
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{version}+git.{commit}" if commit else version
+
+
+def scene_rng(config: DatasetConfig, scene_index: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([config.seed, 1, scene_index]))
+
+
+def acting_item_for(config: DatasetConfig, scene_index: int) -> str:
+    """Round-robin over the pool in a seeded order per block: every item acts equally often."""
+    block, offset = divmod(scene_index, len(config.pool))
+    order = np.random.default_rng(np.random.SeedSequence([config.seed, 2, block])).permutation(
+        len(config.pool)
+    )
+    return config.pool[int(order[offset])]
+
+
+def trial_yaw(rng: np.random.Generator, shape: str) -> float:
+    """Boxes, cans and bottles go down aligned with the walls; round fruit at any yaw."""
+    if shape in ROUND_SHAPES:
+        return float(rng.uniform(0, 2 * np.pi))
+    return float(rng.choice([0.0, np.pi / 2]))
+
+
+@dataclass
+class SceneSample:
+    scene_index: int
+    scene_seed: int
+    xyz: np.ndarray
+    rgb: np.ndarray
+    instance: np.ndarray  # int16 index into items; -1 floor, -2 anything else
+    items: list[dict]
+    acting: ActingItem
+    trials: list[dict]
+
+
+def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: int) -> SceneSample:
+    """Build scene i, observe it, and run its K trials from the restored scene state."""
+    rng = scene_rng(config, scene_index)
+    scene_seed = int(rng.integers(2**31))
+    if rng.random() < config.empty_fraction:
+        items: list[str] = []
+    else:
+        items = sample_scene_items(rng, config.pool, max(1, config.min_items), config.max_items)
+    sim.reset(scene_seed, items, config.scene_mode)
+    obs = sim.observe(seed=scene_seed)
+    states = sim.item_states()
+    index_of = {s["instance"]: k for k, s in enumerate(states)}
+    instance = np.array(
+        [index_of.get(name, -1 if name == "floor" else -2) for name in obs.cloud.instance], dtype=np.int16
+    )
+    acting = acting_item_for(config, scene_index)
+    spec = sim.library.spec(acting)
+    acting_item = ActingItem(spec.name, spec.hard, spec.stackable, spec.size)
+    scene_items = [SceneItem.from_state(s) for s in states]
+    points = rng.choice(
+        len(obs.cloud), size=config.trials_per_scene, replace=config.trials_per_scene > len(obs.cloud)
+    )
+    box = sim.world.box
+    trials = []
+    for point in points:
+        x, y, z = (float(v) for v in obs.cloud.xyz[point])
+        x = float(np.clip(x, -box.half_x, box.half_x))
+        y = float(np.clip(y, -box.half_y, box.half_y))
+        yaw = trial_yaw(rng, spec.shape)
+        outcome = sim.trial(acting, x, y, yaw)
+        verdict = judge_trial(
+            acting_item,
+            outcome.final_position,
+            outcome.final_quaternion_wxyz,
+            outcome.support,
+            scene_items,
+            box,
+        )
+        trials.append(
+            {
+                "point": int(point),
+                "xyz": (x, y, z),
+                "yaw": yaw,
+                "outcome": outcome,
+                "plausible": verdict.plausible,
+                "clause": verdict.clause,
+                "ms": verdict.ms,
+                "md": verdict.md,
+                "label": label_of(config.labels, outcome.stable, verdict.plausible),
+            }
+        )
+    return SceneSample(
+        scene_index, scene_seed, obs.cloud.xyz, obs.cloud.rgb, instance, states, acting_item, trials
+    )
+
+
+def shard_arrays(
+    samples: list[SceneSample], item_clouds: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> dict[str, np.ndarray]:
+    """Stack scene samples into the shard's arrays (see pack_sim.datagen.dataset.SHARD_ARRAYS)."""
+    names = sorted({s.acting.name for s in samples})
+    trials = [(k, t) for k, s in enumerate(samples) for t in s.trials]
+    outs = [t["outcome"] for _k, t in trials]
+
+    def col(fn, dtype, shape=()):
+        return np.array([fn(k, t, o) for (k, t), o in zip(trials, outs)], dtype=dtype).reshape(
+            (len(trials), *shape)
+        )
+
+    m = next(iter(item_clouds.values()))[0].shape[0] if item_clouds else 0
+    return {
+        "scene_index": np.array([s.scene_index for s in samples], np.int64),
+        "scene_seed": np.array([s.scene_seed for s in samples], np.int64),
+        "scene_xyz": np.stack([s.xyz for s in samples]).astype(np.float32),
+        "scene_rgb": np.stack([s.rgb for s in samples]).astype(np.uint8),
+        "scene_instance": np.stack([s.instance for s in samples]).astype(np.int16),
+        "scene_items": np.array([json.dumps(s.items) for s in samples], dtype=str),
+        "acting": np.array([s.acting.name for s in samples], dtype=str),
+        "acting_hard": np.array([s.acting.hard for s in samples], dtype=bool),
+        "acting_stackable": np.array([s.acting.stackable for s in samples], dtype=bool),
+        "acting_size": np.array([s.acting.size for s in samples], np.float32).reshape(len(samples), 3),
+        "acting_item_index": np.array([names.index(s.acting.name) for s in samples], np.int32),
+        "item_names": np.array(names, dtype=str),
+        "item_xyz": np.stack([item_clouds[n][0] for n in names]).astype(np.float32).reshape(len(names), m, 3),
+        "item_rgb": np.stack([item_clouds[n][1] for n in names]).astype(np.uint8).reshape(len(names), m, 3),
+        "trial_scene": col(lambda k, t, o: k, np.int32),
+        "trial_point": col(lambda k, t, o: t["point"], np.int32),
+        "trial_xyz": col(lambda k, t, o: t["xyz"], np.float32, (3,)),
+        "trial_yaw": col(lambda k, t, o: t["yaw"], np.float32),
+        "stable": col(lambda k, t, o: o.stable, bool),
+        "at_rest": col(lambda k, t, o: o.at_rest, bool),
+        "inside_box": col(lambda k, t, o: o.inside_box, bool),
+        "start_penetration": col(lambda k, t, o: o.start_penetration, bool),
+        "final_position": col(lambda k, t, o: o.final_position, np.float32, (3,)),
+        "final_quaternion_wxyz": col(lambda k, t, o: o.final_quaternion_wxyz, np.float32, (4,)),
+        "drift_xy": col(lambda k, t, o: o.drift_xy, np.float32),
+        "rotation_change_deg": col(lambda k, t, o: o.rotation_change_deg, np.float32),
+        "support": np.array([o.support for o in outs] or [""], dtype=str)[: len(outs)],
+        "plausible": col(lambda k, t, o: t["plausible"], bool),
+        "clause": np.array([t["clause"] for _k, t in trials] or [""], dtype=str)[: len(trials)],
+        "ms": col(lambda k, t, o: t["ms"], np.float32),
+        "md": col(lambda k, t, o: t["md"], np.float32),
+        "label": col(lambda k, t, o: t["label"], bool),
+    }
+
+
+class ShardGenerator:
+    """Owns one PackingSim (one SAPIEN scene) and generates whole shards with it."""
+
+    def __init__(self, config: DatasetConfig) -> None:
+        self.config = config
+        self.sim = PackingSim(n_points=config.n_points)
+        self._item_clouds: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    def item_cloud(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        if name not in self._item_clouds:
+            cloud = self.sim.item_cloud(name, self.config.m_points, seed=ITEM_CLOUD_SEED)
+            self._item_clouds[name] = (cloud.xyz, cloud.rgb)
+        return self._item_clouds[name]
+
+    def generate(self, shard: int, on_scene=None) -> tuple[dict[str, np.ndarray], dict]:
+        samples = []
+        for i in self.config.shard_scenes(shard):
+            sample = generate_scene_sample(self.sim, self.config, i)
+            samples.append(sample)
+            if on_scene is not None:
+                on_scene(len(sample.trials), sum(t["label"] for t in sample.trials))
+        clouds = {s.acting.name: self.item_cloud(s.acting.name) for s in samples}
+        arrays = shard_arrays(samples, clouds)
+        header = {
+            "format_version": FORMAT_VERSION,
+            "config_digest": self.config.digest(),
+            "shard": shard,
+            "scene_range": [self.config.shard_scenes(shard).start, self.config.shard_scenes(shard).stop],
+        }
+        return arrays, header
+
+
+def shard_record(index: int, arrays: dict[str, np.ndarray], sha: str) -> ShardRecord:
+    return ShardRecord(
+        index=index,
+        file=shard_name(index),
+        scenes=int(len(arrays["scene_index"])),
+        trials=int(len(arrays["label"])),
+        positives=int(arrays["label"].sum()),
+        stable=int(arrays["stable"].sum()),
+        plausible=int(arrays["plausible"].sum()),
+        sha256=sha,
+    )
+
+
+def write_generated_shard(out: Path, generator: ShardGenerator, shard: int, on_scene=None) -> ShardRecord:
+    arrays, header = generator.generate(shard, on_scene)
+    sha = write_shard(out / shard_name(shard), arrays, header)
+    return shard_record(shard, arrays, sha)
+
+
+# --- worker processes -------------------------------------------------------------------------
+_WORKER: ShardGenerator | None = None
+_PROGRESS = None
+
+
+def _init_worker(config: DatasetConfig, progress) -> None:
+    global _WORKER, _PROGRESS
+    _WORKER = ShardGenerator(config)
+    _PROGRESS = progress
+
+
+def _worker_shard(out: str, shard: int) -> ShardRecord:
+    assert _WORKER is not None
+    return write_generated_shard(
+        Path(out), _WORKER, shard, lambda n, pos: _PROGRESS.put((n, pos)) if _PROGRESS is not None else None
+    )
+
+
+# --- the job ------------------------------------------------------------------------------------
+def open_manifest(out: Path, config: DatasetConfig) -> Manifest:
+    """Load the folder's manifest (resuming) or start a new one; refuse a folder of another dataset."""
+    out.mkdir(parents=True, exist_ok=True)
+    if (out / "manifest.json").exists():
+        manifest = Manifest.load(out)
+        current = code_version()
+        if manifest.code_version.split("+")[0] != current.split("+")[0]:
+            warnings.warn(
+                f"{out} was started by code version {manifest.code_version}, this is {current}: "
+                "shards of both versions will be mixed",
+                stacklevel=2,
+            )
+        if manifest.config != config:
+            raise DatasetError(
+                f"{out} holds a dataset with a different config ({manifest.config.digest()} vs "
+                f"{config.digest()}); use another --out folder"
+            )
+        return manifest
+    manifest = Manifest(config, code_version())
+    manifest.save(out)
+    return manifest
+
+
+def valid_shard_on_disk(out: Path, config: DatasetConfig, index: int) -> ShardRecord | None:
+    """The record of a complete shard file of this dataset, or None (missing, foreign or broken)."""
+    path = out / shard_name(index)
+    if not path.is_file():
+        return None
+    try:
+        header, arrays = read_shard_file(path)
+        if header.get("config_digest") != config.digest() or header.get("shard") != index:
+            return None
+        validate_shard_arrays(arrays, str(path), config.n_points, config.m_points)
+    except DatasetError:
+        return None
+    return shard_record(index, arrays, file_sha256(path))
+
+
+def recover_shards(out: Path, manifest: Manifest) -> list[int]:
+    """Keep finished shards (checksum-verified), adopt complete shards the manifest does not list
+    yet (a killed run, or cluster tasks), delete temporaries and broken files; return what is left."""
+    for tmp in out.glob(".shard_*"):
+        tmp.unlink(missing_ok=True)
+    todo = []
+    for index in range(manifest.config.num_shards):
+        path = out / shard_name(index)
+        record = manifest.shards.get(index)
+        if record is not None and path.is_file() and file_sha256(path) == record.sha256:
+            continue
+        manifest.shards.pop(index, None)
+        adopted = valid_shard_on_disk(out, manifest.config, index)
+        if adopted is not None:
+            manifest.shards[index] = adopted
+            continue
+        path.unlink(missing_ok=True)
+        todo.append(index)
+    manifest.save(out)
+    return todo
+
+
+def generate_dataset(
+    config: DatasetConfig,
+    out: str | Path,
+    workers: int = 1,
+    progress: bool = True,
+    shards: list[int] | None = None,
+) -> Manifest:
+    """Generate (or finish) the dataset in `out` and return its manifest.
+
+    With `shards`, this is one task of a cluster job: it writes only those shard files (skipping
+    ones already complete) and leaves the manifest alone, so many tasks can share one folder; a
+    final run without `shards` adopts them all into the manifest and generates whatever is missing.
+    """
+    out = Path(out)
+    manifest = open_manifest(out, config)
+    if shards is not None:
+        bad = [s for s in shards if not 0 <= s < config.num_shards]
+        if bad:
+            raise DatasetError(f"shard indices {bad} outside 0..{config.num_shards - 1}")
+        todo = [s for s in sorted(set(shards)) if valid_shard_on_disk(out, config, s) is None]
+    else:
+        todo = recover_shards(out, manifest)
+    total_scenes = sum(len(config.shard_scenes(s)) for s in todo)
+    bar = tqdm(
+        total=total_scenes,
+        unit="scene",
+        disable=not progress,
+        dynamic_ncols=True,
+        desc=f"{config.labels} data",
+    )
+    counts = {"trials": 0, "positives": 0}
+    t0 = time.perf_counter()
+
+    def on_scene(n: int, pos: int) -> None:
+        counts["trials"] += n
+        counts["positives"] += pos
+        elapsed = max(time.perf_counter() - t0, 1e-9)
+        bar.set_postfix(
+            scenes_s=f"{(bar.n + 1) / elapsed:.2f}",
+            trials_s=f"{counts['trials'] / elapsed:.1f}",
+            pos_rate=f"{counts['positives'] / max(counts['trials'], 1):.2f}",
+            refresh=False,
+        )
+        bar.update(1)
+
+    def record(rec: ShardRecord) -> None:
+        if shards is None:
+            manifest.shards[rec.index] = rec
+            manifest.save(out)
+
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            generator = ShardGenerator(config) if todo else None
+            for shard in todo:
+                record(write_generated_shard(out, generator, shard, on_scene))
+        else:
+            ctx = mp.get_context("spawn")  # SAPIEN and PhysX do not survive fork
+            with single_threaded_children(), ctx.Manager() as mgr:
+                progress_q = mgr.Queue()
+                with ProcessPoolExecutor(
+                    max_workers=min(workers, len(todo)),
+                    mp_context=ctx,
+                    initializer=_init_worker,
+                    initargs=(config, progress_q),
+                ) as pool:
+                    pending = {pool.submit(_worker_shard, str(out), s) for s in todo}
+                    while pending:
+                        done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                        _drain(progress_q, on_scene)
+                        for fut in done:
+                            record(fut.result())
+                    _drain(progress_q, on_scene)
+    finally:
+        bar.close()
+    return manifest
+
+
+# One worker alone keeps ~1.6 cores busy (lavapipe's render threads, BLAS); with several workers
+# those threads only fight each other, so each worker gets one thread of each kind.
+WORKER_THREAD_VARS = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def single_threaded_children():
+    """Spawned children inherit one-thread settings (the user's own settings win)."""
+    saved = {k: os.environ.get(k) for k in WORKER_THREAD_VARS}
+    for key in WORKER_THREAD_VARS:
+        os.environ.setdefault(key, "1")
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+def _drain(q, on_scene) -> None:
+    while True:
+        try:
+            n, pos = q.get_nowait()
+        except queue.Empty:
+            return
+        on_scene(n, pos)

@@ -1,0 +1,120 @@
+"""The placement loop (thesis algorithm 1) in-process, with real SAPIEN and the shipped model, and the
+one judgement the packer node and the evaluation share."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pack_affordance.checkpoint import shipped_checkpoint
+from pack_affordance.inference import AffordancePredictor
+from pack_cell.evaluation.placers import ModelPlacer
+from pack_cell.judgement import judge_placement
+from pack_cell.placement_loop import PlacementFailed, pack_order, place_item
+from pack_cell.sim_cell import SimCell
+from pack_msgs_py.payloads import PlacementCommand, PlacementResult
+from pack_sim.assets.catalogue import UnknownItemError, get_item
+from pack_sim.plausibility import SceneItem
+
+
+@pytest.fixture(scope="module")
+def predictor() -> AffordancePredictor:
+    return AffordancePredictor(shipped_checkpoint("developed"))
+
+
+def test_an_order_is_packed_and_every_item_judged(sim, predictor) -> None:
+    sim.reset(21, [], "semantic")
+    results = pack_order(SimCell(sim, predictor), ["sugar_box", "apple", "chips_can"], retries=1, seed=21)
+    items = [item for item, _ in results]
+    assert [i.item for i in items] == ["sugar_box", "apple", "chips_can"] and all(i.placed for i in items)
+    assert len(sim.item_states()) == 3
+    first, second, third = items
+    assert first.ms is None and first.md is None and first.clause in ("corner", "support", "on_item")
+    # apple (soft) with only the sugar box (hard stackable) in the box: thesis 3.3's special case
+    # counts the sugar box as the apple's own class, so MS is defined and MD is n.a.
+    assert second.ms is not None and second.md is None
+    assert third.ms is not None and third.md is not None and third.ms_lt_md == (third.ms < third.md)
+    for item, step in results:
+        assert step is not None and 1 <= item.attempts <= 2 and 0 <= item.score <= 1
+        assert sim.world.box.contains_xy(item.x, item.y)
+        assert item.predict_s > 0 and item.total_s >= item.predict_s + item.place_s
+        assert step.prediction.heatmap is not None
+    with pytest.raises(UnknownItemError, match="durian"):
+        pack_order(SimCell(sim, predictor), ["apple", "durian"])
+    assert len(sim.item_states()) == 3  # nothing placed before the unknown item was found
+
+
+def test_the_evaluation_and_the_packer_judge_a_placement_alike(sim, predictor) -> None:
+    """The evaluation's model placer and the packer's loop, same scene and seed: same numbers."""
+    sim.reset(4, ["sugar_box", "orange", "chips_can"], "semantic")
+    placement = ModelPlacer("developed", predictor).place(sim, "peach", seed=4)
+    sim.reset(4, ["sugar_box", "orange", "chips_can"], "semantic")  # the same scene again
+    item = place_item(SimCell(sim, predictor, top_k=1), 0, "peach", seed=4).packed_item("o")
+    assert (item.x, item.y) == pytest.approx(placement.xy)
+    assert (item.ms, item.md) == (placement.distances.ms, placement.distances.md)
+    assert (item.plausible, item.clause) == (placement.plausible, placement.clause)
+
+
+def _result(x: float, y: float, support: str = "floor") -> dict:
+    return PlacementResult(
+        request_id="r",
+        item="apple",
+        x=x,
+        y=y,
+        yaw=0.0,
+        stable=True,
+        at_rest=True,
+        inside_box=True,
+        start_penetration=False,
+        final_position=(x, y, 0.0),
+        final_quaternion_wxyz=(1.0, 0.0, 0.0, 0.0),
+        drift_xy=0.0,
+        rotation_change_deg=0.0,
+        support=support,
+    ).to_dict()
+
+
+def test_judgement_uses_the_special_case_and_na_for_an_absent_class(sim) -> None:
+    sugar = SceneItem("sugar_box", "sugar_box_0", True, True, (0.1, 0.1, 0.0), (0.17, 0.09, 0.04))
+    bleach = SceneItem("bleach_cleanser", "b_0", True, False, (-0.1, 0.1, 0.0), (0.1, 0.07, 0.25))
+    apple = get_item("apple")
+    j = judge_placement(apple, (0.1, 0.0), _result(0.1, 0.0), [sugar], sim.world.box)
+    assert j.distances.special_case and j.distances.ms == pytest.approx(0.1) and j.distances.md is None
+    j = judge_placement(apple, (0.1, 0.0), _result(0.1, 0.0), [sugar, bleach], sim.world.box)
+    assert j.distances.md == pytest.approx(math.hypot(0.2, 0.1))  # bleach: hard, not stackable
+    j = judge_placement(get_item("chips_can"), (0.0, 0.0), _result(0.0, 0.0), [], sim.world.box)
+    assert j.distances.ms is None and j.distances.md is None and j.distances.ms_lt_md is None
+
+
+class _SilentCell:
+    """A cell whose model never answers: the loop must report, not hang or crash."""
+
+    def __init__(self, sim) -> None:
+        self.sim = sim
+
+    @property
+    def box(self):
+        return self.sim.world.box
+
+    def item_spec(self, name):
+        return self.sim.library.spec(name)
+
+    def scene_items(self):
+        return []
+
+    def predict(self, name, request_id, seed):
+        raise PlacementFailed("no prediction")
+
+    def place(self, command: PlacementCommand) -> PlacementResult:
+        raise AssertionError("nothing to place without a prediction")
+
+
+def test_an_item_without_prediction_is_reported_and_the_order_goes_on(sim) -> None:
+    cell = _SilentCell(sim)
+    results = pack_order(cell, ["apple", "orange"], order_id="quiet")
+    assert [(i.item, i.placed, i.error) for i, _ in results] == [
+        ("apple", False, "no prediction"),
+        ("orange", False, "no prediction"),
+    ]
+    assert all(step is None for _, step in results)
