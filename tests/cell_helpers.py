@@ -56,9 +56,11 @@ class Cell:
 
 
 @pytest.fixture
-def cell_env(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
-    """Isolated domain for this test's processes and for the test's own participant."""
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(CELL_DOMAIN_ID))
+def cell_env(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> dict[str, str]:
+    """Isolated domain for this test's processes and for the test's own participant (a test module
+    may set DDS_DOMAIN_ID to keep apart from the others)."""
+    domain = getattr(request.module, "DDS_DOMAIN_ID", CELL_DOMAIN_ID)
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return dict(os.environ)
 

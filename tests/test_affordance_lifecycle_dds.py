@@ -12,8 +12,6 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -42,32 +40,11 @@ if TYPE_CHECKING:
 
 pytestmark = pytest.mark.dds
 
-LIFECYCLE_DOMAIN_ID = 215 + os.getpid() % 18  # 215..232: distinct from the other DDS test files
+DDS_DOMAIN_ID = 215 + os.getpid() % 18  # 215..232: distinct from the other DDS test files
 NODE = "/affordance_node"
 MODULE = "pack_affordance.affordance_node"
 QUIET_S = 3.0  # how long "nothing is published" is watched
-
-
-@pytest.fixture
-def domain_env(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
-    """This file's isolated domain, for the node processes and the test's own participant."""
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(LIFECYCLE_DOMAIN_ID))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return dict(os.environ)
-
-
-@pytest.fixture
-def cell(tmp_path: Path, domain_env: dict[str, str]) -> Iterator[Cell]:
-    c = Cell(tmp_path / "logs", domain_env)
-    yield c
-    c.stop_all()
-
-
-@pytest.fixture
-def listener(domain_env: dict[str, str]) -> Iterator[Listener]:
-    lis = Listener()
-    yield lis
-    lis.close()
+pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures, on DDS_DOMAIN_ID
 
 
 class Lifecycle:
@@ -202,11 +179,11 @@ def test_failed_configure_is_logged_and_leaves_the_node_unconfigured(cell: Cell,
     assert node.stop() == 0 and "Traceback" not in cell.log(node)
 
 
-def test_autostart_failure_exits_with_one_line_and_status_1(domain_env: dict[str, str]) -> None:
+def test_autostart_failure_exits_with_one_line_and_status_1(cell_env: dict[str, str]) -> None:
     missing = "/nonexistent/affordance.pt"
     res = subprocess.run(
         [sys.executable, "-m", MODULE, "--ros-args", "-p", f"checkpoint:={missing}"],
-        env=domain_env,
+        env=cell_env,
         capture_output=True,
         text=True,
         timeout=60,

@@ -205,3 +205,38 @@ def test_bag_of_a_simulated_box_drives_camera_node_to_a_heatmap(
     # The conditioned points lie in the box frame, inside the inner walls, floor at z = 0.
     assert np.abs(cloud.xyz[:, :2]).max() < 0.2 and np.percentile(cloud.xyz[:, 2], 5) > -0.01
     assert "NaN" not in cell.log(affordance) and "cloud 1:" in cell.log(camera)
+
+
+def test_pack_cell_bringup_packs_an_order_from_the_config(tmp_path: Path, cell_env: dict[str, str]) -> None:
+    """The venv bring-up (what `make demo` runs): the config's plan, one params file, three node
+    processes, a report, exit status 0 and clean node logs."""
+    import subprocess
+    import sys
+
+    from cell_helpers import CELL_DOMAIN_ID
+
+    report_dir = tmp_path / "cell"
+    res = subprocess.run(
+        [sys.executable, "-m", "pack_cell.bringup", "--order", "apple,chips_can", "--order-id", "up"]
+        + [
+            "--report-dir",
+            str(report_dir),
+            "--domain-id",
+            str(CELL_DOMAIN_ID),
+            "--quiet",
+            "--timeout",
+            "300",
+        ],
+        env=cell_env,
+        capture_output=True,
+        text=True,
+        timeout=360,
+    )
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "2/2 items placed" in res.stdout
+    report = json.loads((report_dir / "up" / "results.json").read_text())
+    assert [i["item"] for i in report["items"]] == ["apple", "chips_can"]
+    logs = report_dir / "logs"
+    assert {p.name for p in logs.glob("*.log")} == {"sim_node.log", "affordance_node.log", "packer_node.log"}
+    for log in logs.glob("*.log"):
+        assert "Traceback" not in log.read_text(), log.read_text()[-2000:]

@@ -180,6 +180,7 @@ def test_bringup_params_file_nests_dotted_names(tmp_path: Path) -> None:
 
     assert nested({"box.inner_x": 0.4, "seed": 1}) == {"box": {"inner_x": 0.4}, "seed": 1}
     path = write_params_file(tmp_path / "p.yaml", cell_nodes(CONFIG))
+    assert "&" not in path.read_text() and "*" not in path.read_text()  # rcl refuses YAML aliases
     doc = yaml.safe_load(path.read_text())
     assert doc["sim_node"]["ros__parameters"]["box"]["inner_z"] == CONFIG.box.inner_z
     assert doc["packer_node"]["ros__parameters"]["order"] == list(CONFIG.thesis_order)
@@ -200,3 +201,23 @@ def test_readme_documents_every_node_parameter(module: str) -> None:
     for p in importlib.import_module(module).PARAMETERS:
         where = readme if p.name.startswith("box.") else section  # the box: one table for every node
         assert f"| `{p.name}` |" in where, f"{module}: parameter {p.name} missing from the README"
+
+
+def test_bringup_params_file_is_read_by_rcl(tmp_path: Path) -> None:
+    """What `--params-file` gives a node: rcl parses the file and the node sees typed values."""
+    import rclpy
+    from rclpy.context import Context
+
+    path = write_params_file(tmp_path / "p.yaml", cell_nodes(CONFIG, {"scene_items": ["apple"]}))
+    context = Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
+    try:
+        node = rclpy.create_node(
+            "packer_node", context=context, automatically_declare_parameters_from_overrides=True
+        )
+        assert node.get_parameter("box.inner_x").value == CONFIG.box.inner_x
+        assert list(node.get_parameter("order").value) == list(CONFIG.thesis_order)
+        assert list(node.get_parameter("reset_items").value) == ["apple"]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

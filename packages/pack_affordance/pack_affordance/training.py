@@ -194,6 +194,74 @@ def _write_log(path: Path, rows: list[dict]) -> None:
     atomic_write(path, write)
 
 
+def resume_state(
+    out: Path,
+    model: AffordanceNet,
+    optimizer: torch.optim.Optimizer,
+    model_config: ModelConfig,
+    config: TrainConfig,
+) -> tuple[int, float, float, list[dict]]:
+    """(first epoch to run, best validation AP, wall seconds, log rows) from out/last.pt, loading the
+    model and optimizer state; a fresh start if there is none. Another config is an error."""
+    if not (out / "last.pt").is_file():
+        return 0, -1.0, 0.0, []
+    last = read_checkpoint(out / "last.pt")
+    if last["model_config"] != model_config.to_dict() or not same_except_epochs(last["train_config"], config):
+        raise ValueError(f"{out / 'last.pt'} was trained with another config; use a fresh output folder")
+    model.load_state_dict(last["state_dict"])
+    optimizer.load_state_dict(last["optimizer"])
+    return last["epoch"] + 1, last["best_ap"], last["wall_s"], last["rows"]
+
+
+def train_epoch(
+    model: AffordanceNet,
+    optimizer: torch.optim.Optimizer,
+    train_set: TrialSet,
+    model_config: ModelConfig,
+    config: TrainConfig,
+    epoch: int,
+    pos_weight: float,
+    progress: bool,
+) -> tuple[float, int, float]:
+    """One pass over the training scenes, seeded by (seed, epoch): (mean loss, trials, seconds)."""
+    lr = config.lr * config.lr_decay**epoch
+    for g in optimizer.param_groups:
+        g["lr"] = lr
+    model.train()
+    rng = np.random.default_rng([config.seed, epoch])
+    torch.manual_seed(config.seed * 1000 + epoch)
+    order = rng.permutation(train_set.num_scenes)
+    batches = [order[i : i + config.batch_scenes] for i in range(0, len(order), config.batch_scenes)]
+    t0, total, n_trials = time.perf_counter(), 0.0, 0
+    bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress)
+    for scenes in bar:
+        batch = make_batch(train_set, scenes, model_config, config.augment, rng).to(model_device(model))
+        loss, _ = batch_loss(model, batch, pos_weight)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        k = int(batch.mask.sum())
+        total += float(loss.detach()) * k
+        n_trials += k
+        bar.set_postfix(
+            loss=f"{total / n_trials:.3f}", trials_s=f"{n_trials / (time.perf_counter() - t0):.0f}"
+        )
+    return total / max(n_trials, 1), n_trials, time.perf_counter() - t0
+
+
+def epoch_row(epoch: int, lr: float, loss: float, trials_per_s: float, wall: float, metrics: dict) -> dict:
+    """One line of log.csv (formatted for reading)."""
+    return {
+        "epoch": epoch + 1,
+        "lr": f"{lr:.3g}",
+        "train_loss": f"{loss:.4f}",
+        "train_trials_per_s": f"{trials_per_s:.1f}",
+        "wall_s": f"{wall:.0f}",
+        **{f"val_{k}": f"{metrics[k]:.4f}" for k in ("loss", "accuracy", "precision", "recall", "f1", "ap")},
+        "val_best_f1": f"{metrics['best_f1']:.4f}",
+    }
+
+
 def train(
     train_set: TrialSet,
     val_set: TrialSet,
@@ -217,17 +285,9 @@ def train(
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     pos_rate = train_set.positive_rate
     pos_weight = config.pos_weight or positive_weight(pos_rate, config.class_balance)
-    rows: list[dict] = []
-    start_epoch, best_ap, wall = 0, -1.0, 0.0
-    if resume and (out / "last.pt").is_file():
-        last = read_checkpoint(out / "last.pt")
-        if last["model_config"] != model_config.to_dict() or not same_except_epochs(
-            last["train_config"], config
-        ):
-            raise ValueError(f"{out / 'last.pt'} was trained with another config; use a fresh output folder")
-        model.load_state_dict(last["state_dict"])
-        optimizer.load_state_dict(last["optimizer"])
-        start_epoch, best_ap, wall, rows = last["epoch"] + 1, last["best_ap"], last["wall_s"], last["rows"]
+    start_epoch, best_ap, wall, rows = (
+        resume_state(out, model, optimizer, model_config, config) if resume else (0, -1.0, 0.0, [])
+    )
     info = {
         "data": data_info,
         "train_config": config.to_dict(),
@@ -241,43 +301,14 @@ def train(
     }
     title = f"{model_config.features} model on {data_info.get('labels', '?')} labels"
     for epoch in range(start_epoch, config.epochs):
-        lr = config.lr * config.lr_decay**epoch
-        for g in optimizer.param_groups:
-            g["lr"] = lr
-        model.train()
-        rng = np.random.default_rng([config.seed, epoch])
-        torch.manual_seed(config.seed * 1000 + epoch)
-        order = rng.permutation(train_set.num_scenes)
-        batches = [order[i : i + config.batch_scenes] for i in range(0, len(order), config.batch_scenes)]
-        t0, total, n_trials = time.perf_counter(), 0.0, 0
-        bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress)
-        for scenes in bar:
-            batch = make_batch(train_set, scenes, model_config, config.augment, rng).to(model_device(model))
-            loss, _ = batch_loss(model, batch, pos_weight)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            k = int(batch.mask.sum())
-            total += float(loss.detach()) * k
-            n_trials += k
-            bar.set_postfix(
-                loss=f"{total / n_trials:.3f}", trials_s=f"{n_trials / (time.perf_counter() - t0):.0f}"
-            )
-        train_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        loss, n_trials, train_s = train_epoch(
+            model, optimizer, train_set, model_config, config, epoch, pos_weight, progress
+        )
         metrics, _, _ = evaluate(model, val_set, config.batch_scenes, config.seed, pos_weight)
         wall += time.perf_counter() - t0
-        row = {
-            "epoch": epoch + 1,
-            "lr": f"{lr:.3g}",
-            "train_loss": f"{total / max(n_trials, 1):.4f}",
-            "train_trials_per_s": f"{n_trials / train_s:.1f}",
-            "wall_s": f"{wall:.0f}",
-            **{
-                f"val_{k}": f"{metrics[k]:.4f}"
-                for k in ("loss", "accuracy", "precision", "recall", "f1", "ap")
-            },
-            "val_best_f1": f"{metrics['best_f1']:.4f}",
-        }
+        lr = config.lr * config.lr_decay**epoch
+        row = epoch_row(epoch, lr, loss, n_trials / train_s, wall, metrics)
         rows.append(row)
         if progress:
             tqdm.write(

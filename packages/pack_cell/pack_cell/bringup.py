@@ -90,12 +90,20 @@ def nested(params: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+class _NoAliasDumper(yaml.SafeDumper):
+    """Writes a value shared by two nodes twice instead of as an anchor and an alias."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def write_params_file(path: Path, nodes: list[NodeLaunch]) -> Path:
     """One ROS 2 parameters file for the nodes (the same file works with ``ros2 run ... --params-file``)."""
     doc = {n.name: {"ros__parameters": nested(n.parameters)} for n in nodes}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("# Written by pack_cell from the cell config.\n" + yaml.safe_dump(doc, sort_keys=False))
+    text = yaml.dump(doc, Dumper=_NoAliasDumper, sort_keys=False)  # rcl refuses YAML aliases
+    tmp.write_text("# Written by pack_cell from the cell config.\n" + text)
     tmp.replace(path)
     return path
 
