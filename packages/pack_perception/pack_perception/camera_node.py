@@ -21,7 +21,6 @@ from collections.abc import Iterator
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import PointCloud2
 
 from pack_msgs_py import (
@@ -29,10 +28,10 @@ from pack_msgs_py import (
     REALSENSE_CLOUD_TOPIC,
     SCENE_CLOUD_TOPIC,
     CloudFormatError,
+    cloud_subscription_qos,
     cloud_to_msg,
     latched_qos,
     msg_to_cloud,
-    reliability_from_string,
 )
 from pack_msgs_py.box import box_from_parameters, box_parameter_table
 from pack_msgs_py.node_support import Param, declare_parameters, run_node
@@ -118,11 +117,7 @@ class CameraNode(Node):
         self.published = 0
         self._last_live = 0.0
         if p["source"] == "topic":
-            qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST,
-                depth=1,
-                reliability=reliability_from_string(p["input_reliability"]),
-            )
+            qos = cloud_subscription_qos(p["input_reliability"], depth=1)  # only the newest cloud matters
             self.create_subscription(PointCloud2, p["input_topic"], self.on_live_cloud, qos)
             where = self.resolve_topic_name(p["input_topic"])
         else:

@@ -22,7 +22,6 @@ import math
 import time
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
@@ -42,6 +41,7 @@ from pack_msgs_py import (
     PlacementResult,
     ResetRequest,
     cloud_to_msg,
+    command_qos,
     from_string_msg,
     latched_qos,
     to_string_msg,
@@ -70,10 +70,6 @@ PARAMETERS = (
 )
 
 
-def _command_qos() -> QoSProfile:
-    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-
 class SimNode(Node):
     """Owns one PackingSim; every callback runs on the single-threaded executor (SAPIEN is not
     thread-safe), so requests are served one at a time in arrival order."""
@@ -98,12 +94,12 @@ class SimNode(Node):
         self.scene_pub = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
         self.state_pub = self.create_publisher(String, SCENE_STATE_TOPIC, latched_qos())
         self.item_pub = self.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
-        self.result_pub = self.create_publisher(String, PLACE_RESULT_TOPIC, _command_qos())
+        self.result_pub = self.create_publisher(String, PLACE_RESULT_TOPIC, command_qos())
         self.observations = 0
         self._reset(ResetRequest(seed=p["seed"], items=tuple(p["scene_items"]), mode=p["scene_mode"]))
-        self.create_subscription(String, PRESENT_TOPIC, self.on_present, _command_qos())
-        self.create_subscription(String, PLACE_COMMAND_TOPIC, self.on_place, _command_qos())
-        self.create_subscription(String, RESET_TOPIC, self.on_reset, _command_qos())
+        self.create_subscription(String, PRESENT_TOPIC, self.on_present, command_qos())
+        self.create_subscription(String, PLACE_COMMAND_TOPIC, self.on_place, command_qos())
+        self.create_subscription(String, RESET_TOPIC, self.on_reset, command_qos())
         self.get_logger().info(
             f"ready in {time.perf_counter() - t:.1f} s: {len(self.sim.world.items)} item(s) in the box, "
             f"scene cloud on {SCENE_CLOUD_TOPIC} ({BOX_FRAME} frame)"

@@ -21,6 +21,7 @@ from pack_cell.evaluation import reference
 from pack_cell.evaluation.experiment_figures import save_clusters_png, save_placement_png, save_rates_png
 from pack_cell.evaluation.placers import ModelPlacer, Placement, Placer, scene_items
 from pack_cell.evaluation.statistics import (
+    ClusterCentres,
     after_all_ms_md,
     cluster_centres,
     difference_interval,
@@ -31,7 +32,7 @@ from pack_cell.evaluation.statistics import (
 from pack_cell.sim_cell import YAWS
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.packing_sim import PackingSim
-from pack_sim.plausibility import ms_md
+from pack_sim.plausibility import Distances, SceneItem, ms_md
 
 
 @dataclass
@@ -194,7 +195,19 @@ def single_items(ev: Evaluation, novel: bool) -> Section:
 # --- 3: real data through the camera path -------------------------------------------------------------
 
 
-def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Section:
+@dataclass
+class RecordedScene:
+    """A thesis 3.5 scene recorded as a noisy RealSense .bag and read back through the camera path."""
+
+    bag: Path
+    received_points: int
+    recorded: tuple[np.ndarray, np.ndarray | None]  # the conditioned cloud from the recording
+    clean: tuple[np.ndarray, np.ndarray | None]  # the simulator's noiseless cloud of the same scene
+    scene: list[SceneItem]
+
+
+def condition(ev: Evaluation, xyz: np.ndarray, rgb: np.ndarray | None):
+    """A camera-frame cloud through camera_node's conditioning (the simulated camera's pose)."""
     from pack_perception.conditioning import (
         DEFAULT_CAMERA_POSITION,
         DEFAULT_CAMERA_RPY_DEG,
@@ -202,9 +215,36 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
         condition_cloud,
         pose_matrix,
     )
+
+    box_from_camera = pose_matrix(DEFAULT_CAMERA_POSITION, DEFAULT_CAMERA_RPY_DEG)
+    return condition_cloud(xyz, rgb, box_from_camera, ConditioningConfig(box=ev.sim.world.box, seed=ev.seed))
+
+
+def record_scene(ev: Evaluation, k: int, case: reference.RealCase, rec_dir: Path) -> RecordedScene:
+    """Build the case's scene, record it with sensor noise, read the recording back, condition it."""
     from pack_perception.realsense_bag import read_realsense_bag, write_realsense_bag
     from pack_perception.sim_recording import SensorNoise, pixel_index_intrinsics, sensor_images
 
+    ev.sim.reset(seed=ev.seed + k, items=list(case.scene))
+    obs = ev.sim.observe(seed=ev.seed + k)
+    depth, colour = sensor_images(obs.frame, SensorNoise(), np.random.default_rng(ev.seed + k))
+    intrinsics = pixel_index_intrinsics(ev.sim.camera.config.intrinsic_matrix())
+    bag = rec_dir / f"scene_{k + 1}_{case.item}.bag"
+    if bag.exists():
+        bag.unlink()
+    write_realsense_bag(bag, [(10**18, depth, colour)], intrinsics, intrinsics)
+    frame = next(read_realsense_bag(bag))
+    cloud = condition(ev, frame.xyz, frame.rgb)
+    return RecordedScene(
+        bag,
+        frame.received_points,
+        (cloud.xyz, cloud.rgb),
+        (obs.cloud.xyz, obs.cloud.rgb),
+        scene_items(ev.sim),
+    )
+
+
+def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Section:
     section = Section(
         "real",
         "Recorded scenes through the camera path (thesis 3.5)",
@@ -217,33 +257,17 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
     )
     rec_dir = ev.out / "recordings"
     rec_dir.mkdir(parents=True, exist_ok=True)
-    box_from_camera = pose_matrix(DEFAULT_CAMERA_POSITION, DEFAULT_CAMERA_RPY_DEG)
     rows = []
     cases = reference.REAL_CASES[:1] if ev.quick else reference.REAL_CASES
     for k, case in enumerate(tqdm(cases, desc="real", leave=False)):
-        ev.sim.reset(seed=ev.seed + k, items=list(case.scene))
-        obs = ev.sim.observe(seed=ev.seed + k)
-        scene = scene_items(ev.sim)
-        depth, colour = sensor_images(obs.frame, SensorNoise(), np.random.default_rng(ev.seed + k))
-        intrinsics = pixel_index_intrinsics(ev.sim.camera.config.intrinsic_matrix())
-        bag = rec_dir / f"scene_{k + 1}_{case.item}.bag"
-        if bag.exists():
-            bag.unlink()
-        write_realsense_bag(bag, [(10**18, depth, colour)], intrinsics, intrinsics)
-        frame = next(read_realsense_bag(bag))
-        cloud = condition_cloud(
-            frame.xyz, frame.rgb, box_from_camera, ConditioningConfig(box=ev.sim.world.box, seed=ev.seed)
-        )
+        rec = record_scene(ev, k, case, rec_dir)
         item = ev.sim.item_cloud(case.item, 10000)
         hard = ev.sim.library.spec(case.item).hard
-        result = {"item": case.item, "scene": list(case.scene), "bag": ev.rel(bag), "models": {}}
+        result = {"item": case.item, "scene": list(case.scene), "bag": ev.rel(rec.bag), "models": {}}
         for model, placer in ev.models.items():
-            for source, (xyz, rgb) in (
-                ("recording", (cloud.xyz, cloud.rgb)),
-                ("clean", (obs.cloud.xyz, obs.cloud.rgb)),
-            ):
+            for source, (xyz, rgb) in (("recording", rec.recorded), ("clean", rec.clean)):
                 heatmap = placer.predictor.predict(xyz, rgb, item.xyz, item.rgb, YAWS, seed=ev.seed)
-                d = ms_md(heatmap.best_xyz[:2], hard, scene, special_case=True)
+                d = ms_md(heatmap.best_xyz[:2], hard, rec.scene, special_case=True)
                 result["models"].setdefault(model, {})[source] = {
                     "best": [round(float(v), 4) for v in heatmap.best_xyz],
                     "score": heatmap.best_score,
@@ -258,7 +282,7 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
                         source,
                         fmt(d.ms),
                         fmt(d.md),
-                        "n.a." if d.ms_lt_md is None else ("yes" if d.ms_lt_md else "no"),
+                        _yes_no(d.ms_lt_md),
                         f"{heatmap.best_score:.2f}",
                     ]
                 )
@@ -266,13 +290,11 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
                     fig = ev.figure(f"real_{k + 1}_{case.item}_{model}.png")
                     save_heatmap_png(fig, heatmap, rgb, f"recorded scene {k + 1}: {case.item} ({model})")
                     section.figures.append(ev.rel(fig))
-        result["points"] = frame.received_points
+        result["points"] = rec.received_points
         section.results[f"scene_{k + 1}"] = result
     for path, item_name in recordings:
         xyz, rgb = load_recording(path)
-        cloud = condition_cloud(
-            xyz, rgb, box_from_camera, ConditioningConfig(box=ev.sim.world.box, seed=ev.seed)
-        )
+        cloud = condition(ev, xyz, rgb)
         item = ev.sim.item_cloud(item_name, 10000)
         for model, placer in ev.models.items():
             heatmap = placer.predictor.predict(cloud.xyz, cloud.rgb, item.xyz, item.rgb, YAWS, seed=ev.seed)
@@ -304,6 +326,101 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
 # --- 4: packing lists --------------------------------------------------------------------------------
 
 
+@dataclass
+class ListRun:
+    """One model packing one order from an empty box: the placements, then the box at the end."""
+
+    placements: list[Placement]
+    final: list[SceneItem]  # every item where it finally lies
+    after: list[Distances]  # each final item's MS / MD against all the others
+    centres: ClusterCentres
+
+
+def pack_list(ev: Evaluation, placer: Placer, items: Sequence[str], desc: str) -> ListRun:
+    """Pack the order item by item into an empty box at the placer's best point (no retries)."""
+    ev.sim.reset(seed=ev.seed, items=[])
+    placements = [
+        placer.place(ev.sim, name, ev.seed + i) for i, name in enumerate(tqdm(items, desc=desc, leave=False))
+    ]
+    final = scene_items(ev.sim)
+    return ListRun(placements, final, after_all_ms_md(final), cluster_centres(final))
+
+
+def _yes_no(value: bool | None) -> str:
+    return "n.a." if value is None else ("yes" if value else "no")
+
+
+def _list_results(order: reference.ListOrder, runs: dict[str, ListRun]) -> dict:
+    return {
+        "order": list(order.items),
+        "models": {
+            model: {
+                "placements": [p.row() for p in run.placements],
+                "after": [{"item": s.name, "ms": a.ms, "md": a.md} for s, a in zip(run.final, run.after)],
+                "hard_centre": run.centres.hard,
+                "soft_centre": run.centres.soft,
+                "separation": run.centres.separation,
+                "stable": sum(p.stable for p in run.placements),
+                "plausible": sum(p.plausible for p in run.placements),
+            }
+            for model, run in runs.items()
+        },
+    }
+
+
+def _list_tables(order: reference.ListOrder, runs: dict[str, ListRun]) -> list[Table]:
+    during_rows, after_rows = [], []
+    for model, run in runs.items():
+        for p in run.placements:
+            d = p.distances
+            during_rows.append(
+                [
+                    model,
+                    p.item,
+                    fmt(d.ms),
+                    fmt(d.md),
+                    _yes_no(d.ms_lt_md),
+                    _yes_no(p.stable),
+                    _yes_no(p.plausible),
+                ]
+            )
+        during = [p.distances for p in run.placements]
+        m = (mean_sd([d.ms for d in during])[0], mean_sd([d.md for d in during])[0])
+        during_rows.append([model, "**mean**", fmt(m[0]), fmt(m[1]), "", "", ""])
+        after_rows += [[model, s.name, fmt(a.ms), fmt(a.md)] for s, a in zip(run.final, run.after)]
+        am = (mean_sd([a.ms for a in run.after])[0], mean_sd([a.md for a in run.after])[0])
+        after_rows.append([model, "**mean**", fmt(am[0]), fmt(am[1])])
+        after_rows.append([model, "cluster centres apart (m)", fmt(run.centres.separation), ""])
+    for model, rows in order.thesis_during.items():
+        during_rows += [[f"thesis {model}", n, fmt(ms), fmt(md), "", "", ""] for n, ms, md in rows]
+    for model, rows in order.thesis_after.items():
+        after_rows += [[f"thesis {model}", n, fmt(ms), fmt(md)] for n, ms, md in rows]
+    n = len(order.items)
+    return [
+        Table(
+            f"{n} items, during placement: {', '.join(order.items)}",
+            ["model", "item", "MS (m)", "MD (m)", "MS < MD", "stable", "plausible"],
+            during_rows,
+            order.note,
+        ),
+        Table(f"{n} items, after all are placed", ["model", "item", "MS (m)", "MD (m)"], after_rows),
+    ]
+
+
+def _list_finding(order: reference.ListOrder, runs: dict[str, ListRun]) -> str:
+    n = len(order.items)
+    summary = []
+    for model, run in runs.items():
+        am = (mean_sd([a.ms for a in run.after])[0], mean_sd([a.md for a in run.after])[0])
+        stable = sum(p.stable for p in run.placements)
+        plausible = sum(p.plausible for p in run.placements)
+        summary.append(
+            f"{model} mean MS {fmt(am[0])} / MD {fmt(am[1])} m after all, centres "
+            f"{fmt(run.centres.separation)} m apart, {stable}/{n} stable, {plausible}/{n} plausible"
+        )
+    return f"{n}-item order: " + "; ".join(summary) + "."
+
+
 def packing_lists(ev: Evaluation) -> Section:
     orders = reference.LIST_ORDERS[:1] if ev.quick else reference.LIST_ORDERS
     section = Section(
@@ -315,79 +432,19 @@ def packing_lists(ev: Evaluation) -> Section:
         "of the hard and of the soft items at the end.",
     )
     for order in orders:
-        finals = {}
-        key = f"{len(order.items)}_items"
-        section.results[key] = {"order": list(order.items), "models": {}}
-        during_rows, after_rows = [], []
-        for model, placer in ev.models.items():
-            ev.sim.reset(seed=ev.seed, items=[])
-            placements = [
-                placer.place(ev.sim, name, ev.seed + i)
-                for i, name in enumerate(
-                    tqdm(order.items, desc=f"list {len(order.items)} {model}", leave=False)
-                )
-            ]
-            final = scene_items(ev.sim)
-            after = after_all_ms_md(final)
-            centres = cluster_centres(final)
-            finals[model] = (final, centres)
-            during = [p.distances for p in placements]
-            section.results[key]["models"][model] = {
-                "placements": [p.row() for p in placements],
-                "after": [{"item": s.name, "ms": a.ms, "md": a.md} for s, a in zip(final, after)],
-                "hard_centre": centres.hard,
-                "soft_centre": centres.soft,
-                "separation": centres.separation,
-                "stable": sum(p.stable for p in placements),
-                "plausible": sum(p.plausible for p in placements),
-            }
-            for p, d in zip(placements, during):
-                during_rows.append(
-                    [
-                        model,
-                        p.item,
-                        fmt(d.ms),
-                        fmt(d.md),
-                        "n.a." if d.ms_lt_md is None else ("yes" if d.ms_lt_md else "no"),
-                        "yes" if p.stable else "no",
-                        "yes" if p.plausible else "no",
-                    ]
-                )
-            m = (mean_sd([d.ms for d in during])[0], mean_sd([d.md for d in during])[0])
-            during_rows.append([model, "**mean**", fmt(m[0]), fmt(m[1]), "", "", ""])
-            for s, a in zip(final, after):
-                after_rows.append([model, s.name, fmt(a.ms), fmt(a.md)])
-            am = (mean_sd([a.ms for a in after])[0], mean_sd([a.md for a in after])[0])
-            after_rows.append([model, "**mean**", fmt(am[0]), fmt(am[1])])
-            after_rows.append([model, "cluster centres apart (m)", fmt(centres.separation), ""])
-        for model, rows in order.thesis_during.items():
-            during_rows += [[f"thesis {model}", n, fmt(ms), fmt(md), "", "", ""] for n, ms, md in rows]
-        for model, rows in order.thesis_after.items():
-            after_rows += [[f"thesis {model}", n, fmt(ms), fmt(md)] for n, ms, md in rows]
         n = len(order.items)
-        section.tables.append(
-            Table(
-                f"{n} items, during placement: {', '.join(order.items)}",
-                ["model", "item", "MS (m)", "MD (m)", "MS < MD", "stable", "plausible"],
-                during_rows,
-                order.note,
-            )
-        )
-        section.tables.append(
-            Table(f"{n} items, after all are placed", ["model", "item", "MS (m)", "MD (m)"], after_rows)
-        )
+        runs = {
+            model: pack_list(ev, placer, order.items, f"list {n} {model}")
+            for model, placer in ev.models.items()
+        }
+        section.results[f"{n}_items"] = _list_results(order, runs)
+        section.tables += _list_tables(order, runs)
         figure = ev.figure(f"list_{n}_items.png")
-        save_clusters_png(figure, finals, f"{n} items packed from an empty box")
+        save_clusters_png(
+            figure, {m: (r.final, r.centres) for m, r in runs.items()}, f"{n} items packed from an empty box"
+        )
         section.figures.append(ev.rel(figure))
-        summary = []
-        for model in ev.models:
-            r = section.results[key]["models"][model]
-            am = (mean_sd([a["ms"] for a in r["after"]])[0], mean_sd([a["md"] for a in r["after"]])[0])
-            summary.append(
-                f"{model} mean MS {fmt(am[0])} / MD {fmt(am[1])} m after all, centres "
-                f"{fmt(r['separation'])} m apart, {r['stable']}/{n} stable, {r['plausible']}/{n} plausible"
-            )
-        section.findings.append(f"{n}-item order: " + "; ".join(summary) + ".")
+        section.findings.append(_list_finding(order, runs))
     return section
 
 
@@ -399,6 +456,45 @@ RATE_METRICS = ("stable", "ms_lt_md", "plausible", "stable_and_plausible")
 def _rate(k: int, n: int) -> dict:
     low, high = wilson_interval(k, n) if n else (0.0, 0.0)
     return {"k": k, "n": n, "rate": k / n if n else 0.0, "low": low, "high": high}
+
+
+def placement_rates(placements: Sequence[Placement]) -> dict[str, dict]:
+    """Each of RATE_METRICS with its Wilson interval (MS < MD over the placements where it is defined)."""
+    defined = [p for p in placements if p.distances.ms_lt_md is not None]
+    return {
+        "stable": _rate(sum(p.stable for p in placements), len(placements)),
+        "ms_lt_md": _rate(sum(bool(p.distances.ms_lt_md) for p in defined), len(defined)),
+        "plausible": _rate(sum(p.plausible for p in placements), len(placements)),
+        "stable_and_plausible": _rate(sum(p.success for p in placements), len(placements)),
+    }
+
+
+def items_before_failure(
+    ev: Evaluation, placer: Placer, orders: Sequence[Sequence[str]], desc: str
+) -> list[int]:
+    """For each order, packed from an empty box: items placed stably and plausibly before the first
+    one that is not."""
+    counts = []
+    for j, order in enumerate(tqdm(orders, desc=desc, leave=False)):
+        ev.sim.reset(seed=ev.seed + 20_000 + j, items=[])
+        count = 0
+        for i, item in enumerate(order):
+            if not placer.place(ev.sim, item, ev.seed + 20_000 + 100 * j + i).success:
+                break
+            count += 1
+        counts.append(count)
+    return counts
+
+
+def run_summary(counts: Sequence[int], order_len: int) -> dict:
+    m, low, high = mean_interval(counts)
+    return {
+        "counts": list(counts),
+        "mean": m,
+        "low": low,
+        "high": high,
+        "completed": sum(c == order_len for c in counts),
+    }
 
 
 def success_rates(ev: Evaluation) -> Section:
@@ -427,36 +523,15 @@ def success_rates(ev: Evaluation) -> Section:
             for i in tqdm(range(n_scenes), desc=f"rates: {name}", leave=False)
         ]
         raw[name] = [p.row() for p in placements]
-        defined = [p for p in placements if p.distances.ms_lt_md is not None]
-        rates[name] = {
-            "stable": _rate(sum(p.stable for p in placements), len(placements)),
-            "ms_lt_md": _rate(sum(bool(p.distances.ms_lt_md) for p in defined), len(defined)),
-            "plausible": _rate(sum(p.plausible for p in placements), len(placements)),
-            "stable_and_plausible": _rate(sum(p.success for p in placements), len(placements)),
-        }
-    runs: dict[str, dict] = {}
+        rates[name] = placement_rates(placements)
     orders = [
         [str(x) for x in np.random.default_rng(ev.seed + 20_000 + j).choice(TRAINING_ITEMS, order_len)]
         for j in range(n_orders)
     ]
-    for name, placer in placers.items():
-        counts = []
-        for j, order in enumerate(tqdm(orders, desc=f"runs: {name}", leave=False)):
-            ev.sim.reset(seed=ev.seed + 20_000 + j, items=[])
-            count = 0
-            for i, item in enumerate(order):
-                if not placer.place(ev.sim, item, ev.seed + 20_000 + 100 * j + i).success:
-                    break
-                count += 1
-            counts.append(count)
-        m, low, high = mean_interval(counts)
-        runs[name] = {
-            "counts": counts,
-            "mean": m,
-            "low": low,
-            "high": high,
-            "completed": sum(c == order_len for c in counts),
-        }
+    runs = {
+        name: run_summary(items_before_failure(ev, placer, orders, f"runs: {name}"), order_len)
+        for name, placer in placers.items()
+    }
     section.results = {"rates": rates, "runs": runs, "placements": raw, "acting": acting, "orders": orders}
 
     def cell(r: dict) -> str:
