@@ -131,6 +131,14 @@ def test_launch_file_starts_the_plan_for_each_scene_source(monkeypatch, source: 
     assert affordance.parameters["item_must_follow_scene"] is (source == "sim")
 
 
+def test_namespace_puts_every_node_of_the_cell_in_it(monkeypatch) -> None:
+    launched = _launch(monkeypatch, namespace="cell_a")
+    assert {n["namespace"] for n in launched} == {"/cell_a"}
+    assert {n.namespace for n in cell_nodes(CONFIG)} == {""}
+    with pytest.raises(CellConfigError, match="not a ROS namespace"):
+        cell_nodes(CONFIG, {"namespace": "cell a"})
+
+
 def test_launch_file_refuses_an_unknown_scene_source(monkeypatch) -> None:
     with pytest.raises(ValueError, match="not one of"):
         _launch(monkeypatch, scene_source="kinect")
@@ -180,10 +188,10 @@ def test_bringup_params_file_nests_dotted_names(tmp_path: Path) -> None:
 
     assert nested({"box.inner_x": 0.4, "seed": 1}) == {"box": {"inner_x": 0.4}, "seed": 1}
     path = write_params_file(tmp_path / "p.yaml", cell_nodes(CONFIG))
-    assert "&" not in path.read_text() and "*" not in path.read_text()  # rcl refuses YAML aliases
+    assert not re.search(r"[&*]id\d", path.read_text())  # no anchors or aliases: rcl refuses them
     doc = yaml.safe_load(path.read_text())
-    assert doc["sim_node"]["ros__parameters"]["box"]["inner_z"] == CONFIG.box.inner_z
-    assert doc["packer_node"]["ros__parameters"]["order"] == list(CONFIG.thesis_order)
+    assert doc["/**/sim_node"]["ros__parameters"]["box"]["inner_z"] == CONFIG.box.inner_z
+    assert doc["/**/packer_node"]["ros__parameters"]["order"] == list(CONFIG.thesis_order)
 
 
 @pytest.mark.parametrize(
@@ -210,11 +218,12 @@ def test_bringup_params_file_is_read_by_rcl(tmp_path: Path) -> None:
 
     path = write_params_file(tmp_path / "p.yaml", cell_nodes(CONFIG, {"scene_items": ["apple"]}))
     context = Context()
-    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
+    rclpy.init(args=["--ros-args", "--params-file", str(path), "-r", "__ns:=/cell_a"], context=context)
     try:
         node = rclpy.create_node(
             "packer_node", context=context, automatically_declare_parameters_from_overrides=True
         )
+        assert node.get_fully_qualified_name() == "/cell_a/packer_node"
         assert node.get_parameter("box.inner_x").value == CONFIG.box.inner_x
         assert list(node.get_parameter("order").value) == list(CONFIG.thesis_order)
         assert list(node.get_parameter("reset_items").value) == ["apple"]

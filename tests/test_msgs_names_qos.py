@@ -20,10 +20,13 @@ TOPICS = [getattr(names, n) for n in names.__all__ if n.endswith("_TOPIC")]
 FRAMES = [getattr(names, n) for n in names.__all__ if n.endswith("_FRAME")]
 
 
-def test_topic_names_are_valid_and_unique() -> None:
+def test_topic_names_are_valid_unique_and_relative() -> None:
+    """The cell's own topics resolve in the node's namespace (two cells on one domain stay apart);
+    only the camera driver's topic, which lives outside the cell, is absolute."""
     assert len(TOPICS) == 15 and len(set(TOPICS)) == len(TOPICS)
     for topic in TOPICS:
-        assert validate_full_topic_name(topic) is True
+        assert validate_full_topic_name("/" + topic.lstrip("/")) is True
+    assert [t for t in TOPICS if t.startswith("/")] == [names.REALSENSE_CLOUD_TOPIC]
 
 
 def test_frame_names_have_no_leading_slash() -> None:

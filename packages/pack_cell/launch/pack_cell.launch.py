@@ -45,6 +45,7 @@ def _nodes(context, *args, **kwargs):
             name=n.name,
             parameters=[n.parameters],
             remappings=list(n.remappings),
+            namespace=n.namespace,
             output="screen",
         )
         for n in cell_nodes(config, values)

@@ -99,7 +99,8 @@ class _NoAliasDumper(yaml.SafeDumper):
 
 def write_params_file(path: Path, nodes: list[NodeLaunch]) -> Path:
     """One ROS 2 parameters file for the nodes (the same file works with ``ros2 run ... --params-file``)."""
-    doc = {n.name: {"ros__parameters": nested(n.parameters)} for n in nodes}
+    # "/**/name": the node in whatever namespace the cell runs in.
+    doc = {f"/**/{n.name}": {"ros__parameters": nested(n.parameters)} for n in nodes}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     text = yaml.dump(doc, Dumper=_NoAliasDumper, sort_keys=False)  # rcl refuses YAML aliases
@@ -112,6 +113,8 @@ def node_command(node: NodeLaunch, params: Path) -> list[str]:
     argv = [sys.executable, "-u", "-m", node.module, "--ros-args", "--params-file", str(params)]
     for source, target in node.remappings:
         argv += ["-r", f"{source}:={target}"]
+    if node.namespace:
+        argv += ["-r", f"__ns:={node.namespace}"]
     return argv
 
 

@@ -15,8 +15,9 @@ cloud is remapped to /pack/sim/scene_cloud, so the affordance node sees only the
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import yaml
@@ -25,7 +26,7 @@ from pack_cell.config import Argument, CellConfig, CellConfigError
 from pack_msgs_py.box import box_parameters
 from pack_msgs_py.names import SCENE_CLOUD_TOPIC
 
-SIM_SCENE_CLOUD_TOPIC = "/pack/sim/scene_cloud"
+SIM_SCENE_CLOUD_TOPIC = "pack/sim/scene_cloud"
 """Where sim_node's own rendered cloud goes while a camera provides the scene cloud."""
 
 CAMERA_SOURCES = ("bag", "realsense_bag", "topic")
@@ -39,6 +40,7 @@ class NodeLaunch:
     executable: str
     parameters: dict[str, Any]
     remappings: tuple[tuple[str, str], ...] = field(default=())
+    namespace: str = ""  # "" = the root namespace; else an absolute namespace such as /cell_a
 
     @property
     def name(self) -> str:
@@ -89,9 +91,22 @@ def resolve_arguments(config: CellConfig, values: Mapping[str, Any] | None = Non
     return {name: argument_value(a, values.get(name, a.default)) for name, a in config.arguments.items()}
 
 
+def namespace_of(value: str) -> str:
+    """'' or an absolute ROS namespace ('cell_a' -> '/cell_a'); a bad name is an error."""
+    text = str(value).strip().strip("/")
+    if not text:
+        return ""
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*", text):
+        raise CellConfigError(
+            f"namespace {value!r} is not a ROS namespace (letters, digits, _ and /, starting with a letter)"
+        )
+    return "/" + text
+
+
 def cell_nodes(config: CellConfig, values: Mapping[str, Any] | None = None) -> list[NodeLaunch]:
     """The cell's nodes for these launch arguments (defaults from the config)."""
     v = resolve_arguments(config, values)
+    namespace = namespace_of(v.get("namespace", ""))
     source, box = v["scene_source"], box_parameters(config.box)
     fixed = config.node_parameters
 
@@ -153,4 +168,4 @@ def cell_nodes(config: CellConfig, values: Mapping[str, Any] | None = None) -> l
             ),
         )
     )
-    return nodes
+    return [replace(n, namespace=namespace) for n in nodes]

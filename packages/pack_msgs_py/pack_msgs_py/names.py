@@ -3,6 +3,12 @@
 One place for the strings, so a renamed topic cannot silently split the graph into
 publishers and subscribers that never meet. Nodes should still expose their topics as
 remappable (launch ``remappings``); these are the defaults.
+
+The cell's names are relative: each node resolves them in its own namespace, so a cell started
+in namespace ``/cell_a`` (``-r __ns:=/cell_a``, ``pack_cell --namespace cell_a``, the launch
+file's ``namespace`` argument) talks on ``/cell_a/pack/...`` and two cells share a ROS domain
+without cross-talk. In the root namespace they resolve to ``/pack/...``. The camera driver's
+topic stays absolute: a driver runs outside the cell's namespace.
 """
 
 from __future__ import annotations
@@ -31,46 +37,46 @@ __all__ = [
 
 # --- topics -------------------------------------------------------------------------------
 
-SCENE_CLOUD_TOPIC = "/pack/scene/cloud"
+SCENE_CLOUD_TOPIC = "pack/scene/cloud"
 """sensor_msgs/PointCloud2 of the box contents (xyz + rgb) in BOX_FRAME; latched."""
 
-ITEM_CLOUD_TOPIC = "/pack/item/cloud"
+ITEM_CLOUD_TOPIC = "pack/item/cloud"
 """sensor_msgs/PointCloud2 of the item to be placed next, in ITEM_FRAME; latched."""
 
-SCENE_STATE_TOPIC = "/pack/scene/state"
+SCENE_STATE_TOPIC = "pack/scene/state"
 """std_msgs/String with a ``SceneState`` JSON payload: ground truth of the simulated box."""
 
-HEATMAP_TOPIC = "/pack/affordance/heatmap"
+HEATMAP_TOPIC = "pack/affordance/heatmap"
 """sensor_msgs/PointCloud2 with an extra float32 ``affordance`` field, for RViz (Intensity)."""
 
-BEST_PLACEMENT_TOPIC = "/pack/affordance/best_placement"
+BEST_PLACEMENT_TOPIC = "pack/affordance/best_placement"
 """geometry_msgs/PoseStamped of the best placement (position + yaw) in BOX_FRAME; latched."""
 
-TOP_K_TOPIC = "/pack/affordance/top_k"
+TOP_K_TOPIC = "pack/affordance/top_k"
 """geometry_msgs/PoseArray of the k best placements, best first, in BOX_FRAME; latched."""
 
-PREDICTION_TOPIC = "/pack/affordance/prediction"
+PREDICTION_TOPIC = "pack/affordance/prediction"
 """std_msgs/String with an ``AffordancePrediction`` JSON payload: top k with scores and input stamps."""
 
-PLACE_COMMAND_TOPIC = "/pack/sim/place"
+PLACE_COMMAND_TOPIC = "pack/sim/place"
 """std_msgs/String with a ``PlacementCommand`` JSON payload: asks the simulator to drop an item."""
 
-PLACE_RESULT_TOPIC = "/pack/sim/place_result"
+PLACE_RESULT_TOPIC = "pack/sim/place_result"
 """std_msgs/String with a ``PlacementResult`` JSON payload: what the simulated drop did."""
 
-PRESENT_TOPIC = "/pack/sim/present"
+PRESENT_TOPIC = "pack/sim/present"
 """std_msgs/String with an ``ItemRequest`` JSON payload: present this item next (its cloud follows)."""
 
-RESET_TOPIC = "/pack/sim/reset"
+RESET_TOPIC = "pack/sim/reset"
 """std_msgs/String: empty text empties the box; a ``ResetRequest`` JSON payload builds a given scene."""
 
-ORDER_TOPIC = "/pack/packer/order"
+ORDER_TOPIC = "pack/packer/order"
 """std_msgs/String with an ``Order`` JSON payload: the grocery items to pack."""
 
-PACK_ITEM_RESULT_TOPIC = "/pack/packer/item_result"
+PACK_ITEM_RESULT_TOPIC = "pack/packer/item_result"
 """std_msgs/String with a ``PackedItem`` JSON payload: one item of an order placed (or failed)."""
 
-PACK_RESULT_TOPIC = "/pack/packer/result"
+PACK_RESULT_TOPIC = "pack/packer/result"
 """std_msgs/String with an ``OrderResult`` JSON payload: the packer's summary of a whole order."""
 
 REALSENSE_CLOUD_TOPIC = "/camera/camera/depth/color/points"

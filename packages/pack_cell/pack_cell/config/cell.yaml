@@ -54,6 +54,11 @@ arguments:
   camera_topic:
     default: /camera/camera/depth/color/points
     description: The driver's cloud topic, for scene_source topic.
+  namespace:
+    default: ""
+    description: >-
+      ROS namespace of every node of this cell (e.g. cell_a); cells in different namespaces share
+      a ROS domain without cross-talk. Empty = the root namespace.
 
 # Fixed parameters per node (each node's table in the README lists them all); the launch
 # arguments above set the ones they name.
