@@ -114,10 +114,7 @@ def test_cloud_input_profiles_reject_other_choices(choice: str) -> None:
 
 
 def test_command_qos() -> None:
-    """Every command arrives, a burst is queued, and a late subscriber gets no stale command."""
-    assert _shape(command_qos()) == (
-        ReliabilityPolicy.RELIABLE,
-        DurabilityPolicy.VOLATILE,
-        HistoryPolicy.KEEP_LAST,
-        10,
-    )
+    """Every command arrives, a burst is queued whole (keep all), a late subscriber gets no stale
+    command."""
+    shape = _shape(command_qos())
+    assert shape[:3] == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_ALL)

@@ -46,4 +46,7 @@ def judge_placement(
         box,
     )
     distances = ms_md(aimed_xy, spec.hard, scene_before, special_case=True)
+    outside = outcome.get("outside") or ("" if outcome.get("inside_box", True) else "outside the walls")
+    if outside:  # the box is a hard limit: nothing outside it is a plausible placement
+        return Judgement(distances, False, "outside_box", f"rests {outside}")
     return Judgement(distances, bool(verdict.plausible), verdict.clause, verdict.reason)

@@ -16,6 +16,7 @@ tests run in-process: this node is its CellClient over the cell's topics.
 
 from __future__ import annotations
 
+import os
 import queue
 import re
 import threading
@@ -31,8 +32,9 @@ from std_msgs.msg import String
 
 from pack_affordance.figures import save_heatmap_png
 from pack_affordance.inference import Heatmap
+from pack_cell.order_journal import JournalError, OrderJournal
 from pack_cell.order_report import save_packed_box_png, write_order_report
-from pack_cell.placement_loop import PlacementFailed, Prediction, failed_item, place_item
+from pack_cell.placement_loop import BoxFull, PlacementFailed, Prediction, failed_item, place_item
 from pack_msgs_py import (
     HEATMAP_TOPIC,
     ORDER_TOPIC,
@@ -101,6 +103,21 @@ class WaitTimeout(RuntimeError):
     """A wait ran past its deadline; the message says what was awaited."""
 
 
+STAGING = ".staging"
+"""Subfolder of report_dir where report files are written before they are moved into place."""
+
+
+class OrderRefused(RuntimeError):
+    """An order that cannot run (a used id, a reset that was refused); the message says why."""
+
+
+def order_id_problem(order_id: str) -> str | None:
+    """Why an order id cannot name a report folder, or None: a plain name, no path."""
+    if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}", order_id) or order_id.strip(".") == "":
+        return f"order_id {order_id!r} must be a plain name: letters, digits, _ . - (no path, at most 100)"
+    return None
+
+
 def _safe_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "order"
 
@@ -109,6 +126,13 @@ class PackerNode(Node):
     def __init__(self) -> None:
         super().__init__("packer_node")
         self.p = p = declare_parameters(self, PARAMETERS)
+        if p["retries"] < 0:
+            raise ValueError(f"parameter retries must be >= 0, got {p['retries']}")
+        if p["prediction_attempts"] < 1:
+            raise ValueError(f"parameter prediction_attempts must be >= 1, got {p['prediction_attempts']}")
+        for name in ("sim_ready_timeout_s", "prediction_timeout_s", "place_timeout_s", "state_timeout_s"):
+            if not p[name] > 0:
+                raise ValueError(f"parameter {name} must be > 0 s, got {p[name]}")
         self.library = ItemLibrary(ycb_root=p["ycb_root"] or None)
         self.box = box_from_parameters(p)
         self._cond = threading.Condition()
@@ -241,39 +265,83 @@ class PackerNode(Node):
             count += 1
             try:
                 self.pack(order, count)
+            except OrderRefused as exc:
+                self._refuse(order.order_id, str(exc))
             except WaitTimeout as exc:
                 if self._stopping:
                     return
-                self.get_logger().error(f"order aborted: {exc}")
+                self._refuse(order.order_id, f"aborted: {exc}")
             except Exception as exc:  # keep serving later orders whatever went wrong with this one
-                self.get_logger().error(f"order aborted: {type(exc).__name__}: {exc}")
+                self._refuse(order.order_id, f"aborted: {type(exc).__name__}: {exc}")
         if self.p["exit_when_done"] and not self._stopping:
             self.get_logger().info("done; shutting down (exit_when_done)")
             rclpy.try_shutdown(context=self.context)
 
     def pack(self, order: Order, count: int) -> OrderResult:
+        """Pack one order, journalling each item as it lands; resume it if its journal says it was
+        cut short; refuse a used order id."""
         p = self.p
         order_id = order.order_id or time.strftime(f"order_%Y%m%d_%H%M%S_{count}")
-        folder = Path(p["report_dir"]) / _safe_name(order_id)
+        if problem := order_id_problem(order_id):
+            return self._refuse(order_id, problem)
+        folder = Path(p["report_dir"]) / order_id
+        journal = OrderJournal(folder)
         t0 = time.perf_counter()
-        self.get_logger().info(f"order {order_id}: {len(order.items)} items -> {folder}")
         self._wait(
             lambda: self.state, p["sim_ready_timeout_s"], "scene state from the simulator (is sim_node up?)"
         )
-        if p["reset_before_order"]:
-            t = self._now()
-            self._publish(
-                self.reset_pub, ResetRequest(seed=p["reset_seed"], items=tuple(p["reset_items"])), "reset"
+        if journal.exists():
+            try:
+                previous = journal.read()
+            except JournalError as exc:
+                return self._refuse(order_id, str(exc))
+            if previous.finished or previous.order != tuple(order.items):
+                return self._refuse(
+                    order_id, f"order id {order_id!r} was used before (see {folder}): give the order a new id"
+                )
+            items, header = list(previous.items), previous.header
+            self.get_logger().warning(
+                f"order {order_id}: resuming after item {len(items)}/{len(order.items)} from {journal.path}"
             )
-            self._state_after(t, p["state_timeout_s"], "scene state after the reset")
-        items: list[PackedItem] = []
+        elif folder.exists() and any(folder.iterdir()):
+            return self._refuse(order_id, f"{folder} already holds a report: give the order a new id")
+        else:
+            if p["reset_before_order"]:
+                self._reset_box(order_id)
+            assert self.state is not None
+            header = {
+                "order_id": order_id,
+                "items": list(order.items),
+                "reset": self._reset_text(),
+                "generation": self.state.generation,
+                "started": time.time(),
+            }
+            journal.start(header)
+            items = []
+        self.get_logger().info(f"order {order_id}: {len(order.items)} items -> {folder}")
         heatmaps: list[tuple[int, str, PointCloud2]] = []
-        for index, name in enumerate(order.items):
-            item, heatmap = self.pack_item(order_id, index, name)
+        stop = ""  # why the rest of the order is not packed: the box is full, the sim restarted
+        for index in range(len(items), len(order.items)):
+            name = order.items[index]
+            spec = self.library.spec(name)
+            stop = stop or self._sim_restarted(header["generation"])
+            if stop:
+                item = failed_item(order_id, index, spec, f"not packed: {stop}", 0.0)
+            else:
+                item, heatmap, full = self.pack_item(order_id, index, name)
+                stop = self._sim_restarted(header["generation"])
+                if stop and item.placed:  # it went into a box that is no longer this order's
+                    item = failed_item(order_id, index, spec, f"lost: {stop}", item.total_s)
+                stop = stop or ("the box is full" if full else "")
+                heatmaps += [(index, name, heatmap)] if heatmap is not None else []
             items.append(item)
-            heatmaps += [(index, name, heatmap)] if heatmap is not None else []
+            journal.add_item(item)
+            self._write_report(folder, order_id, order.items, items, {"seconds": time.perf_counter() - t0})
             self.item_result_pub.publish(to_string_msg(item))
-            self.get_logger().info(self._describe(item))
+            if item.placed:
+                self.get_logger().info(self._describe(item))
+            else:
+                self.get_logger().error(self._describe(item))
         seconds = time.perf_counter() - t0
         # Figures after the order, so drawing them never adds to an item's latency.
         figures = [
@@ -282,26 +350,79 @@ class PackerNode(Node):
         figures += self._final_figure(folder, order_id, items)
         meta = {
             "checkpoint": self.prediction.checkpoint if self.prediction else "",
-            "reset": f"seed {p['reset_seed']}, items {list(p['reset_items'])}"
-            if p["reset_before_order"]
-            else "no",
+            "reset": header["reset"],
             "seconds": seconds,
             "figures": figures,
+            "stopped": stop,
         }
-        report = write_order_report(folder, order_id, order.items, items, meta)
+        report = self._write_report(folder, order_id, order.items, items, meta)
         result = OrderResult(
             order_id=order_id,
             items=tuple(items),
             completed=all(i.placed for i in items),
             report_dir=str(folder.resolve()),
             seconds=seconds,
+            error=stop,
         )
+        journal.finish({"completed": result.completed, "seconds": seconds, "stopped": stop})
         self.order_result_pub.publish(to_string_msg(result))
         self.get_logger().info(
             f"order {order_id}: {sum(i.placed for i in items)}/{len(items)} placed, "
-            f"{sum(i.placed and i.stable for i in items)} stable, in {seconds:.1f} s; report {report}"
+            f"{sum(i.placed and i.stable for i in items)} stable, in {seconds:.1f} s"
+            + (f", incomplete: {stop}" if stop else "")
+            + f"; report {report}"
         )
         return result
+
+    def _reset_text(self) -> str:
+        p = self.p
+        return f"seed {p['reset_seed']}, items {list(p['reset_items'])}" if p["reset_before_order"] else "no"
+
+    def _reset_box(self, order_id: str) -> None:
+        """Reset the simulated box; a refused reset (items that do not fit) aborts the order."""
+        p = self.p
+        t = self._now()
+        request = ResetRequest(
+            seed=p["reset_seed"], items=tuple(p["reset_items"]), request_id=f"{order_id}/reset"
+        )
+        self._publish(self.reset_pub, request, "reset")
+        state = self._state_after(t, p["state_timeout_s"], "scene state after the reset")
+        if state.error and state.request_id == request.request_id:
+            raise OrderRefused(state.error)
+
+    def _sim_restarted(self, generation: str) -> str:
+        state = self.state
+        if state is not None and generation and state.generation and state.generation != generation:
+            return (
+                f"the simulator restarted (generation {generation} -> {state.generation}): "
+                "the box is no longer the one this order packed"
+            )
+        return ""
+
+    def _refuse(self, order_id: str, reason: str) -> OrderResult:
+        """Answer an order that cannot run, on the result topic its sender waits on."""
+        self.get_logger().error(f"order {order_id!r} refused: {reason}")
+        result = OrderResult(
+            order_id=order_id, items=(), completed=False, report_dir="", seconds=0.0, error=reason
+        )
+        self.order_result_pub.publish(to_string_msg(result))
+        return result
+
+    def _write_report(
+        self, folder: Path, order_id: str, order: tuple[str, ...], items: list[PackedItem], meta: dict
+    ) -> Path:
+        """report.md + results.json, staged beside the report folder and moved in whole, so a kill
+        leaves no temporary file in the folder."""
+        staging = self._staging(order_id)
+        write_order_report(staging, order_id, order, items, meta)
+        for name in ("results.json", "report.md"):
+            os.replace(staging / name, folder / name)
+        return folder / "report.md"
+
+    def _staging(self, order_id: str) -> Path:
+        path = Path(self.p["report_dir"]) / STAGING / order_id
+        path.mkdir(parents=True, exist_ok=True)
+        return path
 
     def _prediction_for(self, t_request: float, scene_stamp: float) -> AffordancePrediction | None:
         pr = self.prediction
@@ -364,10 +485,12 @@ class PackerNode(Node):
             raise PlacementFailed(str(exc)) from exc
         return result
 
-    def pack_item(self, order_id: str, index: int, name: str) -> tuple[PackedItem, PointCloud2 | None]:
-        """One item through the placement loop; and the heatmap cloud its prediction came with."""
+    def pack_item(self, order_id: str, index: int, name: str) -> tuple[PackedItem, PointCloud2 | None, bool]:
+        """One item through the placement loop; the heatmap cloud its prediction came with; whether
+        the box was full."""
         t0 = time.perf_counter()
         self._step_heatmap = None
+        full = False
         try:
             step = place_item(
                 self,
@@ -379,9 +502,9 @@ class PackerNode(Node):
             )
             item = step.packed_item(order_id)
         except PlacementFailed as exc:
-            self.get_logger().error(f"{name}: not placed: {exc}")
+            full = isinstance(exc, BoxFull)
             item = failed_item(order_id, index, self.library.spec(name), str(exc), time.perf_counter() - t0)
-        return item, self._step_heatmap
+        return item, self._step_heatmap, full
 
     @staticmethod
     def _describe(i: PackedItem) -> str:
@@ -419,7 +542,9 @@ class PackerNode(Node):
             cloud = msg_to_cloud(msg, fields=("affordance", "yaw"))
             heatmap = Heatmap.from_point_scores(cloud.xyz, cloud.fields["affordance"], cloud.fields["yaw"])
             path = folder / f"step_{index + 1:02d}_{_safe_name(name)}.png"
-            save_heatmap_png(path, heatmap, cloud.rgb, f"step {index + 1}: {name}", self.box)
+            staged = self._staging(folder.name) / path.name
+            save_heatmap_png(staged, heatmap, cloud.rgb, f"step {index + 1}: {name}", self.box)
+            os.replace(staged, path)
             return str(path)
         except (CloudFormatError, ValueError, KeyError) as exc:
             self.get_logger().warning(f"no heatmap figure for step {index + 1}: {exc}")
@@ -432,8 +557,8 @@ class PackerNode(Node):
             return []
         try:
             cloud = msg_to_cloud(msg)
-            path = save_packed_box_png(
-                folder / "packed_box.png",
+            staged = save_packed_box_png(
+                self._staging(folder.name) / "packed_box.png",
                 cloud.xyz,
                 cloud.rgb,
                 state.items,
@@ -441,6 +566,8 @@ class PackerNode(Node):
                 self.box,
                 f"order {order_id}",
             )
+            path = folder / "packed_box.png"
+            os.replace(staged, path)
             return [str(path)]
         except (CloudFormatError, ValueError) as exc:
             self.get_logger().warning(f"no packed-box figure: {exc}")

@@ -7,7 +7,9 @@ evaluation's model placer and the tests run the same placement code and judge it
 
 For each item: note the box contents, get the ranked candidates for the item, drop it at the best
 one (clipped into the inner walls), and if the drop was unstable take it out again and try the
-next candidate, keeping the last attempt wherever it comes to rest; then judge the placement.
+next candidate, keeping the last attempt where it comes to rest; then judge the placement. The
+box is a hard limit: a drop that comes to rest outside it (over a wall, on the ground, above the
+rim) is never kept, and when no candidate stays inside, the box is full and the order ends there.
 """
 
 from __future__ import annotations
@@ -29,6 +31,10 @@ from pack_sim.plausibility import SceneItem
 
 class PlacementFailed(RuntimeError):
     """The cell could not place the item (no prediction, a timeout, a simulator error): says why."""
+
+
+class BoxFull(PlacementFailed):
+    """No candidate left the item at rest inside the box: the order cannot go on."""
 
 
 @dataclass(frozen=True)
@@ -177,13 +183,19 @@ def place_item(
         place_s, sense_s = place_s + result.physics_s, sense_s + result.render_s
         if result.error:
             raise PlacementFailed(result.error)
-        if result.stable:
+        if result.stable and not result.outside:
             break
         if on_unstable is not None:
-            note = "trying the next" if not last else "left where it came to rest"
+            why = f"outside the box ({result.outside})" if result.outside else "unstable"
+            note = "taken out" if result.outside or not last else "left where it came to rest"
             on_unstable(
-                f"{name}: unstable at candidate {attempt}/{len(candidates)} ({x:+.3f}, {y:+.3f}); {note}"
+                f"{name}: {why} at candidate {attempt}/{len(candidates)} ({x:+.3f}, {y:+.3f}); {note}"
             )
+    if result.outside:
+        raise BoxFull(
+            f"box full: none of {len(candidates)} candidate(s) left {name} in the box "
+            f"(last: {result.outside})"
+        )
     aimed = PlacementCandidate(x=x, y=y, z=c.z, yaw=c.yaw, score=c.score)
     judgement = judge_placement(spec, (x, y), result.to_dict(), scene_before, client.box)
     seconds = {
@@ -207,13 +219,18 @@ def pack_order(
 ) -> list[tuple[PackedItem, PackStep | None]]:
     """Place the items one after another into the client's current box (reset it first).
 
-    An item that cannot be placed is reported (PackedItem with ``error``) and the order goes on.
+    An item that cannot be placed is reported (PackedItem with ``error``) and the order goes on,
+    unless the box is full: then that item and every later one are reported as not packed.
     Unknown items fail before anything is placed.
     """
     specs = [client.item_spec(name) for name in items]
     out: list[tuple[PackedItem, PackStep | None]] = []
+    full = ""
     for index, spec in enumerate(specs):
         t0 = time.perf_counter()
+        if full:
+            out.append((failed_item(order_id, index, spec, f"not packed: {full}", 0.0), None))
+            continue
         try:
             step: PackStep | None = place_item(
                 client, index, spec.name, retries=retries, request_id=f"{order_id}/{index}", seed=seed + index
@@ -221,6 +238,7 @@ def pack_order(
             item = step.packed_item(order_id)
         except PlacementFailed as exc:
             step, item = None, failed_item(order_id, index, spec, str(exc), time.perf_counter() - t0)
+            full = "the box is full" if isinstance(exc, BoxFull) else ""
         out.append((item, step))
         if on_item is not None:
             on_item(item, step)

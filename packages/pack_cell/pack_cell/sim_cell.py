@@ -71,7 +71,8 @@ class SimCell:
         outcome = self.sim.place(
             command.item, command.x, command.y, command.yaw, keep_if_unstable=command.keep_if_unstable
         )
-        kept = outcome.stable or command.keep_if_unstable
         return replace(
-            placement_result(outcome, command.request_id), kept=kept, physics_s=time.perf_counter() - t
+            placement_result(outcome, command.request_id, outside=self.sim.outside_reason(outcome)),
+            kept=self.sim.keeps(outcome, command.keep_if_unstable),
+            physics_s=time.perf_counter() - t,
         )

@@ -368,6 +368,13 @@ class SceneState(Payload, name="scene_state"):
     items: tuple[SceneItemState, ...]
     seed: int | None
     stamp: float
+    generation: str = ""
+    """Changes when the simulator restarts: a packer that sees a new generation mid-order knows
+    the box is no longer the one it packed."""
+    request_id: str = ""
+    """The reset request this state answers ('' for any other change)."""
+    error: str = ""
+    """Why that reset was refused (the box is then unchanged); '' when it was done."""
 
 
 class PlacementCommand(Payload, name="placement_command"):
@@ -380,7 +387,9 @@ class PlacementCommand(Payload, name="placement_command"):
     request_id: str = ""
     keep_if_unstable: bool = True
     """False: an unstable drop is taken out again (the box stays as it was), so the packer can
-    retry elsewhere; True: the item stays wherever it came to rest."""
+    retry elsewhere; True: the item stays where it came to rest if that is inside the box. An item
+    that comes to rest outside the box (over a wall, on the ground, above the rim) is always taken
+    out again: the box is a hard limit."""
 
 
 class PlacementResult(Payload, name="placement_result"):
@@ -407,6 +416,9 @@ class PlacementResult(Payload, name="placement_result"):
     """Wall time of the drop and settling simulation."""
     render_s: float = 0.0
     """Wall time of rendering and publishing the new scene cloud (0 when the box did not change)."""
+    outside: str = ""
+    """Why the rest position is not in the box (over a wall, on the ground, above the rim), in
+    which case the item was taken out again; '' when it is in the box."""
 
 
 class ItemRequest(Payload, name="item_request"):

@@ -38,7 +38,7 @@ CLOUD_INPUT_CHOICES = ("auto", "latched", "sensor", "reliable")
 """Values of a node's cloud-input QoS parameter (``scene_qos``, ``item_qos``)."""
 
 COMMAND_DEPTH = 10
-"""History depth of command/result topics: a burst of requests is queued, not dropped."""
+"""Depth given with command_qos's keep-all history (unused by keep all; kept for tools that show it)."""
 
 
 def sensor_data_qos(depth: int = SENSOR_DATA_DEPTH) -> QoSProfile:
@@ -115,15 +115,16 @@ def cloud_subscription_qos(
 
 
 def command_qos() -> QoSProfile:
-    """Reliable, volatile, keep last 10: for std_msgs/String command and result topics.
+    """Reliable, volatile, keep all: for std_msgs/String command and result topics.
 
-    Every command must arrive (reliable), but a node that starts later must not act on an old one
-    (volatile: no replay), and a short burst is queued rather than overwritten (depth 10).
+    Every command must arrive and be answered (reliable, and keep all: a burst of commands is
+    queued, never overwritten as a keep-last queue would), but a node that starts later must not
+    act on an old one (volatile: no replay).
     """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
+        history=HistoryPolicy.KEEP_ALL,
         depth=COMMAND_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.VOLATILE,

@@ -24,6 +24,28 @@ def footprint_half_extents(size: Sequence[float], yaw: float) -> tuple[float, fl
     return 0.5 * (c * size[0] + s * size[1]), 0.5 * (s * size[0] + c * size[1])
 
 
+RIM_TOLERANCE = 0.05
+"""How far an item's top may stand above the rim and still count as in the box (m)."""
+
+
+def outside_reason(
+    box: BoxSpec, position: Sequence[float], height: float, support: str = "floor"
+) -> str | None:
+    """Why an item resting at ``position`` (bottom centre) is not in the box, or None if it is:
+    over or beyond a wall, resting on a wall or the ground, below the floor, or its top more than
+    RIM_TOLERANCE above the rim."""
+    x, y, z = (float(v) for v in position[:3])
+    if not box.contains_xy(x, y):
+        return f"rests at ({x:+.3f}, {y:+.3f}), outside the walls"
+    if support in ("wall", "ground"):
+        return f"rests on the {support}"
+    if z < -box.floor:
+        return f"rests below the floor (z {z:+.3f} m)"
+    if z + height > box.inner_z + RIM_TOLERANCE:
+        return f"its top is {z + height - box.inner_z:.3f} m above the rim"
+    return None
+
+
 def in_corner(xy: Sequence[float], size: Sequence[float], yaw: float, box: BoxSpec, tolerance: float) -> bool:
     """The footprint touches (within tolerance) one x wall and one y wall."""
     hx, hy = footprint_half_extents(size, yaw)

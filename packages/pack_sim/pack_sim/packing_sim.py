@@ -14,6 +14,7 @@ from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.assets.item_cloud import ItemCloud, item_cloud
 from pack_sim.assets.item_library import ItemLibrary
 from pack_sim.camera import CameraConfig, CameraFrame, SceneCloud, TopDownCamera, scene_cloud
+from pack_sim.geometry import outside_reason
 from pack_sim.scene_generation import GeneratedScene, SceneMode, generate_scene
 from pack_sim.trial import TrialConfig, TrialOutcome, run_trial
 from pack_sim.world import PackingWorld
@@ -58,10 +59,29 @@ class PackingSim:
         items: list[str] | None = None,
         mode: SceneMode = "semantic",
         pool: tuple[str, ...] = TRAINING_ITEMS,
+        require_fit: bool = False,
     ) -> GeneratedScene:
-        """Empty the box and build a scene from a seed (items sampled from `pool` unless given)."""
+        """Empty the box and build a scene from a seed (items sampled from `pool` unless given).
+
+        ``require_fit``: a scene with an item that does not end up in the box (see
+        ``pack_sim.geometry.outside_reason``) raises SceneDoesNotFitError and the previous scene
+        stays, as a cell must refuse to start from a box it cannot hold."""
+        previous = self.world, self.scene
         self.world = PackingWorld(self.library, self.world.box, self.world.physics)
         self.scene = generate_scene(self.world, seed, mode, pool, items)
+        if require_fit:
+            outside = [
+                f"{s['instance']} {reason}"
+                for s in self.item_states()
+                if (reason := outside_reason(self.world.box, s["position"], s["size"][2]))
+            ]
+            if outside:
+                self.world, self.scene = previous
+                raise SceneDoesNotFitError(
+                    f"{len(outside)} of the {len(items or [])} item(s) do not fit in the box: "
+                    + "; ".join(outside[:5])
+                    + ("; ..." if len(outside) > 5 else "")
+                )
         return self.scene
 
     def observe(self, seed: int = 0) -> Observation:
@@ -82,17 +102,25 @@ class PackingSim:
     ) -> TrialOutcome:
         """Drop the item and keep it where it comes to rest (packing one item of an order).
 
-        With ``keep_if_unstable=False`` an unstable drop is undone exactly (the item taken out, every
-        other body back where it was), as a robot would pick a toppled item up again; the item stays
-        in the box iff ``outcome.stable or keep_if_unstable``.
+        A drop that is not kept is undone exactly (the item taken out, every other body back where
+        it was), as a robot would pick a toppled item up again: see ``keeps``.
         """
         state, before = self.world.save_state(), set(self.world.items)
         outcome = run_trial(self.world, item, x, y, yaw, self.trial_config, keep=True)
-        if not outcome.stable and not keep_if_unstable:
+        if not self.keeps(outcome, keep_if_unstable):
             for instance in set(self.world.items) - before:
                 self.world.remove_item(instance)
             self.world.restore_state(state)
         return outcome
+
+    def outside_reason(self, outcome: TrialOutcome) -> str | None:
+        """Why the drop did not come to rest in the box, or None (the box is a hard limit)."""
+        spec = self.library.spec(outcome.item)
+        return outside_reason(self.world.box, outcome.final_position, spec.height, outcome.support)
+
+    def keeps(self, outcome: TrialOutcome, keep_if_unstable: bool) -> bool:
+        """Whether a drop stays: in the box, and stable unless ``keep_if_unstable``."""
+        return self.outside_reason(outcome) is None and (outcome.stable or keep_if_unstable)
 
     def item_states(self) -> list[dict]:
         return self.world.item_states()
@@ -105,7 +133,13 @@ class PackingSim:
         )
 
 
-def placement_result(outcome: TrialOutcome, request_id: str = "", error: str = "") -> PlacementResult:
+class SceneDoesNotFitError(ValueError):
+    """A requested scene whose items do not all end up in the box; the message names them."""
+
+
+def placement_result(
+    outcome: TrialOutcome, request_id: str = "", error: str = "", outside: str | None = None
+) -> PlacementResult:
     """A trial outcome as the suite's PlacementResult payload."""
     fields = {f: getattr(outcome, f) for f in PlacementResult.__dataclass_fields__ if hasattr(outcome, f)}
-    return PlacementResult(request_id=request_id, error=error, **fields)
+    return PlacementResult(request_id=request_id, error=error, outside=outside or "", **fields)

@@ -11,15 +11,21 @@ Subscribes (reliable)
   /pack/sim/place    PlacementCommand JSON: drop the item at (x, y, yaw), then publish the outcome
   /pack/sim/reset    empty text (empty box) or ResetRequest JSON (seeded or given scene)
 
-Bad requests (malformed JSON, unknown item, a drop outside the box) are logged with the reason and,
-for placements, answered with a PlacementResult whose ``error`` says why; the node keeps serving.
+Every request gets an answer and bad ones are logged with the reason; the node keeps serving:
+a placement command (malformed JSON, unknown item, a position outside the box) with a
+PlacementResult whose ``error`` says why; a reset with the scene state it leads to, or, refused
+(malformed, unknown items, items that do not fit in the box), with the unchanged state and its
+``error``. A drop that comes to rest outside the box is taken out again (``outside`` says why).
+Every scene state carries this process's ``generation``, so a packer notices a restarted sim.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
+import uuid
 
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
@@ -96,6 +102,7 @@ class SimNode(Node):
         self.item_pub = self.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
         self.result_pub = self.create_publisher(String, PLACE_RESULT_TOPIC, command_qos())
         self.observations = 0
+        self.generation = uuid.uuid4().hex[:12]
         self._reset(ResetRequest(seed=p["seed"], items=tuple(p["scene_items"]), mode=p["scene_mode"]))
         self.create_subscription(String, PRESENT_TOPIC, self.on_present, command_qos())
         self.create_subscription(String, PLACE_COMMAND_TOPIC, self.on_place, command_qos())
@@ -107,23 +114,30 @@ class SimNode(Node):
 
     # --- publishing ----------------------------------------------------------------------------
 
-    def publish_scene(self) -> float:
+    def publish_scene(self, request_id: str = "", error: str = "") -> float:
         """Render, publish the scene cloud and the matching state with one stamp; return it (s)."""
         self.observations += 1
         cloud = self.sim.observe(seed=self.params["seed"] + self.observations).cloud
         stamp = self.get_clock().now().to_msg()
         self.scene_pub.publish(cloud_to_msg(cloud.xyz, cloud.rgb, frame_id=BOX_FRAME, stamp=stamp))
-        self.state_pub.publish(to_string_msg(self.sim.scene_state(stamp=stamp_seconds(stamp))))
+        state = dataclasses.replace(
+            self.sim.scene_state(stamp=stamp_seconds(stamp)),
+            generation=self.generation,
+            request_id=request_id,
+            error=error,
+        )
+        self.state_pub.publish(to_string_msg(state))
         return stamp_seconds(stamp)
 
     # --- requests ------------------------------------------------------------------------------
 
     def _reset(self, request: ResetRequest) -> None:
         items = list(request.items) if request.items is not None else None
-        self.sim.reset(seed=request.seed, items=items, mode=request.mode)  # type: ignore[arg-type]
-        self.publish_scene()
+        self.sim.reset(seed=request.seed, items=items, mode=request.mode, require_fit=True)  # type: ignore[arg-type]
+        self.publish_scene(request.request_id)
 
     def on_reset(self, msg: String) -> None:
+        request_id = _request_id(msg.data)
         try:
             request = ResetRequest() if not msg.data.strip() else from_string_msg(msg, ResetRequest)
             if request.mode not in ("semantic", "stability"):
@@ -133,6 +147,7 @@ class SimNode(Node):
             self._reset(request)
         except (PayloadError, UnknownItemError, ValueError, RuntimeError) as exc:
             self.get_logger().error(f"reset rejected: {exc}")
+            self.publish_scene(request_id, f"reset rejected: {exc}")  # the answer: the unchanged box
             return
         self.get_logger().info(f"reset (seed {request.seed}): {len(self.sim.world.items)} item(s) in the box")
 
@@ -152,6 +167,9 @@ class SimNode(Node):
             command = from_string_msg(msg, PlacementCommand)
         except PayloadError as exc:
             self.get_logger().error(f"placement command rejected: {exc}")
+            # Answer even this: its sender waits on the request id, if it sent one.
+            unreadable = PlacementCommand(item="?", x=0.0, y=0.0, request_id=_request_id(msg.data))
+            self.result_pub.publish(to_string_msg(_error_result(unreadable, f"rejected: {exc}")))
             return
         t = time.perf_counter()
         try:
@@ -163,12 +181,15 @@ class SimNode(Node):
             self.result_pub.publish(to_string_msg(_error_result(command, str(exc))))
             return
         physics_s = time.perf_counter() - t
-        kept = outcome.stable or command.keep_if_unstable
+        kept = self.sim.keeps(outcome, command.keep_if_unstable)
         if kept:
             self.publish_scene()
         render_s = time.perf_counter() - t - physics_s
         result = dataclasses.replace(
-            placement_result(outcome, command.request_id), kept=kept, physics_s=physics_s, render_s=render_s
+            placement_result(outcome, command.request_id, outside=self.sim.outside_reason(outcome)),
+            kept=kept,
+            physics_s=physics_s,
+            render_s=render_s,
         )
         self.result_pub.publish(to_string_msg(result))
         self.get_logger().info(
@@ -177,6 +198,16 @@ class SimNode(Node):
             f"{'stable' if outcome.stable else 'UNSTABLE'}, on {outcome.support}"
             f"{'' if kept else ', taken out again'} ({time.perf_counter() - t:.2f} s)"
         )
+
+
+def _request_id(text: str) -> str:
+    """The request_id of a JSON request that may not be valid otherwise ('' if there is none)."""
+    try:
+        data = json.loads(text)
+    except (ValueError, TypeError):
+        return ""
+    value = data.get("request_id", "") if isinstance(data, dict) else ""
+    return value if isinstance(value, str) else ""
 
 
 def _error_result(command: PlacementCommand, error: str) -> PlacementResult:

@@ -93,7 +93,8 @@ def _drop(
     placer: str, sim: PackingSim, item: str, x: float, y: float, yaw: float, scene: list[SceneItem], **extra
 ) -> Placement:
     """Drop for real, keep the item where it comes to rest, judge it like the packer does."""
-    outcome = placement_result(sim.place(item, x, y, yaw))
+    trial = sim.place(item, x, y, yaw)
+    outcome = placement_result(trial, outside=sim.outside_reason(trial))
     spec = sim.library.spec(item)
     j = judge_placement(spec, (x, y), outcome.to_dict(), scene, sim.world.box)
     return Placement(
@@ -170,7 +171,8 @@ class OraclePlacer:
                 for yaw in YAWS:
                     tries += 1
                     outcome = sim.trial(item, float(x), float(y), yaw)
-                    j = judge_placement(spec, (float(x), float(y)), outcome.to_dict(), scene, box)
+                    result = placement_result(outcome, outside=sim.outside_reason(outcome))
+                    j = judge_placement(spec, (float(x), float(y)), result.to_dict(), scene, box)
                     margin = (j.distances.ms or 0.0) - (j.distances.md or 0.0)
                     key = (not (outcome.stable and j.plausible), not outcome.stable, margin)
                     if best is None or key < best[0]:
