@@ -40,6 +40,7 @@ import math
 import sys
 import threading
 import time
+import zlib
 from typing import Any
 
 import numpy as np
@@ -77,7 +78,16 @@ from pack_msgs_py import (
     pose_stamped,
     to_string_msg,
 )
-from pack_msgs_py.node_support import Param, declare_parameters, run_node, stamp_seconds
+from pack_msgs_py.box import box_from_parameters, box_parameter_table
+from pack_msgs_py.node_support import (
+    Health,
+    Param,
+    declare_parameters,
+    guarded,
+    publish_health,
+    run_node,
+    stamp_seconds,
+)
 
 PARAMETERS = (
     Param(
@@ -116,6 +126,13 @@ PARAMETERS = (
     Param("min_points", 256, "Clouds with fewer finite points are skipped."),
     Param("max_invalid_fraction", 0.5, "Clouds with a larger share of NaN/inf points are skipped."),
     Param("seed", 0, "Seed of the subsampling and the query points (results are reproducible)."),
+    Param(
+        "max_outside_fraction",
+        0.5,
+        "Scene clouds with a larger share of points outside the box (box_margin around it) are skipped.",
+    ),
+    Param("box_margin", 0.05, "Margin around the box (m) within which scene points count as in it."),
+    *box_parameter_table(),
     Param(
         "autostart",
         True,
@@ -158,6 +175,9 @@ def scoring_config(p: dict[str, Any]) -> ScoringConfig:
         min_points=p["min_points"],
         max_invalid_fraction=p["max_invalid_fraction"],
         seed=p["seed"],
+        box=box_from_parameters(p),
+        box_margin=p["box_margin"],
+        max_outside_fraction=p["max_outside_fraction"],
     )
 
 
@@ -176,8 +196,19 @@ class CloudInput:
         self._last_key: Any = None
 
     def offer(self, msg: PointCloud2, need_rgb: bool) -> bool:
-        """Decode and keep the cloud; False if it was already seen. Raises CloudFormatError."""
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id, msg.width, msg.height)
+        """Decode and keep the cloud; False if it was already seen. Raises CloudFormatError.
+
+        "Seen" is by stamp, frame, size and a checksum of the points: the same sample arriving on
+        both subscriptions is used once, but two different clouds are both used even when a driver
+        leaves their stamps at zero."""
+        key = (
+            msg.header.stamp.sec,
+            msg.header.stamp.nanosec,
+            msg.header.frame_id,
+            msg.width,
+            msg.height,
+            zlib.crc32(memoryview(msg.data)),
+        )
         if key == self._last_key:
             return False
         self._last_key = key
@@ -211,6 +242,9 @@ class AffordanceNode(LifecycleNode):
         self._failure: Exception | None = None
         self._quiet_failures = False
         self.predictions = 0
+        self.health = Health()
+        self.health.checks.append(self._worker_check)
+        publish_health(self, self.health)
         if self.get_parameter("autostart").value:
             self._autostart()
 
@@ -390,6 +424,7 @@ class AffordanceNode(LifecycleNode):
 
     # --- input ---------------------------------------------------------------------------------
 
+    @guarded("cloud input")
     def on_cloud(self, what: str, msg: PointCloud2) -> None:
         """Keep the newest cloud and wake the worker; decoding errors are logged, never raised."""
         try:
@@ -400,6 +435,7 @@ class AffordanceNode(LifecycleNode):
                 if fresh:
                     self._cond.notify()
         except CloudFormatError as exc:
+            self.health.problem(f"{what} cloud skipped: {exc}")
             self.get_logger().warning(f"{what} cloud skipped: {exc}")
 
     def _pending(self) -> tuple[ReceivedCloud, ReceivedCloud, tuple[int, int]] | None:
@@ -421,9 +457,17 @@ class AffordanceNode(LifecycleNode):
                 self._worker_error(exc)
                 stop.wait(0.1)  # a persistent fault logs ten lines a second, not a flood
 
+    def _worker_check(self) -> str | None:
+        """ERROR on /diagnostics if the node is active but its worker thread is gone."""
+        worker = self._worker
+        if worker is not None and not worker.is_alive() and not self._worker_stop.is_set():
+            return "the scoring worker thread stopped"
+        return None
+
     def _worker_error(self, exc: Exception) -> None:
         """Say what went wrong, whatever state the logger is in: the worker must not die silently."""
         message = f"worker: unexpected {type(exc).__name__}: {exc}; pair dropped, still serving"
+        self.health.problem(message)
         try:
             self.get_logger().error(message)
         except Exception:  # the logger itself failed (process shutting down): still say it
@@ -445,11 +489,13 @@ class AffordanceNode(LifecycleNode):
             if problem.endswith(WAITING_SUFFIX):
                 self.get_logger().info(f"pair skipped: {problem}")
             else:
+                self.health.problem(f"pair skipped: {problem}")
                 self.get_logger().warning(f"pair skipped: {problem}")
             return
         try:
             scored = scorer.score(scene, item)
         except Exception as exc:  # keep serving whatever the network made of this input
+            self.health.problem(f"scoring failed: {type(exc).__name__}: {exc}")
             self.get_logger().error(f"scoring failed: {type(exc).__name__}: {exc}")
             return
         with self._publish_lock:
@@ -474,6 +520,7 @@ class AffordanceNode(LifecycleNode):
         )
         self.prediction_pub.publish(to_string_msg(scored.prediction))
         self.predictions += 1
+        self.health.count("predictions")
         self.get_logger().info(
             f"prediction {self.predictions}: {scored.prediction.scene_points} scene x "
             f"{scored.prediction.item_points} item points in {scored.prediction.seconds:.2f} s "

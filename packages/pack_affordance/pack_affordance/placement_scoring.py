@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from pack_affordance.inference import AffordancePredictor, Heatmap, subsample
+from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.names import BOX_FRAME, ITEM_FRAME
 from pack_msgs_py.payloads import AffordancePrediction
 from pack_msgs_py.pointcloud2 import Cloud
@@ -34,6 +35,10 @@ class ScoringConfig:
     min_points: int = 256
     max_invalid_fraction: float = 0.5
     seed: int = 0
+    box: BoxSpec = field(default_factory=BoxSpec)  # scene points must lie in (or near) this box
+    box_margin: float = 0.05  # m around the box (and above the rim, up to one box height)
+    max_outside_fraction: float = 0.5  # scene clouds with more points outside are refused
+    min_extent: float = 0.01  # m: a cloud spanning less than this in x and y is degenerate
 
     def __post_init__(self) -> None:
         if not self.yaws_deg or not all(math.isfinite(y) for y in self.yaws_deg):
@@ -44,6 +49,10 @@ class ScoringConfig:
             raise ValueError("point counts must be >= 0 (min_points >= 1)")
         if not 0.0 <= self.max_invalid_fraction <= 1.0:
             raise ValueError(f"max_invalid_fraction must be in [0, 1], got {self.max_invalid_fraction}")
+        if not 0.0 <= self.max_outside_fraction <= 1.0:
+            raise ValueError(f"max_outside_fraction must be in [0, 1], got {self.max_outside_fraction}")
+        if not (math.isfinite(self.box_margin) and self.box_margin >= 0 and self.min_extent >= 0):
+            raise ValueError("box_margin and min_extent must be finite distances >= 0 m")
 
 
 @dataclass(frozen=True)
@@ -78,6 +87,32 @@ def cloud_problem(
         return f"{what} cloud has only {len(c)} finite points (min_points {config.min_points})"
     if need_rgb and c.rgb is None:
         return f"{what} cloud has no rgb field, and this model uses xyz + rgb"
+    extent = np.ptp(c.xyz[:, :2], axis=0)
+    if float(extent.max()) < config.min_extent:
+        return (
+            f"{what} cloud spans only {1000 * float(extent.max()):.1f} mm in x and y "
+            f"(min_extent {1000 * config.min_extent:.0f} mm): its points are (nearly) all the same"
+        )
+    return None
+
+
+def outside_box_problem(received: ReceivedCloud, config: ScoringConfig) -> str | None:
+    """Why a scene cloud is not a cloud of this box (most points far outside it), or None: like a
+    wrong frame, such a cloud would give placements that mean nothing."""
+    b, m, xyz = config.box, config.box_margin, received.cloud.xyz
+    inside = (
+        (np.abs(xyz[:, 0]) <= b.half_x + m)
+        & (np.abs(xyz[:, 1]) <= b.half_y + m)
+        & (xyz[:, 2] >= -b.floor - m)
+        & (xyz[:, 2] <= 2 * b.inner_z + m)
+    )
+    outside = 1.0 - float(inside.mean())
+    if outside > config.max_outside_fraction:
+        return (
+            f"scene cloud has {100 * outside:.0f} % of its points outside the "
+            f"{b.inner_x:.2f} x {b.inner_y:.2f} x {b.inner_z:.2f} m box (margin {m:.2f} m; "
+            f"max_outside_fraction {config.max_outside_fraction:.0%}): is it in the box frame, in metres?"
+        )
     return None
 
 
@@ -110,6 +145,7 @@ class PlacementScorer:
         cfg = self.config
         return (
             cloud_problem(scene, "scene", cfg.scene_frame, self.need_rgb, cfg)
+            or outside_box_problem(scene, cfg)
             or cloud_problem(item, "item", cfg.item_frame, self.need_rgb, cfg)
             or pair_problem(scene, item, cfg)
         )

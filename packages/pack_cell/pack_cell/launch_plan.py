@@ -149,6 +149,7 @@ def cell_nodes(config: CellConfig, values: Mapping[str, Any] | None = None) -> l
                 device=v["device"],
                 seed=v["seed"],
                 item_must_follow_scene=from_sim,
+                **box,
             ),
         )
     )

@@ -66,7 +66,15 @@ from pack_msgs_py import (
     to_string_msg,
 )
 from pack_msgs_py.box import box_from_parameters, box_parameter_table
-from pack_msgs_py.node_support import Param, declare_parameters, run_node, stamp_seconds
+from pack_msgs_py.node_support import (
+    Health,
+    Param,
+    declare_parameters,
+    guarded,
+    publish_health,
+    run_node,
+    stamp_seconds,
+)
 from pack_sim.assets.catalogue import ItemSpec, UnknownItemError
 from pack_sim.assets.item_library import ItemLibrary
 from pack_sim.plausibility import SceneItem
@@ -161,6 +169,11 @@ class PackerNode(Node):
             self.orders.put(self._validated(Order(items=tuple(p["order"]), order_id=p["order_id"])))
             if p["exit_when_done"]:
                 self.orders.put(None)
+        self.health = Health()
+        self.health.checks.append(
+            lambda: None if self._worker.is_alive() or self._stopping else "the order worker thread stopped"
+        )
+        publish_health(self, self.health)
         self._worker = threading.Thread(target=self._work, name="packer_worker", daemon=True)
         self._worker.start()
         start = f"packing {', '.join(p['order'])}" if p["order"] else f"waiting for orders on {ORDER_TOPIC}"
@@ -185,21 +198,25 @@ class PackerNode(Node):
             self.get_logger().warning(f"{what} ignored: {exc}")
             return None
 
+    @guarded("scene state")
     def on_state(self, msg: String) -> None:
         state = self._payload(msg, SceneState, "scene state")
         if state is not None:
             self._store(lambda: setattr(self, "state", state))
 
+    @guarded("prediction")
     def on_prediction(self, msg: String) -> None:
         prediction = self._payload(msg, AffordancePrediction, "prediction")
         if prediction is not None:
             self._store(lambda: setattr(self, "prediction", prediction))
 
+    @guarded("placement result")
     def on_place_result(self, msg: String) -> None:
         result = self._payload(msg, PlacementResult, "placement result")
         if result is not None:
             self._store(lambda: self.results.__setitem__(result.request_id, result))
 
+    @guarded("heatmap")
     def on_heatmap(self, msg: PointCloud2) -> None:
         def keep() -> None:
             self.heatmaps[stamp_seconds(msg.header.stamp)] = msg
@@ -208,9 +225,11 @@ class PackerNode(Node):
 
         self._store(keep)
 
+    @guarded("scene cloud")
     def on_scene_cloud(self, msg: PointCloud2) -> None:
         self._store(lambda: setattr(self, "scene_cloud", msg))
 
+    @guarded("order")
     def on_order(self, msg: String) -> None:
         order = self._payload(msg, Order, "order")
         if order is None:
@@ -338,9 +357,11 @@ class PackerNode(Node):
             journal.add_item(item)
             self._write_report(folder, order_id, order.items, items, {"seconds": time.perf_counter() - t0})
             self.item_result_pub.publish(to_string_msg(item))
+            self.health.count("items_placed" if item.placed else "items_not_placed")
             if item.placed:
                 self.get_logger().info(self._describe(item))
             else:
+                self.health.problem(self._describe(item))
                 self.get_logger().error(self._describe(item))
         seconds = time.perf_counter() - t0
         # Figures after the order, so drawing them never adds to an item's latency.
@@ -401,6 +422,7 @@ class PackerNode(Node):
 
     def _refuse(self, order_id: str, reason: str) -> OrderResult:
         """Answer an order that cannot run, on the result topic its sender waits on."""
+        self.health.problem(f"order {order_id!r} refused: {reason}")
         self.get_logger().error(f"order {order_id!r} refused: {reason}")
         result = OrderResult(
             order_id=order_id, items=(), completed=False, report_dir="", seconds=0.0, error=reason

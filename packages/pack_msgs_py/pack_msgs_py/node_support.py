@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from rclpy.node import Node
 
-__all__ = ["Param", "declare_parameters", "run_node", "stamp_seconds"]
+__all__ = ["Health", "Param", "declare_parameters", "guarded", "publish_health", "run_node", "stamp_seconds"]
 
 
 @dataclass(frozen=True)
@@ -108,3 +108,110 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+DIAGNOSTICS_TOPIC = "/diagnostics"
+"""Absolute, as the ROS diagnostics aggregator and rqt_robot_monitor expect."""
+
+RECENT_PROBLEM_S = 30.0
+"""A problem older than this no longer raises the node's level (it stays in the values)."""
+
+
+class Health:
+    """What a node says about itself on /diagnostics, once a second: a heartbeat, counters, the
+    last problem, and ERROR when a check fails (a worker thread that stopped), so a supervisor or
+    an integrator sees a node that is up but no longer working. Thread-safe."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self._lock = threading.Lock()
+        self.counters: dict[str, int] = {}
+        self.last_problem = ""
+        self._problem_at = 0.0
+        self.checks: list[Callable[[], str | None]] = []  # each: None, or why the node is broken
+
+    def count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self.counters[key] = self.counters.get(key, 0) + n
+
+    def problem(self, text: str) -> None:
+        """A rejected input or a failed request (the node carries on): WARN for a while."""
+        import time
+
+        with self._lock:
+            self.last_problem, self._problem_at = text, time.monotonic()
+            self.counters["problems"] = self.counters.get("problems", 0) + 1
+
+    def status(self) -> tuple[int, str, dict[str, str]]:
+        """(level 0 OK / 1 WARN / 2 ERROR, message, values)."""
+        import time
+
+        broken = [why for check in self.checks if (why := check())]
+        with self._lock:
+            values = {k: str(v) for k, v in sorted(self.counters.items())}
+            values["last_problem"] = self.last_problem
+            recent = self.last_problem and time.monotonic() - self._problem_at < RECENT_PROBLEM_S
+            last = self.last_problem
+        if broken:
+            return 2, "; ".join(broken), values
+        if recent:
+            return 1, last, values
+        return 0, "ok", values
+
+
+def publish_health(node: Node, health: Health, period_s: float = 1.0) -> Any:
+    """Publish ``health`` on /diagnostics every ``period_s`` (a DiagnosticArray with one status named
+    after the node); returns the timer."""
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+    started = time.monotonic()
+    beats = [0]
+
+    def beat() -> None:
+        try:
+            level, message, values = health.status()
+            beats[0] += 1
+            values = {"heartbeat": str(beats[0]), "uptime_s": f"{time.monotonic() - started:.0f}", **values}
+            msg = DiagnosticArray()
+            msg.header.stamp = node.get_clock().now().to_msg()
+            msg.status = [
+                DiagnosticStatus(
+                    level=bytes([level]),
+                    name=node.get_fully_qualified_name(),
+                    message=message[:500],
+                    hardware_id="packing_cell",
+                    values=[KeyValue(key=k, value=v) for k, v in values.items()],
+                )
+            ]
+            publisher.publish(msg)
+        except Exception as exc:  # the heartbeat itself must never take the node down
+            node.get_logger().error(f"diagnostics: {type(exc).__name__}: {exc}")
+
+    return node.create_timer(period_s, beat)
+
+
+def guarded(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Decorate a node's callback so that no exception ends the node: an unexpected one is logged
+    (and reported on /diagnostics if the node has a ``health``) and the node carries on."""
+    import functools
+
+    def decorate(callback: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(callback)
+        def wrapper(self: Any, *args: Any, **kwargs: Any) -> Any:
+            try:
+                return callback(self, *args, **kwargs)
+            except Exception as exc:
+                message = f"{what}: unexpected {type(exc).__name__}: {exc}; still serving"
+                health = getattr(self, "health", None)
+                if health is not None:
+                    health.problem(message)
+                self.get_logger().error(message)
+                return None
+
+        return wrapper
+
+    return decorate

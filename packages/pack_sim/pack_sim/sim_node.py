@@ -52,8 +52,16 @@ from pack_msgs_py import (
     latched_qos,
     to_string_msg,
 )
-from pack_msgs_py.box import PositionOutsideBoxError, box_from_parameters, box_parameter_table
-from pack_msgs_py.node_support import Param, declare_parameters, run_node, stamp_seconds
+from pack_msgs_py.box import box_from_parameters, box_parameter_table
+from pack_msgs_py.node_support import (
+    Health,
+    Param,
+    declare_parameters,
+    guarded,
+    publish_health,
+    run_node,
+    stamp_seconds,
+)
 from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.camera import CameraConfig
 from pack_sim.packing_sim import PackingSim, placement_result
@@ -103,6 +111,8 @@ class SimNode(Node):
         self.result_pub = self.create_publisher(String, PLACE_RESULT_TOPIC, command_qos())
         self.observations = 0
         self.generation = uuid.uuid4().hex[:12]
+        self.health = Health()
+        publish_health(self, self.health)
         self._reset(ResetRequest(seed=p["seed"], items=tuple(p["scene_items"]), mode=p["scene_mode"]))
         self.create_subscription(String, PRESENT_TOPIC, self.on_present, command_qos())
         self.create_subscription(String, PLACE_COMMAND_TOPIC, self.on_place, command_qos())
@@ -136,6 +146,7 @@ class SimNode(Node):
         self.sim.reset(seed=request.seed, items=items, mode=request.mode, require_fit=True)  # type: ignore[arg-type]
         self.publish_scene(request.request_id)
 
+    @guarded("reset")
     def on_reset(self, msg: String) -> None:
         request_id = _request_id(msg.data)
         try:
@@ -146,26 +157,31 @@ class SimNode(Node):
                 )
             self._reset(request)
         except (PayloadError, UnknownItemError, ValueError, RuntimeError) as exc:
+            self.health.problem(f"reset rejected: {exc}")
             self.get_logger().error(f"reset rejected: {exc}")
             self.publish_scene(request_id, f"reset rejected: {exc}")  # the answer: the unchanged box
             return
         self.get_logger().info(f"reset (seed {request.seed}): {len(self.sim.world.items)} item(s) in the box")
 
+    @guarded("present")
     def on_present(self, msg: String) -> None:
         try:
             request = from_string_msg(msg, ItemRequest)
             cloud = self.sim.item_cloud(request.item, self.params["item_points"], seed=self.params["seed"])
         except (PayloadError, UnknownItemError, ValueError) as exc:
+            self.health.problem(f"present rejected: {exc}")
             self.get_logger().error(f"present rejected: {exc}")
             return
         stamp = self.get_clock().now().to_msg()
         self.item_pub.publish(cloud_to_msg(cloud.xyz, cloud.rgb, frame_id=ITEM_FRAME, stamp=stamp))
         self.get_logger().info(f"presented {request.item} ({len(cloud)} points)")
 
+    @guarded("placement")
     def on_place(self, msg: String) -> None:
         try:
             command = from_string_msg(msg, PlacementCommand)
         except PayloadError as exc:
+            self.health.problem(f"placement command rejected: {exc}")
             self.get_logger().error(f"placement command rejected: {exc}")
             # Answer even this: its sender waits on the request id, if it sent one.
             unreadable = PlacementCommand(item="?", x=0.0, y=0.0, request_id=_request_id(msg.data))
@@ -176,7 +192,8 @@ class SimNode(Node):
             outcome = self.sim.place(
                 command.item, command.x, command.y, command.yaw, keep_if_unstable=command.keep_if_unstable
             )
-        except (UnknownItemError, PositionOutsideBoxError, ValueError) as exc:
+        except Exception as exc:  # an unknown item, a position outside the box, or anything else: answer it
+            self.health.problem(f"placement of {command.item!r} rejected: {exc}")
             self.get_logger().error(f"placement of {command.item!r} rejected: {exc}")
             self.result_pub.publish(to_string_msg(_error_result(command, str(exc))))
             return
@@ -192,6 +209,7 @@ class SimNode(Node):
             render_s=render_s,
         )
         self.result_pub.publish(to_string_msg(result))
+        self.health.count("placements")
         self.get_logger().info(
             f"placed {command.item} at ({command.x:+.3f}, {command.y:+.3f}), "
             f"yaw {math.degrees(command.yaw):.0f} deg: "

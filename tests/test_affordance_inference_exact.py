@@ -1,0 +1,288 @@
+"""Dense inference against the implementation it replaced: same scores, same best placement.
+
+The faster point operations (KD-tree neighbour searches, embedding_bag interpolation, one search
+shared by the yaws, Open3D's farthest point sampling, batch norm folded into the linear layers, a
+cached item encoding) must not change what the shipped networks say. The reference below is the
+pre-optimisation code path, kept verbatim as plain functions over the same modules: brute-force
+kNN by the |a|^2 + |b|^2 - 2ab expansion with topk, gathers, the numpy FPS loop, and the model's
+layer-by-layer composition. Inputs are generated from seeds here (box-like scenes, catalogue item
+clouds, one scene from the simulator camera), so nothing is a frozen result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pack_affordance.checkpoint import load_checkpoint, shipped_checkpoint
+from pack_affordance.inference import AffordancePredictor, dense_affordance, subsample
+from pack_affordance.model import AffordanceNet, input_features, yaw_rotate
+from pack_sim.assets.item_cloud import item_cloud
+
+# --- the reference: today's code path, unoptimised -------------------------------------------
+
+
+def ref_square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    d = (a * a).sum(-1, keepdim=True) + (b * b).sum(-1).unsqueeze(1) - 2 * a @ b.transpose(1, 2)
+    return d.clamp_min_(0.0)
+
+
+def ref_fps(xyz: torch.Tensor, k: int) -> torch.Tensor:
+    out = []
+    for cloud in xyz.numpy():
+        xt = np.ascontiguousarray(cloud.T, dtype=np.float64)
+        sq = (xt * xt).sum(0)
+        dist = np.full(cloud.shape[0], np.inf)
+        take = min(k, cloud.shape[0])
+        idx = np.empty(take, dtype=np.int64)
+        far = 0
+        for i in range(take):
+            idx[i] = far
+            np.minimum(dist, sq - 2.0 * (xt[:, far] @ xt) + sq[far], out=dist)
+            far = int(dist.argmax())
+        out.append(idx)
+    idx = torch.from_numpy(np.stack(out))
+    return idx[:, torch.arange(k) % idx.shape[1]] if idx.shape[1] < k else idx
+
+
+def ref_gather(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    b = values.shape[0]
+    flat = idx.reshape(b, -1)
+    out = torch.gather(values, 1, flat.unsqueeze(-1).expand(-1, -1, values.shape[-1]))
+    return out.reshape(*idx.shape, values.shape[-1])
+
+
+def ref_knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    take = min(k, points.shape[1])
+    idx = torch.cat(
+        [
+            ref_square_distance(query[:, s : s + 1024], points).topk(take, dim=-1, largest=False)[1]
+            for s in range(0, query.shape[1], 1024)
+        ],
+        1,
+    )
+    dist = ((ref_gather(points, idx) - query.unsqueeze(2)) ** 2).sum(-1)
+    if take < k:
+        dist = torch.cat([dist, dist[..., -1:].expand(*dist.shape[:-1], k - take)], -1)
+        idx = torch.cat([idx, idx[..., -1:].expand(*idx.shape[:-1], k - take)], -1)
+    return dist, idx
+
+
+def ref_three_nn(query: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    dist, idx = ref_knn(query, points, 3)
+    recip = 1.0 / (dist.sqrt() + 1e-8)
+    return idx, recip / recip.sum(-1, keepdim=True)
+
+
+def ref_interpolate(values: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    return (ref_gather(values, idx) * w.unsqueeze(-1)).sum(-2)
+
+
+def ref_sa(sa, xyz: torch.Tensor, feats: torch.Tensor):
+    centre_idx = ref_fps(xyz, sa.npoint)
+    centres = ref_gather(xyz, centre_idx)
+    dist, idx = ref_knn(centres, xyz, sa.nsample)
+    group = torch.where(dist > sa.radius * sa.radius, idx[..., :1].expand_as(idx), idx)
+    per_point = sa.first_xyz(xyz) + sa.first_feat(feats)
+    h = ref_gather(per_point, group) - sa.first_xyz(centres).unsqueeze(2)
+    return centres, sa.tail(h).amax(2), centre_idx
+
+
+def ref_fp(fp, fine_xyz, coarse_xyz, coarse_feats, skip):
+    if coarse_xyz.shape[1] == 1:
+        h = fp.first_coarse(coarse_feats).expand(-1, fine_xyz.shape[1], -1)
+    else:
+        idx, w = ref_three_nn(fine_xyz, coarse_xyz)
+        h = ref_interpolate(fp.first_coarse(coarse_feats), idx, w)
+    if fp.first_skip is not None and skip is not None:
+        h = h + fp.first_skip(skip)
+    return fp.tail(h)
+
+
+def ref_abstract(stack, xyz, feats):
+    levels, first_idx = [(xyz, feats)], None
+    for sa in stack:
+        centres, f, idx = ref_sa(sa, *levels[-1])
+        first_idx = idx if first_idx is None else first_idx
+        levels.append((centres, f))
+    return levels, first_idx
+
+
+def ref_encode_scene(model: AffordanceNet, xyz, feats):
+    scene = model.scene
+    levels, l1_idx = ref_abstract(scene.sa, xyz, feats)
+    up = levels[-1][1]
+    for fp, depth in zip(scene.fp[:-1], range(len(scene.sa) - 1, 0, -1)):
+        up = ref_fp(fp, levels[depth][0], levels[depth + 1][0], up, levels[depth][1])
+    enc = (levels[1][0], up)
+    support = scene.out(ref_fp(scene.fp[-1], enc[0], enc[0], enc[1], ref_gather(feats, l1_idx)))
+    return enc, support
+
+
+def ref_encode_item(model: AffordanceNet, xyz, feats):
+    item = model.item
+    levels, first_idx = ref_abstract(item.sa, xyz, feats)
+    bottleneck = item.global_sa(*levels[-1]).unsqueeze(1)
+    up, up_xyz = bottleneck, torch.zeros_like(xyz[:, :1])
+    kidx = first_idx[:, : item.kernel_points]
+    kxyz, kfeats = ref_gather(xyz, kidx), ref_gather(feats, kidx)
+    targets = [(lx, lf) for lx, lf in levels[1:]][::-1] + [(kxyz, kfeats)]
+    for fp, (t_xyz, t_f) in zip(item.fp, targets):
+        up = ref_fp(fp, t_xyz, up_xyz, up, t_f)
+        up_xyz = t_xyz
+    return kxyz, item.out(up), item.global_out(bottleneck.squeeze(1))
+
+
+def ref_score(model: AffordanceNet, enc, support, item, qx, qf, yaw):
+    b, q = qx.shape[:2]
+    kxyz, kfeats, gfeat = item
+    fs_query = model.scene.out(ref_fp(model.scene.fp[-1], qx, enc[0], enc[1], qf))
+    offsets = yaw_rotate(kxyz, yaw)
+    k = offsets.shape[2]
+    positions = (qx.unsqueeze(2) + offsets).reshape(b, q * k, 3)
+    idx, w = ref_three_nn(positions, enc[0])
+    h = ref_interpolate(model.kernel_scene(support), idx, w).reshape(b, q, k, -1)
+    h = h + model.kernel_item(kfeats).unsqueeze(1) + model.kernel_offset(offsets)
+    f_so = model.kernel_tail(h).amax(2)
+    f_g = gfeat.unsqueeze(1).expand(-1, q, -1)
+    return model.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
+
+
+@torch.no_grad()
+def reference_dense(model: AffordanceNet, sxyz, srgb, ixyz, irgb, yaws, seed: int = 0):
+    """dense_affordance as it was: (scores (n,), yaw index (n,), query index (k,), query scores)."""
+    cfg = model.config
+    model.eval()
+
+    def tensor(a):
+        return torch.as_tensor(np.asarray(a, np.float32))[None]
+
+    rng = np.random.default_rng(seed)
+    sx = tensor(sxyz)
+    sf = input_features(sx, None if srgb is None else tensor(srgb), cfg.features)
+    ipick = subsample(len(ixyz), cfg.item_points, rng)
+    ix = tensor(np.asarray(ixyz)[ipick])
+    irgb_t = None if irgb is None else tensor(np.asarray(irgb)[ipick])
+    pick = torch.as_tensor(subsample(sx.shape[1], cfg.scene_points, rng))
+    enc, support = ref_encode_scene(model, sx[:, pick], sf[:, pick])
+    item = ref_encode_item(model, ix, input_features(ix, irgb_t, cfg.features))
+    k = min(cfg.query_points, sx.shape[1])
+    q = ref_fps(sx, k)
+    qx, qf = ref_gather(sx, q), ref_gather(sf, q)
+    logits = torch.stack(
+        [ref_score(model, enc, support, item, qx, qf, torch.full((1, k), float(y))) for y in yaws]
+    )
+    ny = len(yaws)
+    idx, w = ref_three_nn(sx.expand(ny, -1, -1), qx.expand(ny, -1, -1))
+    dense = ref_interpolate(logits[:, 0, :, None], idx, w)
+    best, which = torch.sigmoid(dense[..., 0]).max(0)
+    return best.numpy(), which.numpy(), q[0].numpy(), torch.sigmoid(logits[:, 0]).numpy()
+
+
+# --- fixed, seeded inputs --------------------------------------------------------------------
+
+
+def box_scene(seed: int, n: int = 10000) -> tuple[np.ndarray, np.ndarray]:
+    """A partial cloud like the camera's: a 0.4 m box floor and walls, two to four blocks and balls
+    on the floor (top faces and upper halves only), flat colours per object with noise."""
+    rng = np.random.default_rng(seed)
+    parts, colours = [], []
+    floor = np.column_stack([rng.uniform(-0.2, 0.2, (5000, 2)), rng.normal(0, 1e-3, 5000)])
+    parts.append(floor)
+    colours.append(np.tile(rng.integers(120, 200, 3), (len(floor), 1)))
+    for wall in range(4):
+        t = rng.uniform(-0.2, 0.2, 600)
+        z = rng.uniform(0, 0.15, 600)
+        s = 0.2 if wall % 2 else -0.2
+        parts.append(np.column_stack([t, np.full(600, s), z] if wall < 2 else [np.full(600, s), t, z]))
+        colours.append(np.tile(rng.integers(90, 160, 3), (600, 1)))
+    for _ in range(rng.integers(2, 5)):
+        c = rng.uniform(-0.12, 0.12, 2)
+        if rng.random() < 0.5:
+            half = rng.uniform(0.02, 0.06, 2)
+            h = rng.uniform(0.03, 0.15)
+            top = np.column_stack([c + rng.uniform(-1, 1, (2000, 2)) * half, np.full(2000, h)])
+        else:
+            r = rng.uniform(0.03, 0.05)
+            v = rng.normal(size=(2000, 3))
+            v[:, 2] = np.abs(v[:, 2])
+            top = np.array([c[0], c[1], r]) + r * v / np.linalg.norm(v, axis=1, keepdims=True)
+        parts.append(top)
+        colours.append(np.clip(rng.integers(0, 256, 3) + rng.normal(0, 8, (len(top), 3)), 0, 255))
+    xyz = np.concatenate(parts)
+    rgb = np.concatenate(colours)
+    keep = rng.choice(len(xyz), size=n, replace=False)
+    return xyz[keep].astype(np.float32), rgb[keep].astype(np.uint8)
+
+
+YAWS = (0.0, np.pi / 2)
+CASES = [(11, "sugar_box"), (12, "apple"), (13, "chips_can")]
+
+
+@pytest.fixture(scope="module")
+def models() -> dict[str, AffordanceNet]:
+    return {name: load_checkpoint(shipped_checkpoint(name))[0] for name in ("developed", "baseline")}
+
+
+def inputs_for(features: str, scene: tuple, item) -> tuple:
+    sxyz, srgb = scene
+    rgb = features == "xyzrgb"
+    return sxyz, srgb if rgb else None, item.xyz, item.rgb if rgb else None
+
+
+def assert_same_heatmap(hm, ref) -> None:
+    scores, which, qidx, qscores = ref
+    np.testing.assert_array_equal(hm.query_index, qidx)
+    np.testing.assert_allclose(hm.query_scores, qscores, atol=2e-5, rtol=0)
+    np.testing.assert_allclose(hm.scores, scores, atol=2e-5, rtol=0)
+    # The chosen placement: the same point at the same yaw (the reference's argmax).
+    assert hm.best_index == int(np.argmax(scores))
+    assert hm.yaw_index[hm.best_index] == which[int(np.argmax(scores))]
+    close = np.abs(scores - scores.max()) > 1e-4  # yaw choice is only defined where scores differ
+    assert (hm.yaw_index[close] == which[close]).mean() > 0.999
+
+
+@pytest.mark.parametrize("name", ["developed", "baseline"])
+@pytest.mark.parametrize(("seed", "item_name"), CASES)
+def test_dense_inference_equals_the_reference(models, name, seed, item_name):
+    model = models[name]
+    item = item_cloud(item_name, 10000, seed=seed)
+    args = inputs_for(model.config.features, box_scene(seed), item)
+    ref = reference_dense(model, *args, YAWS, seed=seed)
+    assert_same_heatmap(dense_affordance(model, *args, YAWS, seed=seed), ref)
+
+
+@pytest.mark.parametrize("name", ["developed", "baseline"])
+def test_camera_scene_equals_the_reference(sim, models, name):
+    """A scene from the simulator camera (what the node and the benchmark score), both yaws."""
+    sim.reset(1, ["cracker_box", "apple", "pudding_box", "orange"], "semantic")
+    cloud = sim.observe(seed=1).cloud
+    item = sim.item_cloud("sugar_box", 10000)
+    model = models[name]
+    args = inputs_for(model.config.features, (cloud.xyz, cloud.rgb), item)
+    assert_same_heatmap(dense_affordance(model, *args, YAWS), reference_dense(model, *args, YAWS))
+
+
+def test_predictor_reuses_the_item_encoding_across_scenes():
+    """The item backbone runs once per item: a second scene with the same item (a new array with
+    the same content, as the node passes it) reuses it, and the heatmaps equal fresh ones."""
+    predictor = AffordancePredictor(shipped_checkpoint("developed"))
+    item = item_cloud("pudding_box", 10000, seed=4)
+    scenes = [box_scene(21), box_scene(22)]
+    first = predictor.predict(*scenes[0], item.xyz, item.rgb, YAWS)
+    assert predictor.item_cache_info() == {"hits": 0, "misses": 1, "size": 1}
+    second = predictor.predict(*scenes[1], item.xyz.copy(), item.rgb.copy(), YAWS)
+    assert predictor.item_cache_info() == {"hits": 1, "misses": 1, "size": 1}
+    for hm, scene in zip((first, second), scenes):
+        fresh = dense_affordance(predictor.model, *scene, item.xyz, item.rgb, YAWS)
+        assert np.array_equal(hm.scores, fresh.scores) and np.array_equal(hm.yaw_index, fresh.yaw_index)
+    # Explicitly encoded once, passed to every prediction: the same result, no cache look-up.
+    encoded = predictor.encode_item(item.xyz, item.rgb)
+    third = predictor.predict(*scenes[1], item.xyz, item.rgb, YAWS, item=encoded)
+    assert np.array_equal(third.scores, second.scores)
+    # A different item (or seed: another item subset) is encoded anew.
+    other = item_cloud("apple", 10000, seed=4)
+    predictor.predict(*scenes[0], other.xyz, other.rgb, YAWS)
+    predictor.predict(*scenes[0], item.xyz, item.rgb, YAWS, seed=1)
+    assert predictor.item_cache_info()["misses"] == 3
