@@ -152,3 +152,21 @@ def test_validate_reports_held_out_metrics_per_item_and_clause(trained, tiny_dat
     assert r.returncode == 0 and "(10 scenes, 80 trials" in r.stdout and "rule clause" in r.stdout
     r = run("validate_affordance", str(tmp_path), "--checkpoint", str(trained / "best.pt"))
     assert r.returncode == 2 and "error:" in r.stderr
+
+
+def test_training_refuses_data_with_one_class_only(tiny_dataset, tmp_path):
+    """No positive validation trial: the AP is undefined and no epoch could ever be best, so the
+    run stops at once with the reason instead of ending in 'best.pt does not exist'."""
+    import dataclasses
+
+    import numpy as np
+
+    from pack_affordance.model import ModelConfig
+    from pack_affordance.training import TrainConfig, train
+    from pack_affordance.training_data import load_dataset
+
+    data, _ = load_dataset(tiny_dataset, progress=False)
+    negative = dataclasses.replace(data, label=np.zeros_like(data.label))
+    with pytest.raises(ValueError, match="validation scenes hold 0 positive trials"):
+        train(data, negative, ModelConfig(), TrainConfig(epochs=1), tmp_path / "o", {}, progress=False)
+    assert not (tmp_path / "o").exists()

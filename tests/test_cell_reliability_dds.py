@@ -9,15 +9,31 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import pytest
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from pack_msgs_py import SCENE_STATE_TOPIC, SceneState, from_string_msg, latched_qos
+from pack_msgs_py import (
+    ITEM_CLOUD_TOPIC,
+    ITEM_FRAME,
+    PREDICTION_TOPIC,
+    SCENE_CLOUD_TOPIC,
+    SCENE_STATE_TOPIC,
+    SceneState,
+    cloud_to_msg,
+    from_string_msg,
+    latched_qos,
+    to_string_msg,
+)
+from pack_msgs_py.node_support import DIAGNOSTICS_TOPIC
 
 if TYPE_CHECKING:
-    from cell_helpers import Listener
+    from cell_helpers import Cell, Listener
+
+ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.dds
 DDS_DOMAIN_ID = 140 + os.getpid() % 40  # 140..179 (test_msgs_dds uses 100..200 by pid too: rarely both)
@@ -49,3 +65,317 @@ def test_two_cells_share_a_domain_without_cross_talk(
         assert [i["item"] for i in report["items"]] == order.split(",")
         last = from_string_msg(states[ns][-1], SceneState)
         assert sorted(i.name for i in last.items) == sorted(order.split(",")), (ns, last.items)
+
+
+def _reliable() -> Any:
+    from pack_msgs_py import command_qos
+
+    return command_qos()
+
+
+def _scene(n: int = 4000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    xyz = np.column_stack([rng.uniform(-0.19, 0.19, (n, 2)), np.zeros(n)]).astype(np.float32)
+    return xyz, rng.integers(0, 256, (n, 3), dtype=np.uint8)
+
+
+def _diagnostics(listener: Listener) -> list:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    return listener.collect(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+
+
+def test_affordance_node_answers_after_every_kind_of_bad_scene_cloud(cell: Cell, listener: Listener) -> None:
+    """Finding 1: each skip reason after a normal item, then a good pair: the node still answers,
+    and /diagnostics shows the last problem while the heartbeat goes on."""
+    from pack_sim.assets.item_cloud import item_cloud
+
+    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
+    diagnostics = _diagnostics(listener)
+    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
+    assert listener.spin_until(lambda: "ready" in cell.log(node), 90.0), cell.log(node)
+    assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
+    c = item_cloud("lemon", 2000)
+    now = listener.main.get_clock().now
+    item_pub.publish(cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=now()))
+    xyz, rgb = _scene()
+    mostly_nan = xyz.copy()
+    mostly_nan[: int(0.8 * len(xyz))] = np.nan
+    far = xyz * 1e9
+    same = np.repeat(xyz[:1], len(xyz), axis=0)
+    bad = {
+        "NaN or infinite": cloud_to_msg(mostly_nan, rgb, stamp=now()),
+        "is empty": cloud_to_msg(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), stamp=now()),
+        "expected 'box'": cloud_to_msg(xyz, rgb, frame_id="camera_link", stamp=now()),
+        "in frame ''": cloud_to_msg(xyz, rgb, frame_id="", stamp=now()),
+        "outside the": cloud_to_msg(far, rgb, stamp=now()),
+        "all the same": cloud_to_msg(same, rgb, stamp=now()),
+    }
+    for k, (reason, msg) in enumerate(bad.items()):
+        scene_pub.publish(cloud_to_msg(*_scene(seed=k + 1)))  # a normal scene first: a prediction
+        assert listener.spin_until(lambda n=k + 1: len(predictions) >= n, 60.0), cell.log(node)
+        scene_pub.publish(msg)
+        assert listener.spin_until(lambda r=reason: r in cell.log(node), 20.0), (reason, cell.log(node))
+    # Two different unstamped clouds of the same size: both scored (deduplicated by content).
+    before = len(predictions)
+    for seed in (20, 21):
+        a, b = _scene(seed=seed)
+        msg = cloud_to_msg(a, b)  # stamp 0
+        scene_pub.publish(msg)
+        assert listener.spin_until(lambda n=before + 1: len(predictions) >= n, 60.0), cell.log(node)
+        before = len(predictions)
+    assert node.proc is not None and node.proc.poll() is None
+    assert "Traceback" not in cell.log(node) and "severity" not in cell.log(node)
+    ours = [s for m in diagnostics for s in m.status if s.name == "/affordance_node"]
+    assert ours and ours[-1].level in (b"\x00", b"\x01")  # OK or WARN: working, never ERROR
+    beats = [int(next(v.value for v in s.values if v.key == "heartbeat")) for s in ours]
+    assert beats == sorted(beats) and beats[-1] >= 3
+    assert any("pair skipped" in s.message for s in ours)
+    assert node.stop() == 0
+
+
+def _small_box_config(tmp_path: Path) -> Path:
+    text = (ROOT / "packages/pack_cell/pack_cell/config/cell.yaml").read_text()
+    text = text.replace("inner_z: 0.3", "inner_z: 0.06")  # one layer of cracker boxes
+    path = tmp_path / "small_box.yaml"
+    path.write_text(text)
+    return path
+
+
+def _run_bringup(args: list[str], env: dict[str, str], timeout: float = 400) -> subprocess.CompletedProcess:
+    argv = [sys.executable, "-m", "pack_cell.bringup", "--quiet", "--timeout", str(timeout), *args]
+    return subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout + 60)
+
+
+def test_a_full_box_ends_the_order_incomplete_and_nothing_rests_outside(
+    tmp_path: Path, cell_env: dict[str, str], listener: Listener
+) -> None:
+    """Finding 3: a 0.4 x 0.4 x 0.06 m box takes one layer of cracker boxes (a box on a box stands
+    above the rim); once no candidate leaves one inside, the rest of the order is not packed and
+    the order is incomplete, and nothing rests outside the box."""
+    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    config = _small_box_config(tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pack_cell.bringup", "--quiet", "--config", str(config)]
+        + ["--order", ",".join(["cracker_box"] * 8), "--order-id", "full", "--report-dir", str(tmp_path)],
+        env=cell_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    deadline = time.monotonic() + 400
+    while proc.poll() is None and time.monotonic() < deadline:
+        listener.executor.spin_once(timeout_sec=0.1)
+    out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 2, out[-3000:]  # not every item placed
+    report = json.loads((tmp_path / "full" / "results.json").read_text())
+    errors = [i["error"] for i in report["items"]]
+    assert any(e.startswith("box full") for e in errors), errors
+    first_full = next(k for k, e in enumerate(errors) if e.startswith("box full"))
+    assert all(e == "not packed: the box is full" for e in errors[first_full + 1 :]), errors
+    assert report["meta"]["stopped"] == "the box is full"
+    assert "box full" in (tmp_path / "full" / "report.md").read_text()
+    from pack_msgs_py.box import BoxSpec
+    from pack_sim.geometry import outside_reason
+
+    box = BoxSpec(0.4, 0.4, 0.06)
+    last = from_string_msg(states[-1], SceneState)
+    assert last.items and all(outside_reason(box, i.position, i.size[2]) is None for i in last.items)
+    # A reset whose items cannot fit is refused, and so is the order that needed it.
+    res = _run_bringup(
+        ["--config", str(config), "--scene-items", ",".join(["cracker_box"] * 9), "--order", "apple"]
+        + ["--order-id", "nofit", "--report-dir", str(tmp_path / "nofit")],
+        cell_env,
+    )
+    assert res.returncode != 0
+    assert "do not fit in the box" in res.stdout + res.stderr, res.stdout[-2000:] + res.stderr[-2000:]
+
+
+def test_a_killed_packer_loses_nothing_and_a_restarted_one_resumes(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """Finding 4: SIGKILL after the first item: its result is in the journal and the report, no
+    temporary file is left in the report folder; a new packer with the same order resumes it; the
+    order id cannot be used again, nor a path as an order id."""
+    import signal
+
+    from pack_cell.order_journal import OrderJournal
+    from pack_msgs_py import ORDER_TOPIC, PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, Order, OrderResult
+
+    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    reports = tmp_path / "reports"
+    order = ["sugar_box", "apple", "chips_can"]
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    packer = cell.start("pack_cell.packer_node", order=order, order_id="o1", report_dir=str(reports))
+    assert listener.spin_until(lambda: bool(items), 180.0), cell.log(packer)
+    assert packer.proc is not None
+    packer.proc.send_signal(signal.SIGKILL)
+    packer.proc.wait(timeout=10)
+    folder = reports / "o1"
+    journal = OrderJournal(folder).read()
+    assert not journal.finished and len(journal.items) >= 1 and journal.items[0].item == "sugar_box"
+    saved = json.loads((folder / "results.json").read_text())
+    assert [i["item"] for i in saved["items"]] == [i.item for i in journal.items]
+    assert not [p.name for p in folder.iterdir() if p.name.startswith(".")]  # no temporary files
+
+    again = cell.start(
+        "pack_cell.packer_node", name="packer_again", order=order, order_id="o1", report_dir=str(reports)
+    )
+    assert listener.spin_until(lambda: bool(results), 180.0), cell.log(again)
+    result = from_string_msg(results[-1], OrderResult)
+    assert result.completed and [i.item for i in result.items] == order, cell.log(again)
+    assert "resuming after item" in cell.log(again)
+    assert OrderJournal(folder).read().finished
+    first_placed = journal.items[0]
+    assert result.items[0].to_dict() == first_placed.to_dict()  # the journalled item, not packed twice
+
+    order_pub = listener.main.create_publisher(String, ORDER_TOPIC, _reliable())
+    assert listener.spin_until(lambda: order_pub.get_subscription_count() > 0, 20.0)
+    for order_id, reason in (("o1", "was used before"), ("..", "plain name"), ("a/b", "plain name")):
+        n = len(results)
+        order_pub.publish(to_string_msg(Order(items=("apple",), order_id=order_id)))
+        assert listener.spin_until(lambda n=n: len(results) > n, 60.0), cell.log(again)
+        refused = from_string_msg(results[-1], OrderResult)
+        assert not refused.completed and reason in refused.error, refused
+    assert not (reports.parent / "results.json").exists()
+
+
+def test_every_command_gets_an_answer(cell: Cell, listener: Listener) -> None:
+    """Finding 5: a burst of 40 placement commands gets 40 results; a malformed command gets an
+    error result under its request id; a malformed reset gets the unchanged state with an error."""
+    from pack_msgs_py import (
+        PLACE_COMMAND_TOPIC,
+        PLACE_RESULT_TOPIC,
+        RESET_TOPIC,
+        PlacementCommand,
+        PlacementResult,
+    )
+
+    answers = listener.collect(String, PLACE_RESULT_TOPIC, _reliable())
+    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    sim = cell.start("pack_sim.sim_node")
+    place_pub = listener.main.create_publisher(String, PLACE_COMMAND_TOPIC, _reliable())
+    reset_pub = listener.main.create_publisher(String, RESET_TOPIC, _reliable())
+    assert listener.spin_until(lambda: bool(states) and place_pub.get_subscription_count() > 0, 90.0)
+    rng = np.random.default_rng(3)
+    for k in range(40):
+        x, y = rng.uniform(-0.15, 0.15, 2)
+        command = PlacementCommand(item="apple", x=x, y=y, request_id=f"burst{k}", keep_if_unstable=False)
+        place_pub.publish(to_string_msg(command))
+    place_pub.publish(String(data='{"type": "placement_command", "version": 1, "request_id": "bad1"}'))
+    assert listener.spin_until(lambda: len(answers) >= 41, 120.0), (len(answers), cell.log(sim)[-2000:])
+    got = [from_string_msg(m, PlacementResult) for m in answers]
+    assert sorted(r.request_id for r in got if r.request_id.startswith("burst")) == sorted(
+        f"burst{k}" for k in range(40)
+    )
+    bad = next(r for r in got if r.request_id == "bad1")
+    assert bad.error and not bad.kept
+    n = len(states)
+    reset_pub.publish(String(data='{"type": "reset_request", "version": 1, "seed": "x", "request_id": "r9"}'))
+    assert listener.spin_until(lambda: len(states) > n, 30.0)
+    answer = from_string_msg(states[-1], SceneState)
+    assert answer.request_id == "r9" and "reset rejected" in answer.error
+    assert sim.proc is not None and sim.proc.poll() is None
+
+
+def test_a_restarted_sim_fails_the_order_clearly(cell: Cell, listener: Listener, tmp_path: Path) -> None:
+    """Finding 6: the sim is killed and restarted mid-order: the packer sees the new generation and
+    reports the rest of the order as not packed, instead of packing into the new, empty box."""
+    import signal
+
+    from pack_msgs_py import PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, OrderResult
+
+    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    sim = cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    packer = cell.start(
+        "pack_cell.packer_node",
+        order=["sugar_box", "apple", "chips_can", "orange"],
+        order_id="restart",
+        report_dir=str(tmp_path),
+        place_timeout_s=20.0,
+        prediction_timeout_s=10.0,
+    )
+    assert listener.spin_until(lambda: bool(items), 180.0), cell.log(packer)
+    assert sim.proc is not None
+    sim.proc.send_signal(signal.SIGKILL)
+    sim.proc.wait(timeout=10)
+    cell.start("pack_sim.sim_node", name="sim_restarted")
+    assert listener.spin_until(lambda: bool(results), 240.0), cell.log(packer)
+    result = from_string_msg(results[-1], OrderResult)
+    assert not result.completed and "simulator restarted" in result.error, result
+    assert result.items[0].placed
+    assert any("simulator restarted" in i.error for i in result.items[1:]), [i.error for i in result.items]
+
+
+def _children(pid: int) -> set[int]:
+    """Every live descendant of ``pid`` (from /proc)."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {c for c, p in parents.items() if p in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_a_killed_generate_data_leaves_no_process_behind(tmp_path: Path) -> None:
+    """Finding 7: SIGKILL of generate_data --workers 2 mid-run: its workers, the manager and the
+    resource tracker all end within seconds instead of running on."""
+    import signal
+
+    exe = Path(sys.executable).parent / "generate_data"
+    argv = [str(exe), "--labels", "semantic", "--scenes", "40", "--trials", "4", "--workers", "2"]
+    argv += ["--shard-size", "2", "--points", "2000", "--item-points", "1000", "--no-progress"]
+    proc = subprocess.Popen(
+        argv + ["--out", str(tmp_path / "data")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    try:
+        deadline = time.monotonic() + 120
+        children: set[int] = set()
+        while time.monotonic() < deadline and len(children) < 3 and proc.poll() is None:
+            time.sleep(0.5)
+            children = _children(proc.pid)
+        assert len(children) >= 3, ("workers did not start", proc.poll())
+        time.sleep(3.0)  # let the workers get into their shards
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and any(_alive(c) for c in children):
+            time.sleep(0.5)
+        assert not [c for c in children if _alive(c)], "processes left behind"
+    finally:
+        for c in _children(proc.pid) | {proc.pid}:
+            try:
+                os.kill(c, signal.SIGKILL)
+            except OSError:
+                pass
+
+
+def test_bad_packer_parameters_are_refused_with_a_reason(cell: Cell, listener: Listener) -> None:
+    """Finding 8: retries:=-1 stops the packer at start-up with one clear line (no AssertionError);
+    one-class training data: test_affordance_cli; clouds far outside the box or of identical
+    points: the bad-scene-cloud test above."""
+    packer = cell.start("pack_cell.packer_node", retries=-1)
+    assert packer.proc is not None and packer.proc.wait(timeout=60) == 1
+    log = cell.log(packer)
+    assert "retries must be >= 0" in log and "Traceback" not in log and "AssertionError" not in log

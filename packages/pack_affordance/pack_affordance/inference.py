@@ -2,12 +2,21 @@
 
 k query points are picked on the scene by farthest point sampling and scored (for each requested
 yaw); their logits are interpolated back to all n scene points (three nearest queries, inverse
-distance) and squashed by the sigmoid. Where several yaws are scored, each point keeps its best.
+distance, one search for all yaws) and squashed by the sigmoid. Where several yaws are scored,
+each point keeps its best.
+
+The item backbone depends only on the item cloud (and the seed that picks its subset), so
+`AffordancePredictor` keeps the encodings of the last few items and reuses them while the scene
+changes: a presented item is encoded once however many scene updates it is scored against.
+`compile=True` hands the kernel head to torch.compile (opt-in: minutes on the first call, seconds
+from the inductor cache, TORCHINDUCTOR_CACHE_DIR, default /tmp/torchinductor_$USER).
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,8 +24,8 @@ import numpy as np
 import torch
 
 from pack_affordance.checkpoint import load_checkpoint
-from pack_affordance.model import AffordanceNet, input_features
-from pack_affordance.point_ops import farthest_point_sample, gather_points, three_nn_interpolate
+from pack_affordance.model import AffordanceNet, ItemEncoding, input_features
+from pack_affordance.point_ops import farthest_point_sample, gather_points, interpolate, three_nn_weights
 from pack_msgs_py.payloads import PlacementCandidate
 
 
@@ -160,6 +169,33 @@ def subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
     return np.arange(n) if n <= k else np.sort(rng.choice(n, size=k, replace=False))
 
 
+def _tensor(a: np.ndarray, device: torch.device) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(a, np.float32), device=device)[None]
+
+
+def _item_input(
+    model: AffordanceNet, item_xyz: np.ndarray, item_rgb: np.ndarray | None, rng: np.random.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The item backbone's input: a seeded subset of item_points (drawn from rng first, before the
+    scene's subset, so the scene subset does not depend on whether the item encoding is cached)."""
+    cfg = model.config
+    device = next(model.parameters()).device
+    ipick = subsample(len(item_xyz), cfg.item_points, rng)
+    ix = _tensor(np.asarray(item_xyz)[ipick], device)
+    irgb = None if item_rgb is None else _tensor(np.asarray(item_rgb)[ipick], device)
+    return ix, input_features(ix, irgb, cfg.features)
+
+
+@torch.no_grad()
+def encode_item(
+    model: AffordanceNet, item_xyz: np.ndarray, item_rgb: np.ndarray | None, seed: int = 0
+) -> ItemEncoding:
+    """The item backbone's output for this item cloud, as dense_affordance(seed=seed) computes it."""
+    check_cloud(item_xyz, item_rgb, "item", model.config.features == "xyzrgb")
+    model.eval()
+    return model.item(*_item_input(model, item_xyz, item_rgb, np.random.default_rng(seed)))
+
+
 @torch.no_grad()
 def dense_affordance(
     model: AffordanceNet,
@@ -171,12 +207,14 @@ def dense_affordance(
     query_points: int | None = None,
     seed: int = 0,
     timings: dict[str, float] | None = None,
+    item_encoding: ItemEncoding | None = None,
 ) -> Heatmap:
     """Score every scene point for placing the item there (bottom centre at the point).
 
     Both clouds in the box frame's axes; the item's origin at its bottom centre. Each yaw turns the
     item about z before it is placed. Deterministic for a given seed. `timings`, if given, receives
-    the seconds spent in each stage (for benchmarks).
+    the seconds spent in each stage (for benchmarks). `item_encoding` (from `encode_item` with the
+    same item cloud and seed) skips the item backbone.
     """
     clock = Stopwatch(timings)
     cfg = model.config
@@ -187,33 +225,28 @@ def dense_affordance(
         raise ValueError("need at least one yaw")
     model.eval()
     device = next(model.parameters()).device
-
-    def tensor(a: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(np.asarray(a, np.float32), device=device)[None]
-
     rng = np.random.default_rng(seed)
-    sx = tensor(scene_xyz)
-    sf = input_features(sx, None if scene_rgb is None else tensor(scene_rgb), cfg.features)
-    ipick = subsample(len(item_xyz), cfg.item_points, rng)
-    ix = tensor(np.asarray(item_xyz)[ipick])
-    irgb = None if item_rgb is None else tensor(np.asarray(item_rgb)[ipick])
+    sx = _tensor(scene_xyz, device)
+    sf = input_features(sx, None if scene_rgb is None else _tensor(scene_rgb, device), cfg.features)
+    if item_encoding is None:
+        item_input = _item_input(model, item_xyz, item_rgb, rng)
+    else:
+        subsample(len(item_xyz), cfg.item_points, rng)  # the same draws, so the same scene subset
     pick = torch.as_tensor(subsample(sx.shape[1], cfg.scene_points, rng), device=device)
     clock.lap("inputs")
     enc, support = model.encode_scene(sx[:, pick], sf[:, pick])
     clock.lap("scene_backbone")
-    item = model.item(ix, input_features(ix, irgb, cfg.features))
+    item = model.item(*item_input) if item_encoding is None else item_encoding
     clock.lap("item_backbone")
     k = min(query_points or cfg.query_points, sx.shape[1])
     q = farthest_point_sample(sx, k)
     qx, qf = gather_points(sx, q), gather_points(sf, q)
     clock.lap("query_sampling")
-    logits = torch.stack(
-        [model.score(enc, support, item, qx, qf, torch.full((1, k), float(y), device=device)) for y in yaws]
-    )  # (Y, 1, k)
+    logits = model.score_yaws(enc, support, item, qx, qf, tuple(float(y) for y in yaws))  # (Y, 1, k)
     clock.lap("kernel_scoring")
-    ny = len(yaws)
-    dense = three_nn_interpolate(sx.expand(ny, -1, -1), qx.expand(ny, -1, -1), logits[:, 0, :, None])
-    probs = torch.sigmoid(dense[..., 0])  # (Y, n)
+    idx, w = three_nn_weights(sx, qx)  # one search for every yaw
+    dense = interpolate(logits[:, 0].T.unsqueeze(0).contiguous(), idx, w)[0]  # (n, Y)
+    probs = torch.sigmoid(dense.T)  # (Y, n)
     best, which = probs.max(0)
     clock.lap("interpolation")
     return Heatmap(
@@ -226,19 +259,91 @@ def dense_affordance(
     )
 
 
-class AffordancePredictor:
-    """A loaded checkpoint, ready to score clouds (what nodes, the packer and notebooks hold)."""
+@dataclass(frozen=True)
+class ItemFeatures:
+    """An item cloud's backbone output, reusable for every scene it is scored against."""
 
-    def __init__(self, checkpoint: str | Path, threads: int | None = None, device: str = "cpu"):
+    encoding: ItemEncoding
+    key: str  # digest of the item cloud, the seed and the model features it was computed for
+    seed: int
+
+
+def item_key(item_xyz: np.ndarray, item_rgb: np.ndarray | None, seed: int, features: str) -> str:
+    """Content digest of an item cloud (xyz, rgb as float32), the seed and the model's features.
+
+    By content, not identity: the node hands a new array (the same points) with every request.
+    """
+    h = hashlib.blake2b(digest_size=16)
+    xyz = np.ascontiguousarray(item_xyz, np.float32)
+    h.update(f"{features}|{seed}|{xyz.shape}|".encode())
+    h.update(xyz.tobytes())
+    if item_rgb is not None and features == "xyzrgb":
+        h.update(np.ascontiguousarray(item_rgb, np.float32).tobytes())
+    return h.hexdigest()
+
+
+class AffordancePredictor:
+    """A loaded checkpoint, ready to score clouds (what nodes, the packer and notebooks hold).
+
+    predict() reuses the item encoding of an item cloud it has seen (the last `item_cache_size`
+    items, by content), so a node scoring one presented item against successive scenes runs the
+    item backbone once. `compile=True` compiles the kernel head with torch.compile (opt-in; see
+    the module docstring for the cost and the cache).
+    """
+
+    def __init__(
+        self,
+        checkpoint: str | Path,
+        threads: int | None = None,
+        device: str = "cpu",
+        compile: bool = False,
+        item_cache_size: int = 4,
+    ):
         if threads:
             torch.set_num_threads(threads)
         self.path = Path(checkpoint)
         self.model, self.info = load_checkpoint(self.path)
         self.model.to(torch.device(device))
+        self.model.eval()
+        self.compiled = bool(compile)
+        if self.compiled:
+            self.model.head_block = torch.compile(self.model.head_block, dynamic=False)
+        self._items: OrderedDict[str, ItemFeatures] = OrderedDict()
+        self._cache_size = max(0, int(item_cache_size))
+        self._hits = self._misses = 0
 
     @property
     def features(self) -> str:
         return self.model.config.features
+
+    def encode_item(self, item_xyz: np.ndarray, item_rgb: np.ndarray | None, seed: int = 0) -> ItemFeatures:
+        """The item's backbone output for predict(..., item=...), computed once per item."""
+        rgb = item_rgb if self.features == "xyzrgb" else None
+        key = item_key(item_xyz, rgb, seed, self.features)
+        return ItemFeatures(encode_item(self.model, item_xyz, rgb, seed), key, seed)
+
+    def _cached_item(self, item_xyz: np.ndarray, item_rgb: np.ndarray | None, seed: int) -> ItemFeatures:
+        rgb = item_rgb if self.features == "xyzrgb" else None
+        key = item_key(item_xyz, rgb, seed, self.features)
+        hit = self._items.get(key)
+        if hit is not None:
+            self._hits += 1
+            self._items.move_to_end(key)
+            return hit
+        self._misses += 1
+        features = ItemFeatures(encode_item(self.model, item_xyz, rgb, seed), key, seed)
+        if self._cache_size:
+            self._items[key] = features
+            while len(self._items) > self._cache_size:
+                self._items.popitem(last=False)
+        return features
+
+    def item_cache_info(self) -> dict[str, int]:
+        """Hits and misses of the item-encoding cache since construction, and its size now."""
+        return {"hits": self._hits, "misses": self._misses, "size": len(self._items)}
+
+    def clear_item_cache(self) -> None:
+        self._items.clear()
 
     def predict(
         self,
@@ -248,5 +353,25 @@ class AffordancePredictor:
         item_rgb: np.ndarray | None,
         yaws: tuple[float, ...] = (0.0,),
         seed: int = 0,
+        item: ItemFeatures | None = None,
+        timings: dict[str, float] | None = None,
     ) -> Heatmap:
-        return dense_affordance(self.model, scene_xyz, scene_rgb, item_xyz, item_rgb, yaws, seed=seed)
+        """The heatmap of dense_affordance; the item encoding comes from `item` (encode_item with
+        this item cloud and seed) or from the cache, and is computed only for an unseen item."""
+        need_rgb = self.features == "xyzrgb"
+        check_cloud(item_xyz, item_rgb, "item", need_rgb)
+        if item is None:
+            item = self._cached_item(item_xyz, item_rgb, seed)
+        elif item.seed != seed:
+            raise ValueError(f"item features were computed for seed {item.seed}, not {seed}")
+        return dense_affordance(
+            self.model,
+            scene_xyz,
+            scene_rgb,
+            item_xyz,
+            item_rgb,
+            yaws,
+            seed=seed,
+            timings=timings,
+            item_encoding=item.encoding,
+        )

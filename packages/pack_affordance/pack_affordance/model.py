@@ -16,6 +16,10 @@ Changes from O2O-Afford, for this CPU (see ModelConfig for the sizes and docs/mo
 - the item backbone runs once per item; the placement yaw turns the kernel, and the kernel MLP
   sees each kernel point's turned offset (O2O bakes the yaw into the item cloud and reruns it).
 - first linear layers are applied before grouping/interpolation (exact, see pointnet2.py).
+
+Dense inference scores one yaw for all query points at once (`score_yaws`): the kernel offsets and
+their linear terms are then the same for every query, F_S at the queries is computed once for all
+yaws, and the kernel MLP runs in blocks of queries that stay in cache. Same values as `score`.
 """
 
 from __future__ import annotations
@@ -33,7 +37,11 @@ from pack_affordance.pointnet2 import (
     GlobalSetAbstraction,
     SetAbstraction,
     mlp_tail,
+    run_tail,
 )
+
+# Query points per block of the dense kernel MLP: 32 x 128 kernel points x 64 channels is 1 MB.
+HEAD_BLOCK_QUERIES = 32
 
 ARCHITECTURE = "o2o-6d/1"  # bump when a change makes old checkpoints meaningless
 Features = Literal["xyzrgb", "xyz"]
@@ -276,6 +284,50 @@ class AffordanceNet(nn.Module):
         h = h + self.kernel_item(item.kernel_feats).unsqueeze(1) + self.kernel_offset(offsets)
         f_so = self.kernel_tail(h).amax(2)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
+        return self.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
+
+    def score_yaws(
+        self,
+        enc: SceneEncoding,
+        support_feats: torch.Tensor,
+        item: ItemEncoding,
+        query_xyz: torch.Tensor,
+        query_feats: torch.Tensor,
+        yaws: tuple[float, ...],
+    ) -> torch.Tensor:
+        """Logits (Y, B, Q): `score` with every query point at each yaw in turn (dense inference).
+
+        The yaw-independent parts (F_S at the queries, the kernel's scene and item terms) are
+        computed once for all yaws; each yaw costs one 3-NN search of its kernel positions and the
+        kernel MLP, run block by block (`head_block`, the part torch.compile is given).
+        """
+        b, q = query_xyz.shape[:2]
+        fs_query = self.scene.point_features(enc, query_xyz, query_feats)
+        scene_term = self.kernel_scene(support_feats)
+        item_term = self.kernel_item(item.kernel_feats).unsqueeze(1)  # (B, 1, K, h0)
+        f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
+        out = []
+        for yaw in yaws:
+            offsets = yaw_rotate(item.kernel_xyz, torch.full((b, 1), float(yaw), device=query_xyz.device))
+            k = offsets.shape[2]
+            positions = (query_xyz.unsqueeze(2) + offsets).reshape(b, q * k, 3)
+            idx, w = three_nn_weights(positions, enc.l1_xyz)
+            idx, w = idx.reshape(b, q, k, 3), w.reshape(b, q, k, 3)
+            kernel_term = item_term + self.kernel_offset(offsets)  # (B, 1, K, h0): same for every query
+            blocks = []
+            for s in range(0, q, HEAD_BLOCK_QUERIES):
+                e = min(s + HEAD_BLOCK_QUERIES, q)
+                h = interpolate(scene_term, idx[:, s:e], w[:, s:e])
+                blocks.append(self.head_block(h, kernel_term, fs_query[:, s:e], f_g[:, s:e]))
+            out.append(torch.cat(blocks, 1))
+        return torch.stack(out)
+
+    def head_block(
+        self, h: torch.Tensor, kernel_term: torch.Tensor, fs_query: torch.Tensor, f_g: torch.Tensor
+    ) -> torch.Tensor:
+        """Logits (B, q) of a block of queries from their interpolated kernel scene terms h
+        (B, q, K, h0): the dense tensor work of the kernel head (kernel MLP, max pool, critic)."""
+        f_so = run_tail(self.kernel_tail, h + kernel_term).amax(2)
         return self.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
 
     def forward(

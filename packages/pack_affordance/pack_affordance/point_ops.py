@@ -1,39 +1,93 @@
-"""Point-cloud operations of PointNet++ in plain PyTorch: they run on CPU and GPU alike.
+"""Point-cloud operations of PointNet++ in plain PyTorch (plus scipy/Open3D on CPU): exact, on any device.
 
 No custom CUDA extension to build. Batched tensors are (B, N, 3) for positions and (B, N, C) for
 features; indices are int64 into the N axis. Farthest point sampling treats every point alike, so
 points at (or near) the origin are sampled like any other (the common CUDA kernel skips points with
-a norm under 1e-3). Neighbour searches are exact brute force, chunked so memory stays bounded.
+a norm under 1e-3).
+
+Neighbour searches are exact and have one definition on every path: neighbours in order of the
+distance sqrt((dx^2 + dy^2) + dz^2) computed in float64 from the float32 coordinates, ties to
+the lower index. Ties are common: a camera cloud is a pixel grid on planes, so mirror-image points
+are exactly as far from a query (the old |a|^2 + |b|^2 - 2ab ranking in float32 broke them, and
+near-ties up to 1e-5 relative, by rounding noise). On CPU the large searches run on a scipy
+KD-tree (the dense head's 65,536 kernel positions against 512 centres: under a tenth of the
+brute-force time): its order is kept, ties it returned are put in index order, and a row where a
+point it left out could tie with the last one kept is redone from all points in that ball. Small
+searches, and every search on a GPU, are chunked brute force with a stable sort. Returned
+distances are float32, recomputed from the chosen points as before (so they carry gradients like
+any other op).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
-# Query rows per chunk of a brute-force neighbour search (bounds memory at CHUNK x N distances).
+# Query rows per chunk of a brute-force neighbour search (memory is bounded at CHUNK x N too).
 CHUNK = 1024
+# CPU searches with query x point count at or above this use the KD-tree.
+KDTREE_MIN_WORK = 1 << 15
+# CPU farthest point sampling uses Open3D's loop (then orders its picks) from this many points.
+OPEN3D_FPS_MIN_POINTS = 2048
+# Relative margin under which the next KD-tree candidate counts as a possible tie (float64 rounding).
+_TIE_MARGIN = 1e-9
 
 
 def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Pairwise squared distances (B, P, Q) between a (B, P, 3) and b (B, Q, 3), clamped at zero."""
+    """Pairwise squared distances (B, P, Q) between a (B, P, 3) and b (B, Q, 3), clamped at zero.
+
+    The fast |a|^2 + |b|^2 - 2ab expansion (one matrix product): for bulk distances, not rankings.
+    """
     d = (a * a).sum(-1, keepdim=True) + (b * b).sum(-1).unsqueeze(1) - 2 * a @ b.transpose(1, 2)
     return d.clamp_min_(0.0)
 
 
+# --- farthest point sampling -----------------------------------------------------------------
+
+
 def _fps_numpy(xyz: np.ndarray, k: int, start: int) -> np.ndarray:
     # PyTorch's per-operation dispatch makes this sequential loop about 5x slower than numpy on CPU.
-    xt = np.ascontiguousarray(xyz.T, dtype=np.float64)
-    sq = (xt * xt).sum(0)
-    dist = np.full(xyz.shape[0], np.inf)
+    # Distances as Open3D's loop computes them, so both paths pick alike.
+    n = xyz.shape[0]
+    x, y, z = (np.ascontiguousarray(xyz[:, i], dtype=np.float64) for i in range(3))
+    dist = np.full(n, np.inf)
     idx = np.empty(k, dtype=np.int64)
     far = start
+    if n <= 1024 and n <= 4 * k:  # few points, most of them picked: one distance matrix, two ops a pick
+        dx, dy, dz = x[:, None] - x, y[:, None] - y, z[:, None] - z
+        table = (dx * dx + dy * dy) + dz * dz
+        for i in range(k):
+            idx[i] = far
+            np.minimum(dist, table[far], out=dist)
+            far = int(dist.argmax())
+        return idx
     for i in range(k):
         idx[i] = far
-        d = sq - 2.0 * (xt[:, far] @ xt) + sq[far]
-        np.minimum(dist, d, out=dist)
+        dx, dy, dz = x - x[far], y - y[far], z - z[far]
+        np.minimum(dist, (dx * dx + dy * dy) + dz * dz, out=dist)
         far = int(dist.argmax())
     return idx
+
+
+def _fps_open3d(xyz: np.ndarray, k: int, start: int) -> np.ndarray | None:
+    """Open3D's C++ loop picks the same set as _fps_numpy (farthest point, first index on ties) in
+    a third of the time, but returns it in index order; FPS on the picked set alone restores the
+    pick order (the next pick is the farthest of all points, so also of the picked ones). None when
+    Open3D is missing or the cloud has fewer than k distinct points (Open3D then repeats a pick)."""
+    try:
+        import open3d as o3d
+    except ImportError:  # pragma: no cover - open3d is pinned in requirements.txt
+        return None
+    n = xyz.shape[0]
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, np.float64)))
+    tag = np.zeros((n, 3))
+    tag[:, 0] = np.arange(n)
+    pc.normals = o3d.utility.Vector3dVector(tag)
+    picked = np.asarray(pc.farthest_point_down_sample(k, start).normals)[:, 0].astype(np.int64)
+    if len(picked) != k:
+        return None
+    return picked[_fps_numpy(xyz[picked], k, int(np.searchsorted(picked, start)))]
 
 
 def _fps_torch(xyz: torch.Tensor, k: int, start: int) -> torch.Tensor:
@@ -48,6 +102,14 @@ def _fps_torch(xyz: torch.Tensor, k: int, start: int) -> torch.Tensor:
         dist = torch.minimum(dist, d)
         far = dist.argmax(1)
     return idx
+
+
+def _fps_cpu(xyz: np.ndarray, k: int, start: int) -> np.ndarray:
+    if k < xyz.shape[0] and xyz.shape[0] >= OPEN3D_FPS_MIN_POINTS:
+        picked = _fps_open3d(xyz, k, start)
+        if picked is not None:
+            return picked
+    return _fps_numpy(xyz, k, start)
 
 
 def farthest_point_sample(xyz: torch.Tensor, k: int, start: int = 0) -> torch.Tensor:
@@ -65,7 +127,7 @@ def farthest_point_sample(xyz: torch.Tensor, k: int, start: int = 0) -> torch.Te
     take = min(k, n)
     if xyz.device.type == "cpu":
         arr = xyz.detach().numpy()
-        idx = torch.from_numpy(np.stack([_fps_numpy(arr[i], take, start) for i in range(len(arr))]))
+        idx = torch.from_numpy(np.stack([_fps_cpu(arr[i], take, start) for i in range(len(arr))]))
     else:
         idx = _fps_torch(xyz.detach(), take, start)
     if take < k:
@@ -73,12 +135,114 @@ def farthest_point_sample(xyz: torch.Tensor, k: int, start: int = 0) -> torch.Te
     return idx
 
 
-def gather_points(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """values (B, N, C) picked at idx (B, ...) -> (B, ..., C)."""
-    b = values.shape[0]
+# --- gathers and interpolation ---------------------------------------------------------------
+
+
+def _flat_index(idx: torch.Tensor, n: int) -> torch.Tensor:
+    """idx (B, ...) into N -> (B * prod(...),) into the (B * N) rows of a flattened batch."""
+    b = idx.shape[0]
     flat = idx.reshape(b, -1)
-    out = torch.gather(values, 1, flat.unsqueeze(-1).expand(-1, -1, values.shape[-1]))
-    return out.reshape(*idx.shape, values.shape[-1])
+    if b > 1:
+        flat = flat + (torch.arange(b, device=idx.device) * n).unsqueeze(1)
+    return flat.reshape(-1)
+
+
+def gather_points(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """values (B, N, C) picked at idx (B, ...) -> (B, ..., C) (one index_select over the batch)."""
+    b, n, c = values.shape
+    out = values.reshape(b * n, c).index_select(0, _flat_index(idx, n))
+    return out.reshape(*idx.shape, c)
+
+
+def interpolate(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Weighted sum of values (B, N, C) at idx (B, ..., 3) with weights (B, ..., 3) -> (B, ..., C).
+
+    One embedding_bag (sum, per-sample weights): no (..., 3, C) intermediate, 30x faster than a
+    gather and a weighted sum on CPU. Falls back to the gather while gradients are recorded, so
+    training keeps the autograd graph it was developed with.
+    """
+    b, n, c = values.shape
+    if torch.is_grad_enabled() and (values.requires_grad or weights.requires_grad):
+        return (gather_points(values, idx) * weights.unsqueeze(-1)).sum(-2)
+    nn = idx.shape[-1]
+    out = F.embedding_bag(
+        _flat_index(idx, n).reshape(-1, nn),
+        values.reshape(b * n, c),
+        per_sample_weights=weights.reshape(-1, nn).to(values.dtype),
+        mode="sum",
+    )
+    return out.reshape(*idx.shape[:-1], c)
+
+
+# --- neighbour searches ----------------------------------------------------------------------
+
+
+def _sorted_rows(d: torch.Tensor, k: int) -> torch.Tensor:
+    """Column indices of the k smallest of each row of d, in (value, column) order."""
+    return torch.sort(d, dim=-1, stable=True)[1][..., :k]
+
+
+def _canonical_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """sqrt((dx^2 + dy^2) + dz^2) in float64 between broadcastable (..., 3) tensors: the distance
+    every search ranks by (scipy's KD-tree computes exactly this)."""
+    diff = a.double() - b.double()
+    dx, dy, dz = diff.unbind(-1)
+    return ((dx * dx + dy * dy) + dz * dz).sqrt()
+
+
+def _knn_brute(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tensor:
+    """Exact k nearest by brute force, chunked: (B, Q, k) indices."""
+    n = points.shape[1]
+    rows = max(1, min(CHUNK, (1 << 20) // max(n, 1)))
+    out = [
+        _sorted_rows(_canonical_distance(query[:, s : s + rows, None, :], points[:, None]), k)
+        for s in range(0, query.shape[1], rows)
+    ]
+    return torch.cat(out, 1)
+
+
+def _knn_kdtree(query: np.ndarray, points: np.ndarray, k: int, workers: int) -> np.ndarray:
+    """Exact k nearest (Q, k) via a KD-tree on one cloud; float32 (Q, 3) and (N, 3) inputs."""
+    from scipy.spatial import cKDTree
+
+    n = points.shape[0]
+    fetch = min(k + 1, n)
+    q64, p64 = query.astype(np.float64), points.astype(np.float64)
+    tree = cKDTree(p64)
+    # The tree's distances are sqrt((dx^2 + dy^2) + dz^2) in float64, the brute-force path's too.
+    dist, cand = tree.query(q64, k=fetch, workers=workers)
+    dist, cand = dist.reshape(len(query), fetch), cand.reshape(len(query), fetch)
+    # A point the tree left out may tie with the last one kept (camera clouds are pixel grids
+    # on planes: mirror-image points are exactly as far); those rows are redone from a ball.
+    tied = np.flatnonzero(dist[:, k] <= dist[:, k - 1] * (1.0 + _TIE_MARGIN)) if fetch > k else []
+    dist, cand = dist[:, :k], cand[:, :k]
+    # Ties the tree kept go by index.
+    swapped = np.flatnonzero(((dist[:, 1:] == dist[:, :-1]) & (cand[:, 1:] < cand[:, :-1])).any(1))
+    if len(swapped):
+        order = np.lexsort((cand[swapped], dist[swapped]), axis=-1)
+        cand[swapped] = np.take_along_axis(cand[swapped], order, 1)
+    if len(tied):
+        balls = tree.query_ball_point(q64[tied], dist[tied, k - 1] * (1.0 + 2 * _TIE_MARGIN))
+        for row, members in zip(tied, balls):
+            members = np.asarray(members, dtype=np.int64)
+            diff = p64[members] - q64[row]
+            d = np.sqrt((diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1]) + diff[:, 2] * diff[:, 2])
+            cand[row] = members[np.lexsort((members, d))[:k]]
+    return np.ascontiguousarray(cand)
+
+
+def knn_indices(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices (B, Q, k) of the k nearest of points (B, N, 3) to each query (B, Q, 3), nearest first
+    (exact; ties to the lower index); k at most N."""
+    b, q = query.shape[:2]
+    n = points.shape[1]
+    if not 1 <= k <= n:
+        raise ValueError(f"k must be in [1, N={n}], got {k}")
+    if query.device.type != "cpu" or q * n < KDTREE_MIN_WORK or k == n:
+        return _knn_brute(query.detach(), points.detach(), k)
+    qa, pa = query.detach().float().numpy(), points.detach().float().numpy()
+    workers = max(1, torch.get_num_threads())
+    return torch.from_numpy(np.stack([_knn_kdtree(qa[i], pa[i], k, workers) for i in range(b)]))
 
 
 def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -86,13 +250,7 @@ def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor
     both (B, Q, k), nearest first. k larger than N repeats the farthest neighbour."""
     n = points.shape[1]
     take = min(k, n)
-    idxs = []
-    for s in range(0, query.shape[1], CHUNK):
-        d = square_distance(query[:, s : s + CHUNK], points)
-        idxs.append(d.topk(take, dim=-1, largest=False, sorted=True)[1])
-    idx = torch.cat(idxs, 1)
-    # The expansion |a|^2 + |b|^2 - 2ab selects neighbours fast but loses precision for near points
-    # (a point's distance to itself comes out ~1e-8, not 0); recompute the chosen ones directly.
+    idx = knn_indices(query, points, take)
     dist = ((gather_points(points, idx) - query.unsqueeze(2)) ** 2).sum(-1)
     if take < k:
         pad = k - take
@@ -113,17 +271,17 @@ def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, nsamp
     return torch.where(outside, idx[..., :1].expand_as(idx), idx)
 
 
+def inverse_distance_weights(dist: torch.Tensor) -> torch.Tensor:
+    """Weights (..., k) summing to one from squared distances (..., k): 1 / distance, normalised."""
+    recip = 1.0 / (dist.sqrt() + 1e-8)
+    return recip / recip.sum(-1, keepdim=True)
+
+
 def three_nn_weights(query: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Indices (B, Q, 3) of each query's three nearest points and their inverse-distance weights
     (summing to one). No radius cut-off: a query far from everything still gets its three nearest."""
     dist, idx = knn(query, points, 3)
-    recip = 1.0 / (dist.sqrt() + 1e-8)
-    return idx, recip / recip.sum(-1, keepdim=True)
-
-
-def interpolate(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Weighted sum of values (B, N, C) at idx (B, ..., 3) with weights (B, ..., 3) -> (B, ..., C)."""
-    return (gather_points(values, idx) * weights.unsqueeze(-1)).sum(-2)
+    return idx, inverse_distance_weights(dist)
 
 
 def three_nn_interpolate(query: torch.Tensor, points: torch.Tensor, values: torch.Tensor) -> torch.Tensor:

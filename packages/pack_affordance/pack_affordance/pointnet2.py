@@ -38,6 +38,16 @@ def mlp_tail(widths: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def run_tail(tail: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """tail(x), with the ReLUs in place when no graph is recorded: the same values with one
+    allocation less per layer (large temporaries are fresh pages on CPU, so this is not free)."""
+    if torch.is_grad_enabled():
+        return tail(x)
+    for layer in tail:
+        x = x.relu_() if isinstance(layer, nn.ReLU) else layer(x)
+    return x
+
+
 class SetAbstraction(nn.Module):
     """npoint centres by FPS; around each, up to nsample points within radius; shared MLP; max pool.
 
@@ -61,7 +71,7 @@ class SetAbstraction(nn.Module):
         group = ball_query(centres, xyz, self.radius, self.nsample)
         per_point = self.first_xyz(xyz) + self.first_feat(feats)
         h = gather_points(per_point, group) - self.first_xyz(centres).unsqueeze(2)
-        return centres, self.tail(h).amax(2), centre_idx
+        return centres, run_tail(self.tail, h).amax(2), centre_idx
 
 
 class GlobalSetAbstraction(nn.Module):
@@ -76,7 +86,7 @@ class GlobalSetAbstraction(nn.Module):
 
     def forward(self, xyz: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
         """(B, N, 3), (B, N, C) -> (B, C')."""
-        return self.tail(self.first_xyz(xyz) + self.first_feat(feats)).amax(1)
+        return run_tail(self.tail, self.first_xyz(xyz) + self.first_feat(feats)).amax(1)
 
 
 class FeaturePropagation(nn.Module):
@@ -104,4 +114,4 @@ class FeaturePropagation(nn.Module):
             h = interpolate(self.first_coarse(coarse_feats), idx, w)
         if self.first_skip is not None and skip is not None:
             h = h + self.first_skip(skip)
-        return self.tail(h)
+        return run_tail(self.tail, h)

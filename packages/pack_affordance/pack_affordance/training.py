@@ -276,6 +276,14 @@ def train(
     """Train and validate every epoch; returns the summary (also written to out/summary.json).
 
     Checkpoints are always saved with CPU tensors, whatever `device` trained them."""
+    for name, trials in (("training", train_set), ("validation", val_set)):
+        positives = int(np.count_nonzero(trials.label))
+        if positives == 0 or positives == len(trials.label):
+            raise ValueError(
+                f"the {name} scenes hold {positives} positive trials of {len(trials.label)}: with one "
+                "class only, the loss or the validation AP is undefined and no epoch can be best; "
+                "generate more scenes (or check the labels)"
+            )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if config.threads:

@@ -78,6 +78,15 @@ class NodeProcess:
         return self.proc.returncode
 
 
+def last_lines(path: Path, n: int = 3) -> str:
+    """The end of a node's log, for saying why it stopped."""
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "(no log)"
+    return " | ".join(lines[-n:]) or "(empty log)"
+
+
 def nested(params: dict[str, Any]) -> dict[str, Any]:
     """Dotted parameter names (box.inner_x) as the nested mappings a ROS params file uses."""
     out: dict[str, Any] = {}
@@ -197,9 +206,12 @@ def main(argv: list[str] | None = None) -> int:
             node.start(env)
         deadline = t0 + args.timeout
         while packer.proc is not None and packer.proc.poll() is None:
-            dead = [n.name for n in nodes if n.proc is not None and n.proc.poll() is not None]
+            dead = [n for n in nodes if n.proc is not None and n.proc.poll() is not None]
             if dead:
-                print(f"pack_cell: {', '.join(dead)} node exited early; see {logs}", file=sys.stderr)
+                for n in dead:
+                    n.stop()  # let its output reach the log
+                    print(f"pack_cell: {n.name} node exited early: {last_lines(n.log_path)}", file=sys.stderr)
+                print(f"pack_cell: node logs in {logs}", file=sys.stderr)
                 break
             if time.monotonic() > deadline:
                 print(f"pack_cell: timed out after {args.timeout:.0f} s", file=sys.stderr)

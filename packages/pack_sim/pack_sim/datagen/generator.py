@@ -14,11 +14,14 @@ import json
 import multiprocessing as mp
 import os
 import queue
+import signal
 import subprocess
+import threading
 import time
 import warnings
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from multiprocessing.managers import SyncManager
 from pathlib import Path
 
 import numpy as np
@@ -254,8 +257,47 @@ _WORKER: ShardGenerator | None = None
 _PROGRESS = None
 
 
+def die_with_parent() -> None:
+    """Make this worker process end when the process that started it ends, however it ends (a
+    SIGKILLed generate_data must not leave workers writing shards and holding memory).
+
+    Linux's parent-death signal covers the usual case; a watchdog thread that sees the parent pid
+    change covers the rest (the signal fires when the parent's spawning thread ends, and it does
+    not exist elsewhere)."""
+    parent = os.getppid()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent already ended before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent_watchdog", daemon=True).start()
+
+
+@contextlib.contextmanager
+def _started_manager(ctx):
+    """A multiprocessing manager (for the progress queue) whose server dies with this process too."""
+    manager = SyncManager(ctx=ctx)
+    manager.start(die_with_parent)
+    try:
+        yield manager
+    finally:
+        manager.shutdown()
+
+
 def _init_worker(config: DatasetConfig, progress) -> None:
     global _WORKER, _PROGRESS
+    die_with_parent()
     _WORKER = ShardGenerator(config)
     _PROGRESS = progress
 
@@ -385,7 +427,7 @@ def generate_dataset(
                 record(write_generated_shard(out, generator, shard, on_scene))
         else:
             ctx = mp.get_context("spawn")  # SAPIEN and PhysX do not survive fork
-            with single_threaded_children(), ctx.Manager() as mgr:
+            with single_threaded_children(), _started_manager(ctx) as mgr:
                 progress_q = mgr.Queue()
                 with ProcessPoolExecutor(
                     max_workers=min(workers, len(todo)),
