@@ -349,9 +349,9 @@ def test_a_killed_generate_data_leaves_no_process_behind(tmp_path: Path) -> None
     proc = subprocess.Popen(
         argv + ["--out", str(tmp_path / "data")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
+    children: set[int] = set()
     try:
         deadline = time.monotonic() + 120
-        children: set[int] = set()
         while time.monotonic() < deadline and len(children) < 3 and proc.poll() is None:
             time.sleep(0.5)
             children = _children(proc.pid)
@@ -363,8 +363,8 @@ def test_a_killed_generate_data_leaves_no_process_behind(tmp_path: Path) -> None
         while time.monotonic() < deadline and any(_alive(c) for c in children):
             time.sleep(0.5)
         assert not [c for c in children if _alive(c)], "processes left behind"
-    finally:
-        for c in _children(proc.pid) | {proc.pid}:
+    finally:  # even if the test fails: the children it saw (reparented once the parent died)
+        for c in children | _children(proc.pid) | {proc.pid}:
             try:
                 os.kill(c, signal.SIGKILL)
             except OSError:
