@@ -378,4 +378,4 @@ def test_bad_packer_parameters_are_refused_with_a_reason(cell: Cell, listener: L
     packer = cell.start("pack_cell.packer_node", retries=-1)
     assert packer.proc is not None and packer.proc.wait(timeout=60) == 1
     log = cell.log(packer)
-    assert "retries must be >= 0" in log and "Traceback" not in log and "AssertionError" not in log
+    assert "retries out of range. Min: 0" in log and "Traceback" not in log and "AssertionError" not in log

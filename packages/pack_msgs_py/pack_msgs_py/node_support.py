@@ -26,6 +26,8 @@ class Param:
 
     ``read_only``: the node reads it only at start-up or configure time, so a later SetParameters
     is refused (rather than accepted and silently ignored); a launch override still sets it.
+    ``limits``: (low, high) for a number; rclpy refuses a value outside them, at start-up and on
+    SetParameters, and ``ros2 param describe`` shows them.
     """
 
     name: str
@@ -33,6 +35,7 @@ class Param:
     description: str
     array_of: type | None = None
     read_only: bool = False
+    limits: tuple[float, float] | None = None
 
 
 def _descriptor(param: Param) -> Any:
@@ -46,6 +49,16 @@ def _descriptor(param: Param) -> Any:
     kwargs: dict[str, Any] = {"description": param.description, "read_only": param.read_only}
     if param.array_of is not None:
         kwargs["type"] = arrays[param.array_of]
+    if param.limits is not None:
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange
+
+        low, high = param.limits
+        if isinstance(param.default, bool) or not isinstance(param.default, (int, float)):
+            raise ValueError(f"parameter {param.name!r}: limits need a number default")
+        if isinstance(param.default, int):
+            kwargs["integer_range"] = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+        else:
+            kwargs["floating_point_range"] = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
     return ParameterDescriptor(**kwargs)
 
 
