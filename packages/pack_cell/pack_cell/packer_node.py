@@ -156,13 +156,6 @@ class PackerNode(Node):
     def __init__(self) -> None:
         super().__init__("packer_node")
         self.p = p = declare_parameters(self, PARAMETERS)
-        if p["retries"] < 0:
-            raise ValueError(f"parameter retries must be >= 0, got {p['retries']}")
-        if p["prediction_attempts"] < 1:
-            raise ValueError(f"parameter prediction_attempts must be >= 1, got {p['prediction_attempts']}")
-        for name in ("sim_ready_timeout_s", "prediction_timeout_s", "place_timeout_s", "state_timeout_s"):
-            if not p[name] > 0:
-                raise ValueError(f"parameter {name} must be > 0 s, got {p[name]}")
         self.library = ItemLibrary(ycb_root=p["ycb_root"] or None)
         self.box = box_from_parameters(p)
         self._cond = threading.Condition()
