@@ -18,6 +18,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import yaml
@@ -82,6 +83,11 @@ def argument_value(argument: Argument, value: Any) -> Any:
     return parsed
 
 
+def _path(value: str) -> str:
+    """A file argument as an absolute path ('' stays ''): the nodes may run in another folder."""
+    return str(Path(value).expanduser().resolve()) if value else ""
+
+
 def resolve_arguments(config: CellConfig, values: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Defaults overridden by ``values``; unknown names and wrong values are errors."""
     values = dict(values or {})
@@ -114,11 +120,12 @@ def cell_nodes(config: CellConfig, values: Mapping[str, Any] | None = None) -> l
         return {**fixed[node], **own}
 
     from_sim = source == "sim"
+    items = {"catalogue": _path(v["catalogue"]), "ycb_root": _path(v["ycb_root"])}
     nodes = [
         NodeLaunch(
             "pack_sim",
             "sim_node",
-            params("sim_node", seed=v["seed"], scene_items=v["scene_items"], **box),
+            params("sim_node", seed=v["seed"], scene_items=v["scene_items"], **items, **box),
             () if from_sim else ((SCENE_CLOUD_TOPIC, SIM_SCENE_CLOUD_TOPIC),),
         )
     ]
@@ -165,6 +172,7 @@ def cell_nodes(config: CellConfig, values: Mapping[str, Any] | None = None) -> l
                 reset_seed=v["seed"],
                 reset_items=v["scene_items"],
                 retries=v["retries"],
+                **items,
                 **box,
             ),
         )

@@ -125,6 +125,7 @@ PARAMETERS = (
     Param("heatmap_png", True, "Save the heatmap of every step as a PNG in the report."),
     Param("exit_when_done", False, "Shut the node down after the start-up order (for scripted runs)."),
     Param("ycb_root", "", "Folder with YCB meshes (must match the simulator's); empty = procedural."),
+    Param("catalogue", "", "YAML file of your own items (must match the simulator's); empty = built-in."),
     *box_parameter_table(),
 )
 
@@ -156,7 +157,7 @@ class PackerNode(Node):
     def __init__(self) -> None:
         super().__init__("packer_node")
         self.p = p = declare_parameters(self, PARAMETERS)
-        self.library = ItemLibrary(ycb_root=p["ycb_root"] or None)
+        self.library = ItemLibrary.from_files(p["catalogue"] or None, p["ycb_root"] or None)
         self.box = box_from_parameters(p)
         self._cond = threading.Condition()
         self.state: SceneState | None = None

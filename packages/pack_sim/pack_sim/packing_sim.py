@@ -44,8 +44,10 @@ class PackingSim:
         trial: TrialConfig | None = None,
         library: ItemLibrary | None = None,
         box: BoxSpec | None = None,
+        catalogue: str | Path | None = None,
     ) -> None:
-        self.library = library or ItemLibrary(ycb_root=ycb_root)
+        """``catalogue``: a YAML file of your own items (pack_sim.assets.mesh_items)."""
+        self.library = library or ItemLibrary.from_files(catalogue, ycb_root)
         self.world = PackingWorld(self.library, box)
         self.view = PackingWorld(self.library, box)
         self.camera = TopDownCamera(self.view, camera)

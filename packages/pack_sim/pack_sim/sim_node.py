@@ -80,6 +80,7 @@ PARAMETERS = (
     Param("camera_fx", 615.0, "Focal length x (px)."),
     Param("camera_fy", 615.0, "Focal length y (px)."),
     Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue."),
+    Param("catalogue", "", "YAML file of your own items from meshes; empty = the built-in catalogue."),
     *box_parameter_table(),
 )
 
@@ -104,6 +105,7 @@ class SimNode(Node):
             n_points=p["scene_points"],
             ycb_root=p["ycb_root"] or None,
             box=box_from_parameters(p),
+            catalogue=p["catalogue"] or None,
         )
         self.scene_pub = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
         self.state_pub = self.create_publisher(String, SCENE_STATE_TOPIC, latched_qos())

@@ -54,6 +54,14 @@ arguments:
   camera_topic:
     default: /camera/camera/depth/color/points
     description: The driver's cloud topic, for scene_source topic.
+  catalogue:
+    default: ""
+    description: >-
+      YAML file of your own items from meshes, with their labels (see docs/packing_world.md);
+      empty = the built-in catalogue.
+  ycb_root:
+    default: ""
+    description: Folder with real YCB models (NNN_name/google_16k/textured.obj); empty = generated meshes.
   namespace:
     default: ""
     description: >-

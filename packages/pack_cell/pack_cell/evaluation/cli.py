@@ -42,6 +42,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     ap.add_argument("--config", default="", help="cell config (the box; default: the shipped cell.yaml)")
+    ap.add_argument(
+        "--catalogue", default="", help="YAML file of your own items (--recording ITEM may be one)"
+    )
     return ap.parse_args(argv)
 
 
@@ -79,7 +82,7 @@ def run(args: argparse.Namespace) -> Path:
         recordings.append((Path(path), item))
     t0 = time.perf_counter()
     out = Path(args.out)
-    sim = PackingSim(n_points=10000, box=load_cell_config(args.config).box)
+    sim = PackingSim(n_points=10000, box=load_cell_config(args.config).box, catalogue=args.catalogue or None)
     for _, item in recordings:
         sim.library.spec(item)  # unknown item: fail before any work
     paths = {"developed": resolve_checkpoint(args.developed), "baseline": resolve_checkpoint(args.baseline)}
@@ -122,6 +125,7 @@ def _argv(args: argparse.Namespace) -> list[str]:
     parts = list(args.experiments) + ["--out", args.out] + (["--quick"] if args.quick else [])
     parts += ["--seed", str(args.seed)] if args.seed else []
     parts += ["--config", args.config] if args.config else []
+    parts += ["--catalogue", args.catalogue] if args.catalogue else []
     for flag, value in (("--developed", args.developed), ("--baseline", args.baseline)):
         parts += [flag, value] if value != flag[2:] else []
     return parts + [f"--recording {r}" for r in args.recording]

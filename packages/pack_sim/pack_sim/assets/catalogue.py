@@ -14,7 +14,9 @@ from typing import Literal
 
 from pack_sim.geometry import footprint_radius
 
-ShapeKind = Literal["box", "cylinder", "bottle", "sphere", "ellipsoid", "pear", "strawberry", "banana"]
+ShapeKind = Literal[
+    "box", "cylinder", "bottle", "sphere", "ellipsoid", "pear", "strawberry", "banana", "mesh"
+]
 RGB = tuple[int, int, int]
 
 
@@ -40,6 +42,9 @@ class ItemSpec:
     ycb_id: str = ""  # YCB folder name (e.g. "003_cracker_box") for the real-model loader
     friction: float = 0.6
     extra: dict[str, float] = field(default_factory=dict)  # shape-specific parameters
+    mesh_path: str = ""  # a user's own mesh file (catalogue file), instead of the generator
+    mesh_pose: str = "auto"  # auto (most stable resting pose), as_is, or "rx,ry,rz" degrees
+    mesh_scale: float = 1.0  # metres per mesh unit
 
     @property
     def label(self) -> str:

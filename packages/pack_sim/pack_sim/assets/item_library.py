@@ -45,6 +45,17 @@ def _generator_version() -> str:
     return h.hexdigest()[:12]
 
 
+def _files_digest(folder: Path, recursive: bool = True) -> str:
+    """Sizes and times of the files of a mesh (its folder, or the files beside it): an edited mesh
+    or texture gets a new cached asset."""
+    h = hashlib.sha256()
+    for p in sorted(folder.rglob("*") if recursive else folder.iterdir()):
+        if p.is_file():
+            st = p.stat()
+            h.update(f"{p.relative_to(folder)}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()[:12]
+
+
 class ItemLibrary:
     """Meshes and SAPIEN assets for catalogue items, from YCB models when configured, else generated."""
 
@@ -56,18 +67,40 @@ class ItemLibrary:
     ) -> None:
         self.catalogue = dict(CATALOGUE if catalogue is None else catalogue)
         self.ycb_root = Path(ycb_root) if ycb_root else None
-        if self.ycb_root is not None and not self.ycb_root.is_dir():
-            from pack_sim.assets.ycb import YCBFormatError
-
-            raise YCBFormatError(f"YCB root {self.ycb_root} does not exist or is not a folder")
+        if self.ycb_root is not None:
+            self._check_ycb_root(self.ycb_root)
         self.asset_dir = Path(asset_dir) if asset_dir else default_asset_dir()
         self._meshes: dict[str, ItemMesh] = {}
         self._assets: dict[str, ItemAsset] = {}
 
+    @classmethod
+    def from_files(
+        cls, catalogue_file: str | Path | None = None, ycb_root: str | Path | None = None
+    ) -> ItemLibrary:
+        """The built-in catalogue, plus the items of a catalogue file (your own meshes), if given."""
+        from pack_sim.assets.mesh_items import load_catalogue_file
+
+        catalogue = load_catalogue_file(catalogue_file) if catalogue_file else None
+        return cls(catalogue, ycb_root)
+
+    def _check_ycb_root(self, root: Path) -> None:
+        """A YCB root in a layout the loader does not know would silently give procedural items."""
+        from pack_sim.assets.ycb import YCBFormatError
+
+        if not root.is_dir():
+            raise YCBFormatError(f"YCB root {root} does not exist or is not a folder")
+        wanted = sorted({s.ycb_id for s in self.catalogue.values() if s.ycb_id})
+        if not any((root / w).is_dir() for w in wanted):
+            raise YCBFormatError(
+                f"YCB root {root} holds none of the catalogue's YCB folders (expected e.g. "
+                f"{root / wanted[0] / 'google_16k' / 'textured.obj'}; known: {', '.join(wanted)})"
+            )
+
     def spec(self, name: str) -> ItemSpec:
-        """The catalogue entry; for a real YCB model its size is the model's measured extents."""
+        """The catalogue entry; for a mesh (a YCB model or your own file) its size is what the mesh
+        measures in its resting pose."""
         spec = get_item(name, self.catalogue)
-        if self._ycb_folder(spec) is None:
+        if self._ycb_folder(spec) is None and not spec.mesh_path:
             return spec
         extents = tuple(float(e) for e in self.mesh(name).extents)
         return replace(spec, size=extents)
@@ -79,7 +112,16 @@ class ItemLibrary:
             if ycb_folder is not None:
                 from pack_sim.assets.ycb import load_ycb_mesh  # coacd is only needed on this path
 
-                self._meshes[name] = load_ycb_mesh(ycb_folder, name)
+                self._meshes[name] = load_ycb_mesh(
+                    ycb_folder, name, pose=spec.mesh_pose, scale=spec.mesh_scale
+                )
+            elif spec.mesh_path:
+                from pack_sim.assets.mesh_items import prepared_mesh, read_mesh
+                from pack_sim.assets.ycb import convex_decomposition
+
+                path = Path(spec.mesh_path)
+                mesh = prepared_mesh(read_mesh(path), path, spec.mesh_pose, spec.mesh_scale)
+                self._meshes[name] = ItemMesh(name, mesh, convex_decomposition(mesh))
             else:
                 self._meshes[name] = procedural_meshes.generate_item_mesh(spec)
         return self._meshes[name]
@@ -92,7 +134,13 @@ class ItemLibrary:
 
     def _cache_key(self, name: str) -> str:
         spec = get_item(name, self.catalogue)
-        source = f"ycb:{self._ycb_folder(spec).resolve()}" if self._ycb_folder(spec) else _generator_version()
+        folder = self._ycb_folder(spec)
+        if folder is not None:
+            source = f"ycb:{folder.resolve()}:{_files_digest(folder)}"
+        elif spec.mesh_path:
+            source = f"mesh:{spec.mesh_path}:{_files_digest(Path(spec.mesh_path).parent, recursive=False)}"
+        else:
+            source = _generator_version()
         return hashlib.sha256(f"{spec!r}|{source}".encode()).hexdigest()[:16]
 
     def asset(self, name: str) -> ItemAsset:

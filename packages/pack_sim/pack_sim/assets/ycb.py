@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from pack_sim.assets.mesh_items import prepared_mesh
 from pack_sim.assets.procedural_meshes import ItemMesh
 
 
@@ -21,25 +22,31 @@ class YCBFormatError(ValueError):
 
 
 def ycb_mesh_paths(folder: str | Path) -> tuple[Path, Path]:
-    """The textured OBJ and texture image of one YCB object folder, checked to exist."""
+    """The textured OBJ and texture image of one YCB object folder; the OBJ must exist (a missing
+    texture is replaced by one colour, with a warning, when the mesh is loaded)."""
     folder = Path(folder)
     if not folder.is_dir():
         raise YCBFormatError(f"YCB folder {folder} does not exist")
     obj = folder / "google_16k" / "textured.obj"
     tex = folder / "google_16k" / "texture_map.png"
-    for path in (obj, tex):
-        if not path.is_file():
-            raise YCBFormatError(
-                f"YCB folder {folder}: missing {path.relative_to(folder)} "
-                "(expected NNN_name/google_16k/textured.obj + texture_map.png)"
-            )
+    if not obj.is_file():
+        raise YCBFormatError(
+            f"YCB folder {folder}: missing {obj.relative_to(folder)} "
+            "(expected NNN_name/google_16k/textured.obj + texture_map.png)"
+        )
     return obj, tex
 
 
 def load_ycb_mesh(
-    folder: str | Path, name: str, decompose_threshold: float = 0.08, max_parts: int = 16
+    folder: str | Path,
+    name: str,
+    decompose_threshold: float = 0.08,
+    max_parts: int = 16,
+    pose: str = "auto",
+    scale: float = 1.0,
 ) -> ItemMesh:
-    """Load a YCB object as an ItemMesh: bottom centre at the origin, convex parts from CoACD."""
+    """Load a YCB object as an ItemMesh: on its resting pose, bottom centre at the origin, convex
+    parts from CoACD."""
     obj, _tex = ycb_mesh_paths(folder)
     try:
         loaded = trimesh.load(obj, process=False)
@@ -48,10 +55,7 @@ def load_ycb_mesh(
     mesh = loaded.to_mesh() if isinstance(loaded, trimesh.Scene) else loaded
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise YCBFormatError(f"YCB model {obj} holds no triangle mesh")
-    if not isinstance(mesh.visual, trimesh.visual.TextureVisuals) or mesh.visual.uv is None:
-        raise YCBFormatError(f"YCB model {obj} has no texture coordinates / material")
-    lo, hi = mesh.bounds
-    mesh.vertices = mesh.vertices - np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    mesh = prepared_mesh(mesh, obj, pose, scale)  # textured, on its most stable resting pose
     return ItemMesh(name, mesh, convex_decomposition(mesh, decompose_threshold, max_parts))
 
 

@@ -22,7 +22,7 @@ from pack_sim.topview import save_topview_png
 def build_and_save(args: argparse.Namespace) -> dict:
     out = Path(args.out)
     t0 = time.perf_counter()
-    sim = PackingSim(camera_config(args), args.points, args.ycb_root)
+    sim = PackingSim(camera_config(args), args.points, args.ycb_root, catalogue=args.catalogue)
     t_world = time.perf_counter()
     scene = sim.reset(args.seed, parse_items(args.items), args.mode)
     t_scene = time.perf_counter()

@@ -38,6 +38,12 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="folder with real YCB models (NNN_name/google_16k/textured.obj); default: generated meshes",
     )
+    g.add_argument(
+        "--catalogue",
+        type=str,
+        default=None,
+        help="YAML file of your own items from meshes, with their labels (see docs/packing_world.md)",
+    )
     c = parser.add_argument_group("camera")
     d = CameraConfig()
     c.add_argument("--width", type=int, default=d.width)

@@ -13,7 +13,7 @@ from pack_sim.packing_sim import PackingSim
 
 
 def trial(args: argparse.Namespace) -> dict:
-    sim = PackingSim(camera_config(args), args.points, args.ycb_root)
+    sim = PackingSim(camera_config(args), args.points, args.ycb_root, catalogue=args.catalogue)
     sim.library.spec(args.item)  # unknown item: fail before building the scene
     sim.world.box.check_inside(args.x, args.y)
     scene = sim.reset(args.seed, parse_items(args.items), args.mode)
