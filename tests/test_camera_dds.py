@@ -1,9 +1,11 @@
-"""camera_node over real DDS: a RealSense recording and a live best-effort driver topic become the
-box-frame scene cloud on /pack/scene/cloud; a broken driver cloud is skipped, not fatal."""
+"""camera_node over real DDS: RealSense recordings (written by the RealSense SDK's recorder, and in
+its ROS 1 layout) drive camera_node and the affordance node into a heatmap of the box; a live
+best-effort driver topic becomes the box-frame scene cloud; a broken driver cloud is skipped."""
 
 from __future__ import annotations
 
 import array
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -11,14 +13,24 @@ import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2, PointField
 
-from pack_msgs_py import REALSENSE_CLOUD_TOPIC, SCENE_CLOUD_TOPIC, latched_qos, msg_to_cloud
+from pack_msgs_py import (
+    HEATMAP_TOPIC,
+    ITEM_CLOUD_TOPIC,
+    ITEM_FRAME,
+    REALSENSE_CLOUD_TOPIC,
+    SCENE_CLOUD_TOPIC,
+    cloud_to_msg,
+    latched_qos,
+    msg_to_cloud,
+)
 from pack_perception.bags import REALSENSE_FRAME, realsense_layout
 from pack_perception.conditioning import DEFAULT_CAMERA_POSITION, DEFAULT_CAMERA_RPY_DEG, pose_matrix
 
 if TYPE_CHECKING:
     from cell_helpers import Cell, Listener
 
-pytest_plugins = ("cell_helpers",)
+DDS_DOMAIN_ID = 90 + os.getpid() % 10  # 90..99: free between the cell (20..89) and test_msgs_dds (100..200)
+pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures, on DDS_DOMAIN_ID
 
 
 def _check_scene_cloud(msg: PointCloud2, n: int = 10000) -> None:
@@ -28,37 +40,92 @@ def _check_scene_cloud(msg: PointCloud2, n: int = 10000) -> None:
     assert cloud.rgb is not None and cloud.rgb.std() > 1.0
 
 
-def test_camera_node_replays_a_realsense_recording_and_finds_the_box(
+def test_sdk_recordings_of_a_box_drive_camera_node_to_a_heatmap(
     cell: Cell, listener: Listener, tmp_path: Path
 ) -> None:
+    """A .db3 from the SDK's recorder (played by the SDK, the box found in it) and a ROS 1 .bag in the
+    SDK's layout (read by the pure-Python reader, the camera pose configured), one after the other,
+    each through camera_node (its own process) into the affordance node's heatmap, over DDS."""
+    from test_perception_realsense_sdk import (
+        BLOCKS,
+        COLOR,
+        DEPTH,
+        DEPTH_FROM_COLOR,
+        _assert_box_geometry,
+        _box_frames,
+    )
+
     from pack_perception.realsense_bag import write_realsense_bag
-    from pack_perception.sim_recording import SensorNoise, pixel_index_intrinsics, sensor_images
-    from pack_sim.camera import CameraConfig
-    from pack_sim.packing_sim import PackingSim
+    from pack_perception.realsense_sdk import write_sdk_recording
+    from pack_sim.assets.item_cloud import item_cloud
 
-    camera = CameraConfig(width=320, height=240, fx=210.0, fy=210.0)  # all four wall tops in view
-    sim = PackingSim(camera=camera, n_points=1000)
-    sim.reset(seed=3, items=["cracker_box", "orange"])
-    frame = sim.observe().frame
-    rng = np.random.default_rng(0)
-    frames = [(10**18 + k * 33_000_000, *sensor_images(frame, SensorNoise(), rng)) for k in range(2)]
-    k = pixel_index_intrinsics(camera.intrinsic_matrix())
-    bag = write_realsense_bag(tmp_path / "box.bag", frames, k, k)
+    db3 = write_sdk_recording(tmp_path / "box.db3", _box_frames(2), DEPTH, COLOR, 0.001, DEPTH_FROM_COLOR)
+    bag = write_realsense_bag(
+        tmp_path / "box.bag", _box_frames(2, seed=5), DEPTH, COLOR, 0.001, DEPTH_FROM_COLOR
+    )
 
-    scenes = listener.collect(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
-    node = cell.start(
+    heatmaps = listener.collect(PointCloud2, HEATMAP_TOPIC, latched_qos())
+    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    affordance = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
+    item = item_cloud("orange", 2000)
+    item_pub.publish(
+        cloud_to_msg(item.xyz, item.rgb, frame_id=ITEM_FRAME, stamp=listener.main.get_clock().now())
+    )
+
+    def heatmap_after(node: object, since_ns: int, floor_tol: float) -> np.ndarray:
+        """The first heatmap of a scene cloud this node published (stamped after ``since_ns``)."""
+
+        def fresh() -> list:
+            return [h for h in heatmaps if h.header.stamp.sec * 10**9 + h.header.stamp.nanosec > since_ns]
+
+        ok = listener.spin_until(lambda: bool(fresh()) and "cloud 1:" in cell.log(node), 120.0)
+        assert ok, cell.log(node) + cell.log(affordance)
+        cloud = msg_to_cloud(fresh()[0], fields=("affordance", "yaw"))
+        scores = cloud.fields["affordance"]
+        assert cloud.frame_id == "box" and len(cloud) == 10000 and cloud.rgb is not None
+        assert np.isfinite(scores).all() and scores.std() > 0.01
+        _assert_box_geometry(cloud.xyz, floor_tol)  # floor at 0, block tops 0.10 / 0.16 m above it
+        red = np.all(np.abs(cloud.xyz[:, :2] - BLOCKS[0].center_xy) < 0.03, axis=1)
+        assert np.abs(np.median(cloud.rgb[red], axis=0) - BLOCKS[0].color).max() < 8
+        return cloud.xyz
+
+    now_ns = listener.main.get_clock().now().nanoseconds
+    sdk_node = cell.start(
         "pack_perception.camera_node",
+        name="camera_sdk",
         source="realsense_bag",
-        bag_path=str(bag),
-        bag_rate_hz=4.0,
-        bag_loop=True,
+        bag_path=str(db3),
+        realsense_reader="sdk",
         box_frame="detect",
     )
-    # Latched, depth 1: a late match gets only the newest cloud, so wait for one after two replays.
-    assert listener.spin_until(lambda: "cloud 2:" in cell.log(node) and bool(scenes), 60.0), cell.log(node)
-    _check_scene_cloud(scenes[-1])
-    assert "box found: rim 0.41" in cell.log(node)  # the frame came from the floor and the wall tops
-    assert node.stop() == 0 and "Traceback" not in cell.log(node)  # Ctrl-C: a clean exit
+    heatmap_after(sdk_node, now_ns, floor_tol=0.005)  # the box frame as detected
+    log = cell.log(sdk_node)
+    assert "RealSense SDK 2.59" in log and "box found: rim 0.4" in log, log  # the wall tops, 0.41 m
+    assert sdk_node.stop() == 0 and "Traceback" not in cell.log(sdk_node)  # Ctrl-C: a clean exit
+
+    now_ns = listener.main.get_clock().now().nanoseconds
+    python_node = cell.start(
+        "pack_perception.camera_node",
+        name="camera_python",
+        source="realsense_bag",
+        bag_path=str(bag),
+        realsense_reader="python",
+    )
+    heatmap_after(python_node, now_ns, floor_tol=0.002)  # as configured
+    assert "pure-Python reader" in cell.log(python_node)
+    assert python_node.stop() == 0 and "Traceback" not in cell.log(python_node)
+    assert "NaN" not in cell.log(affordance)
+
+
+def test_camera_node_names_a_realsense_recording_given_as_a_ros2_bag(cell: Cell, tmp_path: Path) -> None:
+    from test_perception_realsense_sdk import COLOR, DEPTH, _box_frames
+
+    from pack_perception.realsense_sdk import write_sdk_recording
+
+    db3 = write_sdk_recording(tmp_path / "box.db3", _box_frames(1), DEPTH, COLOR)
+    node = cell.start("pack_perception.camera_node", source="bag", bag_path=str(db3))
+    assert node.proc is not None and node.proc.wait(timeout=60) == 1
+    assert "is a RealSense SDK recording, not a ROS 2 bag: use source:=realsense_bag" in cell.log(node)
 
 
 def _driver_cloud(stamp: object, fields_ok: bool = True) -> PointCloud2:

@@ -3,7 +3,9 @@
 source:=topic          conditions a live driver cloud (default realsense2_camera's
                        /camera/camera/depth/color/points; set ``input_topic`` or remap it)
 source:=bag            replays a ROS 2 bag (sqlite3 or MCAP) holding PointCloud2 on ``bag_topic``
-source:=realsense_bag  replays a librealsense .bag recording (depth + colour images), deprojected
+source:=realsense_bag  replays a RealSense Viewer / SDK recording (.bag or .db3: depth + colour
+                       images), with the RealSense SDK where pyrealsense2 is installed, else with
+                       the pure-Python reader (``realsense_reader``); the same cloud either way
 
 Each cloud is transformed into the box frame (``camera_position`` / ``camera_rpy_deg``: the
 camera's pose in the box frame; or ``box_frame: detect`` finds the floor and the wall tops in the
@@ -46,7 +48,8 @@ from pack_perception.conditioning import (
     condition_cloud,
     pose_matrix,
 )
-from pack_perception.realsense_bag import read_realsense_bag
+from pack_perception.realsense_bag import READERS, is_realsense_recording, read_recording
+from pack_perception.realsense_sdk import sdk_version
 
 SOURCES = ("topic", "bag", "realsense_bag")
 
@@ -54,12 +57,21 @@ PARAMETERS = (
     Param(
         "source",
         "topic",
-        "Where clouds come from: topic (a live driver), bag (a ROS 2 bag), realsense_bag (a .bag recording).",
+        "Where clouds come from: topic (a live driver), bag (a ROS 2 bag), realsense_bag (a RealSense"
+        " Viewer / SDK recording, .bag or .db3).",
     ),
     Param("input_topic", REALSENSE_CLOUD_TOPIC, "Driver cloud topic (source topic)."),
     Param("input_reliability", "best_effort", "Driver subscription reliability: best_effort or reliable."),
     Param("max_rate_hz", 2.0, "Most conditioned clouds per second from a live topic (others dropped)."),
-    Param("bag_path", "", "ROS 2 bag folder (source bag) or RealSense .bag file (source realsense_bag)."),
+    Param(
+        "bag_path", "", "ROS 2 bag folder (source bag) or RealSense .bag / .db3 file (source realsense_bag)."
+    ),
+    Param(
+        "realsense_reader",
+        "auto",
+        "RealSense recordings: sdk (pyrealsense2 playback), python (the pure-Python reader) or auto"
+        " (the SDK where installed).",
+    ),
     Param("bag_topic", REALSENSE_CLOUD_TOPIC, "PointCloud2 topic inside the bag."),
     Param("bag_rate_hz", 1.0, "Replay rate of the bag's clouds."),
     Param("bag_loop", False, "Start the bag again at its end (else the last cloud stays latched)."),
@@ -97,6 +109,10 @@ class CameraNode(Node):
         if p["box_frame"] not in ("configured", "detect"):
             raise ValueError(f"parameter box_frame must be configured or detect, got {p['box_frame']!r}")
         self.detect_box = p["box_frame"] == "detect"
+        if p["realsense_reader"] not in READERS:
+            raise ValueError(
+                f"parameter realsense_reader must be one of {READERS}, got {p['realsense_reader']!r}"
+            )
         if p["stamp"] not in ("now", "source"):
             raise ValueError(f"parameter stamp must be now or source, got {p['stamp']!r}")
         if len(p["camera_position"]) != 3 or len(p["camera_rpy_deg"]) != 3:
@@ -131,7 +147,7 @@ class CameraNode(Node):
                 raise BagError(f"bag {p['bag_path']} has no cloud to replay")
             self.create_timer(1.0 / p["bag_rate_hz"], self.on_bag_timer)
             where = p["bag_path"] + (
-                f" {p['bag_topic']}" if p["source"] == "bag" else " (RealSense recording)"
+                f" {p['bag_topic']}" if p["source"] == "bag" else f" ({self._reader_name()})"
             )
         self.get_logger().info(
             f"ready: conditioning {where} into {self.resolve_topic_name(SCENE_CLOUD_TOPIC)} "
@@ -154,12 +170,24 @@ class CameraNode(Node):
             cloud.xyz, cloud.rgb, cloud.frame_id, cloud.stamp, int(msg.width * msg.height)
         )
 
+    def _reader_name(self) -> str:
+        """Which reader plays the RealSense recording, for the start-up line."""
+        reader, version = self.p["realsense_reader"], sdk_version()
+        if reader == "python" or (reader == "auto" and version is None):
+            return "RealSense recording, pure-Python reader"
+        return f"RealSense recording, RealSense SDK {version or '(not installed)'}"
+
     def _open_bag(self) -> Iterator[BagCloud]:
+        path = self.p["bag_path"]
         if self.p["source"] == "bag":
-            return read_cloud_bag(self.p["bag_path"], self.p["bag_topic"])
+            if is_realsense_recording(path):
+                raise BagError(
+                    f"{path} is a RealSense SDK recording, not a ROS 2 bag: use source:=realsense_bag"
+                )
+            return read_cloud_bag(path, self.p["bag_topic"])
         return (
             BagCloud(Cloud(f.xyz, f.rgb, frame_id=REALSENSE_FRAME), f.received_points, f.timestamp_ns, "")
-            for f in read_realsense_bag(self.p["bag_path"])
+            for f in read_recording(path, self.p["realsense_reader"])
         )
 
     def _read_next(self) -> BagCloud | None:

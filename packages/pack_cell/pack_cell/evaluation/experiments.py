@@ -88,13 +88,14 @@ def place_in_scene(
 
 
 def load_recording(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """The first cloud of a user recording: a librealsense .bag file or a ROS 2 bag folder."""
+    """The first cloud of a user recording: a RealSense .bag / .db3 file (read with the RealSense SDK
+    where pyrealsense2 is installed, else in pure Python) or a ROS 2 bag folder."""
     from pack_msgs_py.names import REALSENSE_CLOUD_TOPIC
     from pack_perception.bags import read_cloud_bag
-    from pack_perception.realsense_bag import read_realsense_bag
+    from pack_perception.realsense_bag import read_recording
 
     if path.is_file():
-        frame = next(iter(read_realsense_bag(path)))
+        frame = next(iter(read_recording(path)))
         return frame.xyz, frame.rgb
     first = next(iter(read_cloud_bag(path, REALSENSE_CLOUD_TOPIC)))
     return first.cloud.xyz, first.cloud.rgb

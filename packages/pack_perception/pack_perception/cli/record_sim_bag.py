@@ -2,14 +2,18 @@
 
     record_sim_bag --items cracker_box,orange --frames 3 --out out/sim_bag
     record_sim_bag --seed 4 --storage mcap --out out/sim_bag_mcap
+    record_sim_bag --items chips_can --format realsense --out out/box.db3
     record_sim_bag --items chips_can --format realsense --out out/box.bag
 
 Each frame is the simulated camera's capture with sensor-like noise (depth noise ~ z^2, flying
 pixels, invalid pixels, colour noise). ``--format ros2`` (default): a ROS 2 bag with
 realsense2_camera's PointCloud2 layout in camera_depth_optical_frame on
 /camera/camera/depth/color/points (camera_node ``source:=bag``). ``--format realsense``: a
-librealsense .bag (Z16 depth + rgb8 colour + intrinsics, as the RealSense Viewer records;
-camera_node ``source:=realsense_bag``). The camera's pose in the box frame is printed; it is
+RealSense recording of Z16 depth and RGB8 colour with the simulated camera's intrinsics and the
+depth units (camera_node ``source:=realsense_bag``): ``--out X.db3`` records through the RealSense
+SDK itself (an rs.software_device and rs.recorder: what pyrealsense2 2.59 and today's RealSense
+Viewer record), ``--out X.bag`` writes the SDK's ROS 1 layout (what its recorder wrote up to 2.57;
+2.59 plays it but records .db3 only). The camera's pose in the box frame is printed; it is
 camera_node's default.
 """
 
@@ -23,15 +27,30 @@ import numpy as np
 
 from pack_msgs_py.names import REALSENSE_CLOUD_TOPIC
 from pack_perception.bags import write_cloud_bag
-from pack_perception.realsense_bag import write_realsense_bag
+from pack_perception.realsense_bag import Intrinsics, write_realsense_bag
 from pack_perception.sim_recording import SensorNoise, pixel_index_intrinsics, sensor_cloud, sensor_images
 from pack_sim.cli.common import add_scene_arguments, camera_config, parse_items, run_cli
 from pack_sim.packing_sim import PackingSim
 
+REALSENSE_SUFFIXES = {".db3": "RealSense SDK recorder", ".bag": "ROS 1 .bag in the SDK's layout"}
+
 
 def record(args: argparse.Namespace) -> dict:
+    """Simulate the scene once, record ``--frames`` noisy frames of it, return a summary."""
     if Path(args.out).exists():
         raise ValueError(f"{args.out} already exists; a bag is never overwritten")
+    suffix = Path(args.out).suffix
+    if args.format == "realsense" and suffix not in REALSENSE_SUFFIXES:
+        raise ValueError(
+            f"--format realsense writes a .db3 (through the RealSense SDK) or a .bag, got {args.out}"
+        )
+    if args.format == "realsense" and suffix == ".db3":
+        from pack_perception.realsense_sdk import sdk_version
+
+        if sdk_version() is None:
+            raise ValueError(
+                "a .db3 is recorded through the RealSense SDK: pip install pyrealsense2 (or --out X.bag)"
+            )
     sim = PackingSim(camera_config(args), args.points, args.ycb_root)
     sim.reset(args.seed, parse_items(args.items), args.mode)
     frame = sim.observe(seed=args.seed).frame
@@ -39,10 +58,19 @@ def record(args: argparse.Namespace) -> dict:
     noise = SensorNoise(depth_std_at_1m=args.depth_noise)
     start_ns = time.time_ns()
     stamps = [start_ns + k * 10**8 for k in range(args.frames)]
+    topic = args.topic
     if args.format == "realsense":
-        images = [(t, *sensor_images(frame, noise, rng)) for t in stamps]
-        k = pixel_index_intrinsics(sim.camera.config.intrinsic_matrix())
-        path = write_realsense_bag(args.out, images, k, k)
+        images = [(t, *sensor_images(frame, noise, rng, args.depth_units)) for t in stamps]
+        h, w = frame.valid.shape
+        intr = Intrinsics.from_matrix(pixel_index_intrinsics(sim.camera.config.intrinsic_matrix()), w, h)
+        if suffix == ".db3":
+            from pack_perception.realsense_sdk import write_sdk_recording
+
+            path = write_sdk_recording(args.out, images, intr, intr, args.depth_units)
+            topic = "/device_0/sensor_0/Depth_0/image/data/compressedDepth"
+        else:
+            path = write_realsense_bag(args.out, images, intr, intr, args.depth_units)
+            topic = "/device_0/sensor_0/Depth_0/image/data"
         points = [int((depth > 0).sum()) for _, depth, _ in images]
     else:
         clouds = [(t, *sensor_cloud(frame, noise, rng, organized=args.organized)) for t in stamps]
@@ -51,7 +79,8 @@ def record(args: argparse.Namespace) -> dict:
     return {
         "bag": str(path),
         "format": args.format,
-        "topic": args.topic if args.format == "ros2" else "/device_0/sensor_0/Depth_0/image/data",
+        "writer": REALSENSE_SUFFIXES[suffix] if args.format == "realsense" else f"rosbag2 {args.storage}",
+        "topic": topic,
         "frames": args.frames,
         "points_per_frame": points,
         "items": sim.item_states(),
@@ -68,7 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--storage", choices=["sqlite3", "mcap"], default="sqlite3", help="ros2 format only")
     ap.add_argument("--depth-noise", type=float, default=SensorNoise().depth_std_at_1m, help="at 1 m (m)")
     ap.add_argument("--organized", action="store_true", help="keep invalid pixels as NaN rows")
-    ap.add_argument("--out", required=True, help="bag folder to create (must not exist)")
+    ap.add_argument("--depth-units", type=float, default=0.001, help="realsense format: m per depth unit")
+    ap.add_argument(
+        "--out", required=True, help="bag folder, or .db3 / .bag file, to create (must not exist)"
+    )
     args = ap.parse_args(argv)
     return run_cli(lambda: record(args))
 
