@@ -36,7 +36,7 @@ from pack_msgs_py import (
     msg_to_cloud,
 )
 from pack_msgs_py.box import box_from_parameters, box_parameter_table
-from pack_msgs_py.node_support import Param, declare_parameters, run_node
+from pack_msgs_py.node_support import Health, Param, declare_parameters, guarded, publish_health, run_node
 from pack_msgs_py.pointcloud2 import Cloud
 from pack_perception.bags import REALSENSE_FRAME, BagCloud, BagError, read_cloud_bag
 from pack_perception.box_detection import detect_box_frame, pose_parameters
@@ -103,6 +103,8 @@ PARAMETERS = (
 class CameraNode(Node):
     def __init__(self) -> None:
         super().__init__("camera_node")
+        self.health = Health()
+        publish_health(self, self.health)
         self.p = p = declare_parameters(self, PARAMETERS)
         if p["source"] not in SOURCES:
             raise ValueError(f"parameter source must be one of {SOURCES}, got {p['source']!r}")
@@ -156,6 +158,7 @@ class CameraNode(Node):
 
     # --- sources -------------------------------------------------------------------------------
 
+    @guarded("live cloud")
     def on_live_cloud(self, msg: PointCloud2) -> None:
         now = time.monotonic()
         if now - self._last_live < 1.0 / max(self.p["max_rate_hz"], 1e-6):
@@ -164,6 +167,7 @@ class CameraNode(Node):
         try:
             cloud = msg_to_cloud(msg)
         except CloudFormatError as exc:
+            self.health.problem(f"input cloud skipped: {exc}")
             self.get_logger().warning(f"input cloud skipped: {exc}")
             return
         self.condition_and_publish(
@@ -198,12 +202,14 @@ class CameraNode(Node):
             item = next(self._bag, None)
         return item
 
+    @guarded("bag replay")
     def on_bag_timer(self) -> None:
         item, self._pending = self._pending, None
         if item is None:
             try:
                 item = self._read_next()
             except BagError as exc:
+                self.health.problem(f"bag replay stopped: {exc}")
                 self.get_logger().error(f"bag replay stopped: {exc}")
                 item = None
             if item is None:
@@ -223,11 +229,13 @@ class CameraNode(Node):
         try:
             out = condition_cloud(xyz, rgb, self.box_from_camera, self.config)
         except ConditioningError as exc:
+            self.health.problem(f"cloud from {frame!r} skipped: {exc}")
             self.get_logger().warning(f"cloud from {frame!r} skipped: {exc}")
             return
         out_stamp = self.get_clock().now() if self.p["stamp"] == "now" else stamp
         self.publisher.publish(cloud_to_msg(out.xyz, out.rgb, frame_id=BOX_FRAME, stamp=out_stamp))
         self.published += 1
+        self.health.count("published")
         s = out.stats
         self.get_logger().info(
             f"cloud {self.published}: {received} received, {s['finite']} finite, {s['in_box']} in the box, "
