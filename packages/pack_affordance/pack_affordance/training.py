@@ -8,6 +8,9 @@ Output folder:
     summary.json the final figures
 Deterministic from the seed: epoch e draws its batches and augmentation from (seed, e), so a
 resumed run continues exactly as an uninterrupted one would.
+
+Under torchrun (see pack_affordance.distributed) each rank trains on its share of the shards with
+DistributedDataParallel; rank 0 alone validates and writes the output folder.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from pack_affordance import distributed as dist_mod
 from pack_affordance.augment import AugmentConfig
 from pack_affordance.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from pack_affordance.metrics import binary_metrics
@@ -249,6 +253,82 @@ def train_epoch(
     return total / max(n_trials, 1), n_trials, time.perf_counter() - t0
 
 
+def weighted_loss_sum(model, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(sum of the weighted BCE over the batch's trials, their total weight): batch_loss unnormalised,
+    so parts of one global batch can be normalised by the global weight."""
+    weight = batch_weight(batch, pos_weight)
+    logits = model(
+        batch.scene_xyz,
+        batch.scene_feats,
+        batch.item_xyz,
+        batch.item_feats,
+        batch.query_xyz,
+        batch.query_feats,
+        batch.yaw,
+    )
+    loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
+    return loss, weight.sum()
+
+
+def batch_weight(batch, pos_weight: float) -> torch.Tensor:
+    return torch.where(batch.label > 0.5, pos_weight, 1.0) * batch.mask
+
+
+def train_epoch_parts(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    parts: dict[int, TrialSet],
+    scenes_per_rank: list[int],
+    model_config: ModelConfig,
+    config: TrainConfig,
+    epoch: int,
+    pos_weight: float,
+    progress: bool,
+    ddp: bool,
+) -> tuple[float, int, float]:
+    """One data-parallel epoch: every step is one global batch made of one part per rank (see
+    distributed.epoch_plan). `parts` holds the ranks this process computes: its own under DDP
+    (`ddp`: gradients averaged by DistributedDataParallel), or all of them in one process, which then
+    accumulates their gradients: the same step. Returns global (mean loss, trials, seconds)."""
+    world = len(scenes_per_rank)
+    lr = config.lr * config.lr_decay**epoch
+    for g in optimizer.param_groups:
+        g["lr"] = lr
+    model.train()
+    torch.manual_seed(config.seed * 1000 + epoch)
+    device = model_device(model)
+    plan = dist_mod.epoch_plan(scenes_per_rank, config.batch_scenes, config.seed, epoch)
+    t0, total, n_trials = time.perf_counter(), 0.0, 0
+    bar = tqdm(plan, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress)
+    for step, scene_lists in enumerate(bar):
+        batches = {
+            r: make_batch(
+                data,
+                scene_lists[r],
+                model_config,
+                config.augment,
+                np.random.default_rng([config.seed, epoch, step, r]),
+            ).to(device)
+            for r, data in parts.items()
+        }
+        local_w = sum(float(batch_weight(b, pos_weight).sum()) for b in batches.values())
+        global_w = max(dist_mod.all_reduce_sum(local_w, device) if ddp else local_w, 1e-9)
+        optimizer.zero_grad(set_to_none=True)
+        for b in batches.values():
+            loss_sum, _ = weighted_loss_sum(model, b, pos_weight)
+            # DDP averages gradients over the ranks: scale by world so the sum over parts survives.
+            (loss_sum * (world if ddp else 1) / global_w).backward()
+            total += float(loss_sum.detach())
+            n_trials += int(b.mask.sum())
+        optimizer.step()
+        bar.set_postfix(trials_s=f"{n_trials / (time.perf_counter() - t0):.0f}")
+    seconds = time.perf_counter() - t0
+    if ddp:
+        total = dist_mod.all_reduce_sum(total, device)
+        n_trials = int(dist_mod.all_reduce_sum(float(n_trials), device))
+    return total / max(n_trials, 1), n_trials, seconds
+
+
 def epoch_row(epoch: int, lr: float, loss: float, trials_per_s: float, wall: float, metrics: dict) -> dict:
     """One line of log.csv (formatted for reading)."""
     return {
@@ -272,10 +352,14 @@ def train(
     resume: bool = False,
     progress: bool = True,
     device: str = "cpu",
+    dist: dist_mod.Dist | None = None,
 ) -> dict:
     """Train and validate every epoch; returns the summary (also written to out/summary.json).
 
-    Checkpoints are always saved with CPU tensors, whatever `device` trained them."""
+    Checkpoints are always saved with CPU tensors, whatever `device` trained them. With `dist`
+    (under torchrun, the process group joined), `train_set` is this rank's share of the training
+    scenes; rank 0 validates and writes, the other ranks return an empty summary."""
+    dist = dist or dist_mod.Dist()
     for name, trials in (("training", train_set), ("validation", val_set)):
         positives = int(np.count_nonzero(trials.label))
         if positives == 0 or positives == len(trials.label):
@@ -285,13 +369,19 @@ def train(
                 "generate more scenes (or check the labels)"
             )
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if dist.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+    dist_mod.barrier()
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     model = AffordanceNet(model_config).to(torch.device(device))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     pos_rate = train_set.positive_rate
+    if dist.active:  # one positive weight for all ranks: the rate of all their training trials
+        pos_rate = dist_mod.all_reduce_sum(float(np.count_nonzero(train_set.label)), device) / max(
+            dist_mod.all_reduce_sum(float(len(train_set.label)), device), 1.0
+        )
     pos_weight = config.pos_weight or positive_weight(pos_rate, config.class_balance)
     start_epoch, best_ap, wall, rows = (
         resume_state(out, model, optimizer, model_config, config) if resume else (0, -1.0, 0.0, [])
@@ -308,11 +398,37 @@ def train(
         "parameters": parameter_count(model),
     }
     title = f"{model_config.features} model on {data_info.get('labels', '?')} labels"
+    net: torch.nn.Module = model
+    scenes_per_rank = [train_set.num_scenes]
+    if dist.active:
+        from torch.nn.parallel import DistributedDataParallel
+
+        net = DistributedDataParallel(model, device_ids=[model_device(model)] if device != "cpu" else None)
+        scenes_per_rank = dist_mod.all_gather_int(train_set.num_scenes, dist, model_device(model))
+        info["world_size"] = dist.world
+        info["train_scenes"] = sum(scenes_per_rank)
+        info["train_trials"] = int(dist_mod.all_reduce_sum(float(len(train_set.label)), model_device(model)))
     for epoch in range(start_epoch, config.epochs):
         t0 = time.perf_counter()
-        loss, n_trials, train_s = train_epoch(
-            model, optimizer, train_set, model_config, config, epoch, pos_weight, progress
-        )
+        if dist.active:
+            loss, n_trials, train_s = train_epoch_parts(
+                net,
+                optimizer,
+                {dist.rank: train_set},
+                scenes_per_rank,
+                model_config,
+                config,
+                epoch,
+                pos_weight,
+                progress and dist.is_main,
+                ddp=True,
+            )
+        else:
+            loss, n_trials, train_s = train_epoch(
+                model, optimizer, train_set, model_config, config, epoch, pos_weight, progress
+            )
+        if not dist.is_main:
+            continue  # rank 0 validates and writes; the others go on to the next epoch's first step
         metrics, _, _ = evaluate(model, val_set, config.batch_scenes, config.seed, pos_weight)
         wall += time.perf_counter() - t0
         lr = config.lr * config.lr_decay**epoch
@@ -341,6 +457,9 @@ def train(
         )
         _write_log(out / "log.csv", rows)
         save_curves_png(out / "curves.png", rows, title)
+    if not dist.is_main:
+        dist_mod.barrier()  # wait for rank 0's last checkpoint and threshold
+        return {}
     best = fit_operating_threshold(out / "best.pt", train_set, val_set, config, progress)
     summary = {
         "best_epoch": best["epoch"],
@@ -357,4 +476,5 @@ def train(
     }
     text = json.dumps(summary, indent=2)
     atomic_write(out / "summary.json", lambda tmp: tmp.write_text(text))
+    dist_mod.barrier()
     return summary

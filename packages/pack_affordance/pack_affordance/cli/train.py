@@ -6,10 +6,13 @@ train_affordance data/stability --config packages/pack_affordance/config/baselin
     --out out/train/baseline
 train_affordance data/semantic --out /tmp/quick --epochs 1 --max-scenes 64    # a smoke run
 train_affordance data/semantic --config ... --out out/train/developed --resume  # after an interruption
+torchrun --nproc-per-node 2 -m pack_affordance.cli.train data/semantic --out out/train/ddp  # 2 DDP ranks
 
 The config is YAML with a `model:` section (pack_affordance.model.ModelConfig fields) and a
 `train:` section (pack_affordance.training.TrainConfig fields, `augment:` nested); command-line
 options override it. Writes best.pt, last.pt, log.csv, curves.png and summary.json to --out.
+Under torchrun (any --nnodes, --nproc-per-node) each rank reads its share of the training shards and
+trains with DistributedDataParallel (gloo on CPU, NCCL with --device cuda); rank 0 writes --out.
 """
 
 from __future__ import annotations
@@ -19,12 +22,14 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import yaml
 
+from pack_affordance import distributed as dist_mod
 from pack_affordance.checkpoint import CheckpointError
 from pack_affordance.model import ModelConfig
 from pack_affordance.training import TrainConfig, train
-from pack_affordance.training_data import load_dataset, manifest_digest, split_scenes
+from pack_affordance.training_data import VALIDATION_EVERY, load_dataset, manifest_digest, split_scenes
 from pack_sim.datagen.dataset import DatasetError, Manifest
 
 
@@ -75,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
         model_config = ModelConfig.from_dict(model_d)
         train_config = TrainConfig.from_dict(train_d)
         manifest = Manifest.load(Path(args.dataset))
+        dist = dist_mod.from_environment()
+        if dist.active:
+            return train_distributed(args, dist, manifest, model_config, train_config)
         data, scene_shard = load_dataset(args.dataset, progress=not args.quiet)
         train_idx, val_idx = split_scenes(scene_shard)
         if args.max_scenes is not None:
@@ -85,13 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{args.dataset} is too small to hold out scenes: it needs at least 10 shards "
                 f"(has {len(set(scene_shard))})"
             )
-        data_info = {
-            "dataset": str(args.dataset),
-            "labels": manifest.config.labels,
-            "manifest_sha256": manifest_digest(args.dataset),
-            "config_digest": manifest.config.digest(),
-            "code_version": manifest.code_version,
-        }
+        data_info = dataset_info(args.dataset, manifest)
         summary = train(
             data.subset(train_idx),
             data.subset(val_idx),
@@ -107,6 +109,61 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=2))
+    return 0
+
+
+def dataset_info(dataset: str, manifest: Manifest) -> dict:
+    return {
+        "dataset": str(dataset),
+        "labels": manifest.config.labels,
+        "manifest_sha256": manifest_digest(dataset),
+        "config_digest": manifest.config.digest(),
+        "code_version": manifest.code_version,
+    }
+
+
+def train_distributed(
+    args: argparse.Namespace,
+    dist: dist_mod.Dist,
+    manifest: Manifest,
+    model_config: ModelConfig,
+    train_config: TrainConfig,
+) -> int:
+    """One torchrun rank: join the group, load this rank's training shards (and the held-out ones on
+    rank 0), train with DDP; only rank 0 prints the summary."""
+    device = dist_mod.init_process_group(dist, args.device)
+    try:
+        shards = sorted(manifest.shards)
+        val_shards = [s for s in shards if s % VALIDATION_EVERY == VALIDATION_EVERY - 1]
+        train_shards = [s for s in shards if s not in set(val_shards)]
+        mine = dist_mod.rank_shards(train_shards, dist.world, dist.rank)
+        if not mine or not val_shards:
+            raise ValueError(
+                f"{args.dataset}: {len(train_shards)} training and {len(val_shards)} held-out shards "
+                f"cannot feed {dist.world} ranks"
+            )
+        quiet = args.quiet or not dist.is_main
+        train_set, _ = load_dataset(args.dataset, mine, progress=not quiet)
+        val_set, _ = load_dataset(args.dataset, val_shards, progress=not quiet)
+        if args.max_scenes is not None:
+            train_set = train_set.subset(np.arange(min(train_set.num_scenes, args.max_scenes // dist.world)))
+            val_set = val_set.subset(np.arange(min(val_set.num_scenes, max(args.max_scenes // 4, 8))))
+        summary = train(
+            train_set,
+            val_set,
+            model_config,
+            train_config,
+            args.out,
+            dataset_info(args.dataset, manifest),
+            resume=args.resume,
+            progress=not quiet,
+            device=device,
+            dist=dist,
+        )
+    finally:
+        dist_mod.destroy_process_group()
+    if dist.is_main:
+        print(json.dumps(summary, indent=2))
     return 0
 
 

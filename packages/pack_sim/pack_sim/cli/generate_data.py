@@ -6,7 +6,10 @@
 semantic: rule-built scenes (thesis 2.2), label = stable AND plausible (the developed model).
 stability: randomly filled scenes, label = stable (the O2O-Afford baseline).
 Rerunning the same command resumes a killed run. On a cluster, run one task per shard with
---shards K (same folder, same options), then the plain command once to adopt them into the manifest.
+--shards K (same folder, same options), then the plain command once to adopt them into the manifest;
+or let Ray do that: one Ray task per shard on a running cluster (the folder on storage every node sees):
+
+    generate_data --labels semantic --scenes 5000 --engine ray --address auto --out /shared/data/semantic
 """
 
 from __future__ import annotations
@@ -55,6 +58,17 @@ def main(argv: list[str] | None = None) -> int:
         help="share of empty-box scenes (first item of an order)",
     )
     parser.add_argument("--shards", default=None, help="cluster task: only these shards, e.g. 3 or 0-7,12")
+    parser.add_argument(
+        "--engine",
+        choices=["local", "ray"],
+        default="local",
+        help="local: a process pool of --workers; ray: one Ray task per shard (needs the ray package)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="--engine ray: the cluster to join (auto, HOST:6379); default: a local Ray with --workers CPUs",
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -71,9 +85,18 @@ def main(argv: list[str] | None = None) -> int:
             empty_fraction=args.empty_fraction,
         )
         t0 = time.perf_counter()
-        manifest = generate_dataset(
-            config, args.out, args.workers, not args.no_progress, parse_shards(args.shards)
-        )
+        if args.engine == "ray":
+            if args.shards is not None:
+                raise DatasetError("--shards is for hand-run cluster tasks; --engine ray schedules them")
+            from pack_sim.datagen.ray_engine import generate_dataset_ray
+
+            manifest = generate_dataset_ray(
+                config, args.out, args.address, args.workers, not args.no_progress
+            )
+        else:
+            manifest = generate_dataset(
+                config, args.out, args.workers, not args.no_progress, parse_shards(args.shards)
+            )
         elapsed = time.perf_counter() - t0
     except (DatasetError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)
