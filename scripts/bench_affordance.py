@@ -1,13 +1,20 @@
 #!/usr/bin/env python3
-"""Benchmark of the affordance network: dense inference time and training throughput on this CPU.
+"""Benchmark of the affordance network: dense inference against its compute floor, and training.
 
 Dense inference runs end to end at the thesis's sizes (a 10,000-point scene cloud from the real
-simulator camera and a 10,000-point complete item cloud), with the per-stage breakdown, for one
-yaw and for two (0 and 90 degrees, what the packer scores). Training throughput is labelled trials
-per second of full training steps (batch assembly with augmentation, forward, backward, Adam) on
-real generated data. Figures, not a timed test.
+simulator camera and a 10,000-point complete item cloud) for one yaw and for two (0 and 90 degrees,
+what the packer scores), both cold (the item backbone in the call, as `dense_affordance`) and warm
+(the item's encoding reused, as `AffordancePredictor` does for every scene after an item's first).
 
-    .venv/bin/python scripts/bench_affordance.py [--checkpoint developed] [--data data/semantic]
+The floor is the run's own matrix-product FLOPs (torch.utils.flop_counter) at the speed of an
+sgemm probe measured in the same round, so a busy machine moves floor and run together; rounds
+interleave the probe and every variant, and each figure is the median over rounds of its ratio.
+Two probes: the network's dominant product (65,536 x 64 @ 64 x 64, one kernel-MLP layer over all
+512 x 128 kernel points) and a 2048^3 sgemm (the CPU's peak). Training throughput is labelled
+trials per second of full training steps on real generated data. Figures, not a timed test.
+
+    .venv/bin/python scripts/bench_affordance.py [--checkpoint developed] [--runs 7] [--compile]
+    .venv/bin/python scripts/bench_affordance.py --reference   # also time the pre-optimisation code
 """
 
 from __future__ import annotations
@@ -15,7 +22,9 @@ from __future__ import annotations
 import argparse
 import resource
 import statistics
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,13 +33,40 @@ from bench_foundation import machine
 from torch.utils.flop_counter import FlopCounterMode
 
 from pack_affordance.checkpoint import load_checkpoint, resolve_checkpoint
-from pack_affordance.inference import dense_affordance
+from pack_affordance.inference import AffordancePredictor, dense_affordance
 from pack_affordance.model import AffordanceNet, head_macs, parameter_count
 from pack_affordance.training import TrainConfig, batch_loss
 from pack_affordance.training_data import load_dataset, make_batch
 
+YAWS = {1: (0.0,), 2: (0.0, np.pi / 2)}
 
-def bench_inference(model: AffordanceNet, runs: int) -> None:
+
+def sgemm_rate(m: int, k: int, n: int, repeats: int = 3) -> float:
+    """FLOP/s of the fastest of `repeats` (m x k) @ (k x n) float32 products."""
+    a, b = torch.randn(m, k), torch.randn(k, n)
+    a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t)
+    return 2.0 * m * k * n / best
+
+
+def flops(fn: Callable[[], object]) -> int:
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def timed(fn: Callable[[dict], object]) -> tuple[float, dict[str, float]]:
+    stages: dict[str, float] = {}
+    t = time.perf_counter()
+    fn(stages)
+    return time.perf_counter() - t, stages
+
+
+def bench_inference(path: Path, runs: int, compile: bool, reference: bool) -> None:
     from pack_sim.packing_sim import PackingSim
 
     sim = PackingSim(n_points=10000)
@@ -38,24 +74,76 @@ def bench_inference(model: AffordanceNet, runs: int) -> None:
     scene = sim.observe(seed=1).cloud
     item = sim.item_cloud("sugar_box", 10000)
     print(f"scene cloud {len(scene.xyz)} points, item cloud {len(item.xyz)} points")
-    with FlopCounterMode(display=False) as counter:
-        dense_affordance(model, scene.xyz, scene.rgb, item.xyz, item.rgb, (0.0,))
-    print(f"dense inference, 1 yaw: {counter.get_total_flops() / 1e9:.1f} GFLOP in matrix products")
-    for yaws in ((0.0,), (0.0, np.pi / 2)):
-        totals, stages = [], []
-        for r in range(runs + 1):
-            timings: dict[str, float] = {}
-            t = time.perf_counter()
-            dense_affordance(model, scene.xyz, scene.rgb, item.xyz, item.rgb, yaws, seed=r, timings=timings)
-            if r:  # the first run warms up allocations
-                totals.append(time.perf_counter() - t)
-                stages.append(timings)
-        print(
-            f"dense inference, {len(yaws)} yaw(s): median {1000 * statistics.median(totals):.0f} ms, "
-            f"min {1000 * min(totals):.0f} ms, max {1000 * max(totals):.0f} ms over {runs} runs"
+    predictor = AffordancePredictor(path, compile=compile)
+    model = predictor.model
+    s, i = (scene.xyz, scene.rgb), (item.xyz, item.rgb)
+    if compile:
+        t = time.perf_counter()
+        predictor.predict(*s, *i, YAWS[2])
+        print(f"torch.compile: first call {time.perf_counter() - t:.1f} s (compiles or loads the cache)")
+    encoded = predictor.encode_item(*i)
+    variants: dict[str, Callable[[dict], object]] = {}
+    for ny in (1, 2):
+        yaws = YAWS[ny]
+        variants[f"cold, {ny} yaw"] = lambda st, y=yaws: dense_affordance(model, *s, *i, y, timings=st)
+        variants[f"warm, {ny} yaw"] = lambda st, y=yaws: predictor.predict(
+            *s, *i, y, item=encoded, timings=st
         )
-        for name in stages[0]:
-            print(f"    {name:16s} {1000 * statistics.median(s[name] for s in stages):7.1f} ms")
+    if reference:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        from test_affordance_inference_exact import reference_dense
+
+        for ny in (1, 2):
+            variants[f"before (pre-optimisation code), {ny} yaw"] = lambda st, y=YAWS[ny]: reference_dense(
+                model, *s, *i, y
+            )
+    count = {name: flops(lambda f=fn: f({})) for name, fn in variants.items()}
+    for fn in variants.values():  # warm-up: allocations, lazy imports, Open3D, scipy
+        fn({})
+    ratio: dict[str, dict[str, list[float]]] = {name: {"head": [], "peak": []} for name in variants}
+    totals: dict[str, list[float]] = {name: [] for name in variants}
+    stages: dict[str, list[dict[str, float]]] = {name: [] for name in variants}
+    rates: dict[str, list[float]] = {"head": [], "peak": []}
+    for _ in range(runs):
+        head, peak = sgemm_rate(65536, 64, 64), sgemm_rate(2048, 2048, 2048)
+        rates["head"].append(head)
+        rates["peak"].append(peak)
+        for name, fn in variants.items():
+            seconds, st = timed(fn)
+            totals[name].append(seconds)
+            stages[name].append(st)
+            ratio[name]["head"].append(seconds / (count[name] / head))
+            ratio[name]["peak"].append(seconds / (count[name] / peak))
+    med = statistics.median
+    print(
+        f"sgemm probes, median of {runs} rounds: {med(rates['head']) / 1e9:.0f} GFLOP/s at "
+        f"65536 x 64 @ 64 x 64, {med(rates['peak']) / 1e9:.0f} GFLOP/s at 2048^3"
+    )
+    print()
+    columns = (
+        "dense inference, 10k x 10k",
+        "GFLOP",
+        "median ms (min, max)",
+        "x floor (head probe)",
+        "x floor (peak)",
+    )
+    print("| " + " | ".join(columns) + " |")
+    print("|---|---|---|---|---|")
+    for name in variants:
+        ms = [1000 * t for t in totals[name]]
+        print(
+            f"| {name} | {count[name] / 1e9:.2f} | {med(ms):.0f} ({min(ms):.0f}, {max(ms):.0f}) | "
+            f"{med(ratio[name]['head']):.1f}x | {med(ratio[name]['peak']):.1f}x |"
+        )
+    for kind in ("cold", "warm"):
+        two = [b / a for a, b in zip(totals[f"{kind}, 1 yaw"], totals[f"{kind}, 2 yaw"])]
+        print(f"\n{kind}: 2 yaws / 1 yaw = {med(two):.2f} (median of per-round ratios)")
+    print("\n| stage, median ms | cold, 1 yaw | cold, 2 yaws | warm, 1 yaw | warm, 2 yaws |")
+    print("|---|---|---|---|---|")
+    order = ("cold, 1 yaw", "cold, 2 yaw", "warm, 1 yaw", "warm, 2 yaw")
+    for stage in stages["cold, 1 yaw"][0]:
+        cells = " | ".join(f"{1000 * med(st[stage] for st in stages[name]):.1f}" for name in order)
+        print(f"| {stage} | {cells} |")
 
 
 def bench_training(model: AffordanceNet, data_dir: Path, steps: int) -> None:
@@ -91,21 +179,26 @@ def main() -> None:
     )
     parser.add_argument("--checkpoint", default="developed", help="shipped name or checkpoint path")
     parser.add_argument("--data", default="data/semantic", help="dataset for the training benchmark")
-    parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument("--runs", type=int, default=7, help="interleaved rounds of probes and variants")
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--compile", action="store_true", help="torch.compile the kernel head (opt-in)")
+    parser.add_argument(
+        "--reference", action="store_true", help="also time the pre-optimisation code (tests/ reference)"
+    )
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     print(f"machine: {machine()}, torch {torch.__version__} with {torch.get_num_threads()} threads")
-    model, _ = load_checkpoint(resolve_checkpoint(args.checkpoint))
+    path = resolve_checkpoint(args.checkpoint)
+    model, _ = load_checkpoint(path)
     cfg = model.config
     print(
         f"model: {cfg.features}, {parameter_count(model)} parameters; scene backbone on "
         f"{cfg.scene_points} points, item backbone on {cfg.item_points}, kernel {cfg.kernel_points} points, "
         f"k = {cfg.query_points} queries; kernel head {head_macs(cfg) / 1e9:.2f} GMAC per yaw"
     )
-    bench_inference(model, args.runs)
+    bench_inference(path, args.runs, args.compile, args.reference)
     if Path(args.data, "manifest.json").is_file():
         bench_training(model, Path(args.data), args.steps)
     else:

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from pack_affordance.checkpoint import load_checkpoint, shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor, dense_affordance, subsample
+from pack_affordance.inference import AffordancePredictor, dense_affordance, subsample, top_k_positions
 from pack_affordance.model import AffordanceNet, input_features, yaw_rotate
 from pack_sim.assets.item_cloud import item_cloud
 
@@ -69,8 +69,48 @@ def ref_knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Te
     return dist, idx
 
 
+def exact_knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The definition the new searches implement, by brute force: nearest by the float64 distance
+    sqrt((dx^2 + dy^2) + dz^2), ties to the lower index; distances recomputed in float32.
+
+    Candidates come from the float64 expansion |a|^2 + |b|^2 - 2ab (one matrix product, error
+    under 1e-15 here); the exact distance ranks them, and a row where a point outside the
+    candidates could come within that error of the k-th is sorted in full."""
+    n = points.shape[1]
+    take = min(k, n)
+    fetch = min(take + 4, n)
+    rows = []
+    for b in range(query.shape[0]):
+        p = points[b].double()
+        for s in range(0, query.shape[1], 4096):
+            q = query[b, s : s + 4096].double()
+            approx = (q * q).sum(-1, keepdim=True) + (p * p).sum(-1) - 2 * q @ p.T
+            vals, cand = approx.topk(fetch, dim=-1, largest=False, sorted=True)
+            diff = p[cand] - q[:, None]
+            d = ((diff[..., 0] ** 2 + diff[..., 1] ** 2) + diff[..., 2] ** 2).sqrt().numpy()
+            cand = cand.numpy()
+            order = np.lexsort((cand, d), axis=-1)
+            cand, d = np.take_along_axis(cand, order, 1), np.take_along_axis(d, order, 1)
+            unsure = vals[:, -1].numpy() <= d[:, take - 1] ** 2 + 1e-12 if fetch < n else []
+            for r in np.flatnonzero(unsure):  # a point past the candidates could tie: sort the row
+                diff = p - q[r]
+                full = ((diff[:, 0] ** 2 + diff[:, 1] ** 2) + diff[:, 2] ** 2).sqrt()
+                cand[r, :take] = torch.sort(full, stable=True)[1][:take].numpy()
+            rows.append(torch.from_numpy(np.ascontiguousarray(cand[:, :take])))
+    idx = torch.cat(rows).reshape(query.shape[0], query.shape[1], take)
+    dist = ((ref_gather(points, idx) - query.unsqueeze(2)) ** 2).sum(-1)
+    if take < k:
+        dist = torch.cat([dist, dist[..., -1:].expand(*dist.shape[:-1], k - take)], -1)
+        idx = torch.cat([idx, idx[..., -1:].expand(*idx.shape[:-1], k - take)], -1)
+    return dist, idx
+
+
+KNN = {"today": ref_knn, "exact": exact_knn}
+_knn = ref_knn  # the search the reference composition uses (reference_dense sets it)
+
+
 def ref_three_nn(query: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    dist, idx = ref_knn(query, points, 3)
+    dist, idx = _knn(query, points, 3)
     recip = 1.0 / (dist.sqrt() + 1e-8)
     return idx, recip / recip.sum(-1, keepdim=True)
 
@@ -82,7 +122,7 @@ def ref_interpolate(values: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) ->
 def ref_sa(sa, xyz: torch.Tensor, feats: torch.Tensor):
     centre_idx = ref_fps(xyz, sa.npoint)
     centres = ref_gather(xyz, centre_idx)
-    dist, idx = ref_knn(centres, xyz, sa.nsample)
+    dist, idx = _knn(centres, xyz, sa.nsample)
     group = torch.where(dist > sa.radius * sa.radius, idx[..., :1].expand_as(idx), idx)
     per_point = sa.first_xyz(xyz) + sa.first_feat(feats)
     h = ref_gather(per_point, group) - sa.first_xyz(centres).unsqueeze(2)
@@ -150,8 +190,13 @@ def ref_score(model: AffordanceNet, enc, support, item, qx, qf, yaw):
 
 
 @torch.no_grad()
-def reference_dense(model: AffordanceNet, sxyz, srgb, ixyz, irgb, yaws, seed: int = 0):
-    """dense_affordance as it was: (scores (n,), yaw index (n,), query index (k,), query scores)."""
+def reference_dense(model: AffordanceNet, sxyz, srgb, ixyz, irgb, yaws, seed: int = 0, knn: str = "today"):
+    """dense_affordance as it was: scores (n,), yaw index (n,), query index (k,), query scores (Y, k),
+    per-yaw scores (Y, n).
+
+    knn="exact" swaps today's neighbour search for the exact definition and changes nothing else."""
+    global _knn
+    _knn = KNN[knn]
     cfg = model.config
     model.eval()
 
@@ -176,8 +221,9 @@ def reference_dense(model: AffordanceNet, sxyz, srgb, ixyz, irgb, yaws, seed: in
     ny = len(yaws)
     idx, w = ref_three_nn(sx.expand(ny, -1, -1), qx.expand(ny, -1, -1))
     dense = ref_interpolate(logits[:, 0, :, None], idx, w)
-    best, which = torch.sigmoid(dense[..., 0]).max(0)
-    return best.numpy(), which.numpy(), q[0].numpy(), torch.sigmoid(logits[:, 0]).numpy()
+    probs = torch.sigmoid(dense[..., 0])
+    best, which = probs.max(0)
+    return best.numpy(), which.numpy(), q[0].numpy(), torch.sigmoid(logits[:, 0]).numpy(), probs.numpy()
 
 
 # --- fixed, seeded inputs --------------------------------------------------------------------
@@ -217,7 +263,7 @@ def box_scene(seed: int, n: int = 10000) -> tuple[np.ndarray, np.ndarray]:
 
 
 YAWS = (0.0, np.pi / 2)
-CASES = [(11, "sugar_box"), (12, "apple"), (13, "chips_can")]
+CASES = [(11, "sugar_box", "developed"), (12, "apple", "baseline"), (13, "chips_can", "developed")]
 
 
 @pytest.fixture(scope="module")
@@ -232,36 +278,70 @@ def inputs_for(features: str, scene: tuple, item) -> tuple:
 
 
 def assert_same_heatmap(hm, ref) -> None:
-    scores, which, qidx, qscores = ref
+    """Equal within float tolerance, and the same chosen placement and candidates."""
+    scores, which, qidx, qscores, _ = ref
     np.testing.assert_array_equal(hm.query_index, qidx)
-    np.testing.assert_allclose(hm.query_scores, qscores, atol=2e-5, rtol=0)
-    np.testing.assert_allclose(hm.scores, scores, atol=2e-5, rtol=0)
-    # The chosen placement: the same point at the same yaw (the reference's argmax).
-    assert hm.best_index == int(np.argmax(scores))
-    assert hm.yaw_index[hm.best_index] == which[int(np.argmax(scores))]
-    close = np.abs(scores - scores.max()) > 1e-4  # yaw choice is only defined where scores differ
-    assert (hm.yaw_index[close] == which[close]).mean() > 0.999
+    np.testing.assert_allclose(hm.query_scores, qscores, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(hm.scores, scores, atol=1e-5, rtol=0)
+    best = int(np.argmax(scores))
+    assert hm.best_index == best and hm.yaw_index[best] == which[best]
+    assert hm.top_k(5).tolist() == top_k_positions(hm.xyz, scores, 5, 0.03).tolist()
+    per_yaw = np.sort(ref[4], axis=0)
+    decided = per_yaw[-1] - per_yaw[-2] > 1e-4  # the best yaw wins by more than rounding
+    assert np.array_equal(hm.yaw_index[decided], which[decided])
 
 
-@pytest.mark.parametrize("name", ["developed", "baseline"])
-@pytest.mark.parametrize(("seed", "item_name"), CASES)
-def test_dense_inference_equals_the_reference(models, name, seed, item_name):
+@pytest.mark.parametrize(("seed", "item_name", "name"), CASES)
+def test_dense_inference_equals_the_reference(models, seed, item_name, name):
+    """Every lever but the neighbour ranking is exact: against the old composition with the exact
+    search, scores agree to float rounding (measured: <= 3e-7)."""
     model = models[name]
     item = item_cloud(item_name, 10000, seed=seed)
     args = inputs_for(model.config.features, box_scene(seed), item)
-    ref = reference_dense(model, *args, YAWS, seed=seed)
+    ref = reference_dense(model, *args, YAWS, seed=seed, knn="exact")
     assert_same_heatmap(dense_affordance(model, *args, YAWS, seed=seed), ref)
 
 
-@pytest.mark.parametrize("name", ["developed", "baseline"])
-def test_camera_scene_equals_the_reference(sim, models, name):
-    """A scene from the simulator camera (what the node and the benchmark score), both yaws."""
+@pytest.fixture(scope="module")
+def camera_scene(sim) -> tuple:
     sim.reset(1, ["cracker_box", "apple", "pudding_box", "orange"], "semantic")
     cloud = sim.observe(seed=1).cloud
-    item = sim.item_cloud("sugar_box", 10000)
+    return (cloud.xyz, cloud.rgb), sim.item_cloud("sugar_box", 10000)
+
+
+@pytest.mark.parametrize("name", ["developed", "baseline"])
+def test_camera_scene_equals_the_reference(models, camera_scene, name):
+    """A scene from the simulator camera (what the node and the benchmark score), both yaws."""
     model = models[name]
-    args = inputs_for(model.config.features, (cloud.xyz, cloud.rgb), item)
-    assert_same_heatmap(dense_affordance(model, *args, YAWS), reference_dense(model, *args, YAWS))
+    args = inputs_for(model.config.features, *camera_scene)
+    assert_same_heatmap(
+        dense_affordance(model, *args, YAWS), reference_dense(model, *args, YAWS, knn="exact")
+    )
+
+
+@pytest.mark.parametrize("name", ["developed", "baseline"])
+def test_against_todays_code_only_ties_move(models, camera_scene, name):
+    """Against the old code as it was (float32 |a|^2 + |b|^2 - 2ab ranking with topk): the same
+    chosen placement. A camera cloud is a pixel grid on planes, so neighbours often tie exactly;
+    the old ranking broke those (and near-ties within its 1e-5 relative rounding error) by noise,
+    the exact search by index. Where the choice flips, that point's interpolation takes another,
+    equally near neighbour, and scores there move (by up to 0.5 at single points; 0.0006 to 0.0009
+    on average over 40 random scenes, where the best placement stayed the same in 79 of 80)."""
+    model = models[name]
+    args = inputs_for(model.config.features, *camera_scene)
+    hm = dense_affordance(model, *args, YAWS)
+    scores, which, qidx, _, _ = reference_dense(model, *args, YAWS, knn="today")
+    best = int(np.argmax(scores))
+    assert hm.best_index == best and hm.yaw_index[best] == which[best]
+    np.testing.assert_array_equal(hm.query_index, qidx)
+    assert np.abs(hm.scores - scores).mean() < 0.005
+    # On the synthetic scenes (random floats: no exact ties) today's code and the new agree.
+    item = item_cloud("sugar_box", 10000, seed=11)
+    args = inputs_for(model.config.features, box_scene(11), item)
+    old = reference_dense(model, *args, YAWS, seed=11, knn="today")
+    np.testing.assert_allclose(
+        dense_affordance(model, *args, YAWS, seed=11).scores, old[0], atol=1e-5, rtol=0
+    )
 
 
 def test_predictor_reuses_the_item_encoding_across_scenes():

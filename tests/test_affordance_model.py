@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -185,3 +187,79 @@ def test_mismatched_or_corrupt_checkpoints_are_rejected(tmp_path):
     for path, reason in cases.items():
         with pytest.raises(CheckpointError, match=reason):
             load_checkpoint(path)
+
+
+def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple):
+    """The dense path (batch norms folded, one embedding_bag per block, blocks of queries) gives
+    the same logits as the trial-scoring path with the yaw repeated per query; so does its
+    unfused form (what runs while gradients are recorded)."""
+    from pack_affordance import model as model_module
+
+    model = small_model()
+    sx = torch.as_tensor(np.stack([scene.xyz[:1500], scene.xyz[1500:3000]]))  # a batch of two
+    sf = torch.cat(
+        [sx, torch.as_tensor(np.stack([scene.rgb[:1500], scene.rgb[1500:3000]])).float() / 255], -1
+    )
+    ix = torch.as_tensor(np.stack([apple.xyz[:256], apple.xyz[256:512]]))
+    ifeat = torch.cat(
+        [ix, torch.as_tensor(np.stack([apple.rgb[:256], apple.rgb[256:512]])).float() / 255], -1
+    )
+    yaws = (0.0, 0.7, np.pi / 2)
+    with torch.no_grad():
+        enc, support = model.encode_scene(sx, sf)
+        item = model.item(ix, ifeat)
+        qx, qf = sx[:, :50], sf[:, :50]
+        want = torch.stack([model.score(enc, support, item, qx, qf, torch.full((2, 50), y)) for y in yaws])
+        got = model.score_yaws(enc, support, item, qx, qf, yaws)
+    assert torch.allclose(got, want, atol=1e-5)
+    small_blocks = pytest.MonkeyPatch()
+    small_blocks.setattr(model_module, "HEAD_BLOCK_ROWS", 100)  # several blocks, a short last one
+    with torch.no_grad():
+        assert torch.allclose(model.score_yaws(enc, support, item, qx, qf, yaws), want, atol=1e-5)
+    with torch.enable_grad():
+        assert torch.allclose(model.score_yaws(enc, support, item, qx, qf, yaws), want, atol=1e-5)
+    small_blocks.undo()
+
+
+def test_compile_is_opt_in_and_reaches_the_kernel_head(monkeypatch, scene, apple, tmp_path):
+    """compile=True (and --compile of the CLIs) hands the kernel head to torch.compile; without it
+    nothing is compiled. torch.compile is stubbed here (a real compile takes tens of seconds; see
+    the PACK_TEST_COMPILE test below)."""
+    from pack_affordance.cli import predict as predict_cli
+    from pack_affordance.inference import AffordancePredictor
+    from pack_msgs_py.cloud_files import CloudFile, save_cloud
+
+    compiled = []
+
+    def fake_compile(fn=None, **kwargs):
+        compiled.append(getattr(fn, "__name__", type(fn).__name__))
+        return fn
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    path = save_checkpoint(tmp_path / "m.pt", small_model())
+    plain = AffordancePredictor(path)
+    assert not plain.compiled and compiled == []
+    fast = AffordancePredictor(path, compile=True)
+    assert fast.compiled and "head_block" in compiled and len(compiled) == 2  # head_block, kernel_tail
+    a = plain.predict(scene.xyz, scene.rgb, apple.xyz, apple.rgb)
+    b = fast.predict(scene.xyz, scene.rgb, apple.xyz, apple.rgb)
+    assert np.array_equal(a.scores, b.scores)
+    compiled.clear()
+    scene_file = save_cloud(tmp_path / "scene.npz", CloudFile(scene.xyz, scene.rgb))
+    argv = [str(scene_file), "--item", "apple", "--checkpoint", str(path), "--out", str(tmp_path / "p")]
+    assert predict_cli.main(argv) == 0 and compiled == []
+    assert predict_cli.main([*argv, "--compile"]) == 0 and "head_block" in compiled
+
+
+@pytest.mark.skipif(
+    not os.environ.get("PACK_TEST_COMPILE"), reason="set PACK_TEST_COMPILE=1 (compiles, ~30 s)"
+)
+def test_compiled_predictor_gives_the_eager_heatmap(scene, apple, tmp_path):
+    from pack_affordance.inference import AffordancePredictor
+
+    path = save_checkpoint(tmp_path / "m.pt", small_model())
+    eager = AffordancePredictor(path).predict(scene.xyz, scene.rgb, apple.xyz, apple.rgb, (0.0, np.pi / 2))
+    fast = AffordancePredictor(path, compile=True)
+    got = fast.predict(scene.xyz, scene.rgb, apple.xyz, apple.rgb, (0.0, np.pi / 2))
+    np.testing.assert_allclose(got.scores, eager.scores, atol=1e-5)
+    assert got.best_index == eager.best_index

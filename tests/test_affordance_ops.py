@@ -129,3 +129,88 @@ def test_feature_propagation_equals_interpolate_then_mlp(cloud):
     w = torch.cat([fp.first_coarse.weight, fp.first_skip.weight], 1)
     naive = fp.tail(torch.cat([up, skip], -1) @ w.T)
     assert torch.allclose(out, naive, atol=1e-5)
+
+
+# --- the exact searches: one definition on every path, ties to the lower index ----------------
+
+
+def definition_knn(query: np.ndarray, points: np.ndarray, k: int) -> np.ndarray:
+    """Nearest by sqrt((dx^2 + dy^2) + dz^2) in float64, ties to the lower index (stable sort)."""
+    q, p = query.astype(np.float64), points.astype(np.float64)
+    diff = p[None] - q[:, None]
+    d = np.sqrt((diff[..., 0] ** 2 + diff[..., 1] ** 2) + diff[..., 2] ** 2)
+    return np.argsort(d, axis=1, kind="stable")[:, :k]
+
+
+def grid_cloud(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points on a 1 cm grid (a camera's pixels on a plane: mirror-image neighbours tie exactly),
+    shuffled, and queries on the grid, between grid points and above it."""
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(30), np.arange(30), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    points = (g * 0.01).astype(np.float32)[rng.permutation(len(g))]
+    on = points[rng.choice(len(points), 300)]
+    between = on + np.float32(0.005)
+    above = on + np.array([0, 0, 0.05], np.float32)
+    return np.concatenate([on, between, above]), points
+
+
+@pytest.mark.parametrize("k", [1, 3, 16])
+def test_kd_tree_and_brute_force_agree_on_ties_with_the_definition(monkeypatch, k):
+    query, points = grid_cloud(k)
+    want = definition_knn(query, points, k)
+    q, p = torch.from_numpy(query)[None], torch.from_numpy(points)[None]
+    monkeypatch.setattr(point_ops, "KDTREE_MIN_WORK", 0)
+    tree = point_ops.knn_indices(q, p, k)[0].numpy()
+    monkeypatch.setattr(point_ops, "KDTREE_MIN_WORK", 1 << 62)
+    brute = point_ops.knn_indices(q, p, k)[0].numpy()
+    assert np.array_equal(tree, want) and np.array_equal(brute, want)
+    near = definition_knn(query, points, k + 1)
+    d = np.linalg.norm(points[near].astype(np.float64) - query[:, None], axis=-1)
+    assert (d[:, k] == d[:, k - 1]).sum() > 50  # the grid makes ties at the cut, which the tree must see
+
+
+def test_knn_on_a_batch_and_with_k_above_n(monkeypatch):
+    query, points = grid_cloud(5)
+    q = torch.from_numpy(np.stack([query[:200], query[200:400]]))
+    p = torch.from_numpy(np.stack([points[:500], points[500:1000]]))
+    monkeypatch.setattr(point_ops, "KDTREE_MIN_WORK", 0)
+    dist, idx = knn(q, p, 4)
+    for b in range(2):
+        assert np.array_equal(idx[b].numpy(), definition_knn(q[b].numpy(), p[b].numpy(), 4))
+    assert torch.allclose(dist, ((gather_points(p, idx) - q[:, :, None]) ** 2).sum(-1))
+    dist, idx = knn(q[:, :3], p[:, :2], 4)  # k > N repeats the farthest
+    assert idx.shape == (2, 3, 4) and (idx[..., 2:] == idx[..., 1:2]).all()
+
+
+def test_open3d_fps_picks_the_numpy_loops_points_in_its_order():
+    rng = np.random.default_rng(4)
+    cloud = rng.uniform(-0.2, 0.2, (5000, 3)).astype(np.float32)
+    for k, start in ((512, 0), (100, 17)):
+        want = reference_fps(cloud.astype(np.float64), k, start)
+        assert point_ops._fps_open3d(cloud, k, start).tolist() == want
+        assert point_ops._fps_numpy(cloud, k, start).tolist() == want
+    assert farthest_point_sample(torch.from_numpy(cloud)[None], 512)[0].tolist() == reference_fps(
+        cloud.astype(np.float64), 512
+    )
+    # Fewer distinct points than picks: Open3D would repeat one, so the numpy loop answers.
+    dup = np.repeat(cloud[:300], 5, axis=0)
+    assert point_ops._fps_open3d(dup, 400, 0) is None
+    got = farthest_point_sample(torch.from_numpy(dup)[None], 400)[0]
+    assert got.tolist() == point_ops._fps_numpy(dup, 400, 0).tolist()
+    assert len(set(dup[got[:300].numpy()].tobytes()[i : i + 12] for i in range(0, 3600, 12))) == 300
+
+
+def test_embedding_bag_interpolation_equals_the_gather(cloud):
+    values = torch.randn(2, 700, 5, generator=torch.Generator().manual_seed(6))
+    query = torch.rand(2, 90, 3, generator=torch.Generator().manual_seed(7)) * 0.3
+    idx, w = three_nn_weights(query, cloud)
+    naive = (
+        torch.gather(values, 1, idx.reshape(2, -1, 1).expand(-1, -1, 5)).reshape(2, 90, 3, 5) * w[..., None]
+    ).sum(-2)
+    with torch.no_grad():
+        fast = point_ops.interpolate(values, idx, w)
+    assert torch.allclose(fast, naive, atol=1e-6)
+    values.requires_grad_(True)
+    slow = point_ops.interpolate(values, idx, w)  # recorded: the gather, so gradients flow as before
+    slow.sum().backward()
+    assert torch.allclose(slow.detach(), naive, atol=1e-6) and values.grad is not None

@@ -143,6 +143,41 @@ def test_non_finite_points_make_cloud_not_dense_and_are_dropped_on_decode() -> N
     assert np.array_equal(cloud.fields["affordance"], affordance[keep])
 
 
+def test_encoded_bytes_equal_an_independent_build_of_the_layout() -> None:
+    """The encoder writes rgb as bytes (b, g, r, 0): the word, its zero top byte included, and every
+    other field must equal a structured-dtype build, in both the message and the bytes paths."""
+    xyz, rgb, affordance = _random_cloud(300, seed=12)
+    dt = np.dtype(
+        {"names": ["x", "y", "z", "rgb", "affordance"], "formats": ["<f4", "<f4", "<f4", "<u4", "<f4"]}
+    )
+    want = np.zeros(300, dt)
+    want["x"], want["y"], want["z"] = xyz.T
+    want["rgb"] = _word(rgb)
+    want["affordance"] = affordance
+    assert bytes(cloud_to_msg(xyz, rgb, {"affordance": affordance}).data) == want.tobytes()
+    assert encode_cloud(xyz, rgb, {"affordance": affordance})[2] == want.tobytes()
+    assert encode_cloud(xyz)[2] == np.ascontiguousarray(xyz).tobytes()
+
+
+def test_is_dense_looks_at_the_stored_float32_values() -> None:
+    big = np.array([[0.0, 0.0, 1e39], [0.1, 0.2, 0.3]])  # finite float64, inf once stored as float32
+    assert cloud_to_msg(big).is_dense is False
+    assert cloud_to_msg(big[1:]).is_dense is True
+    assert cloud_to_msg(np.array([[1, 2, 3]], np.int16)).is_dense is True
+
+
+def test_layouts_are_checked_per_request() -> None:
+    """Parsed layouts are reused, but what a call asks for (rgb required, extra fields) still counts."""
+    xyz = _random_cloud(10)[0]
+    msg = cloud_to_msg(xyz, None, {"affordance": np.zeros(10)})
+    assert msg_to_cloud(msg).rgb is None
+    with pytest.raises(CloudFormatError, match="no 'rgb' or 'rgba' field"):
+        msg_to_cloud(msg, require_rgb=True)
+    with pytest.raises(CloudFormatError, match="no requested field 'intensity'"):
+        msg_to_cloud(msg, fields=("intensity",))
+    assert np.array_equal(msg_to_cloud(msg, fields=("affordance",)).fields["affordance"], np.zeros(10))
+
+
 def test_empty_cloud_round_trips() -> None:
     msg = cloud_to_msg(np.empty((0, 3)), np.empty((0, 3), np.uint8), {"affordance": np.empty(0)})
     assert msg.width == 0 and len(msg.data) == 0 and msg.is_dense

@@ -259,6 +259,18 @@ def dense_affordance(
     )
 
 
+def compile_head(model: AffordanceNet) -> AffordanceNet:
+    """Hand the kernel head (its MLP, max pool and critic: most of the network's FLOPs) to
+    torch.compile, for dense inference (`head_block`) and for trial scoring (`kernel_tail`, what
+    validation runs). Opt-in: the first call compiles (tens of seconds here); later processes load
+    inductor's cache (TORCHINDUCTOR_CACHE_DIR, default /tmp/torchinductor_$USER). On this 2-core
+    CPU it measured 1.0-1.05x the eager time (the head's products are MKL calls either way, and the
+    neighbour searches are outside torch); it is there for devices where fusion pays."""
+    model.head_block = torch.compile(model.head_block)
+    model.kernel_tail.compile()
+    return model
+
+
 @dataclass(frozen=True)
 class ItemFeatures:
     """An item cloud's backbone output, reusable for every scene it is scored against."""
@@ -307,7 +319,7 @@ class AffordancePredictor:
         self.model.eval()
         self.compiled = bool(compile)
         if self.compiled:
-            self.model.head_block = torch.compile(self.model.head_block, dynamic=False)
+            compile_head(self.model)
         self._items: OrderedDict[str, ItemFeatures] = OrderedDict()
         self._cache_size = max(0, int(item_cache_size))
         self._hits = self._misses = 0

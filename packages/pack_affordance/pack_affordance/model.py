@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Literal, NamedTuple
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from pack_affordance.point_ops import gather_points, interpolate, three_nn_weights
@@ -36,12 +37,15 @@ from pack_affordance.pointnet2 import (
     FeaturePropagation,
     GlobalSetAbstraction,
     SetAbstraction,
+    folded_tail,
     mlp_tail,
+    run_folded,
     run_tail,
 )
 
-# Query points per block of the dense kernel MLP: 32 x 128 kernel points x 64 channels is 1 MB.
-HEAD_BLOCK_QUERIES = 32
+# Rows (query x kernel points) per block of the dense kernel MLP: 16384 x 64 channels is 4 MB, in
+# cache; MKL's sgemm runs these 64-wide products at full speed from about 8192 rows (2 threads).
+HEAD_BLOCK_ROWS = 16384
 
 ARCHITECTURE = "o2o-6d/1"  # bump when a change makes old checkpoints meaningless
 Features = Literal["xyzrgb", "xyz"]
@@ -303,9 +307,16 @@ class AffordanceNet(nn.Module):
         """
         b, q = query_xyz.shape[:2]
         fs_query = self.scene.point_features(enc, query_xyz, query_feats)
-        scene_term = self.kernel_scene(support_feats)
+        scene_term = self.kernel_scene(support_feats)  # (B, L, h0)
         item_term = self.kernel_item(item.kernel_feats).unsqueeze(1)  # (B, 1, K, h0)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
+        fused = not (self.training or torch.is_grad_enabled())
+        if fused:
+            # Eval: the batch norms fold into the linear layers, and the first one (with the
+            # per-kernel-point terms) into one embedding_bag: each kernel point's bag is its three
+            # scene neighbours (inverse-distance weights) plus its own constant row (weight 1).
+            (scale0, shift0), layers = folded_tail(self.kernel_tail)
+            scene_rows = (scene_term * scale0).reshape(-1, scene_term.shape[-1])
         out = []
         for yaw in yaws:
             offsets = yaw_rotate(item.kernel_xyz, torch.full((b, 1), float(yaw), device=query_xyz.device))
@@ -314,20 +325,42 @@ class AffordanceNet(nn.Module):
             idx, w = three_nn_weights(positions, enc.l1_xyz)
             idx, w = idx.reshape(b, q, k, 3), w.reshape(b, q, k, 3)
             kernel_term = item_term + self.kernel_offset(offsets)  # (B, 1, K, h0): same for every query
-            blocks = []
-            for s in range(0, q, HEAD_BLOCK_QUERIES):
-                e = min(s + HEAD_BLOCK_QUERIES, q)
-                h = interpolate(scene_term, idx[:, s:e], w[:, s:e])
-                blocks.append(self.head_block(h, kernel_term, fs_query[:, s:e], f_g[:, s:e]))
+            if fused:
+                table = torch.cat([scene_rows, (kernel_term * scale0 + shift0).reshape(-1, scale0.shape[0])])
+                bags, weights = kernel_bags(idx, w, scene_term.shape[1], b * scene_term.shape[1])
+            blocks, step = [], max(1, HEAD_BLOCK_ROWS // k)
+            for s in range(0, q, step):
+                e = min(s + step, q)
+                if fused:
+                    h = F.embedding_bag(
+                        bags[:, s:e].reshape(-1, 4),
+                        table,
+                        per_sample_weights=weights[:, s:e].reshape(-1, 4),
+                        mode="sum",
+                    )
+                    blocks.append(
+                        self.head_block(h.view(b, e - s, k, -1), layers, fs_query[:, s:e], f_g[:, s:e])
+                    )
+                else:
+                    h = interpolate(scene_term, idx[:, s:e], w[:, s:e]) + kernel_term
+                    f_so = run_tail(self.kernel_tail, h).amax(2)
+                    blocks.append(
+                        self.critic(torch.cat([fs_query[:, s:e], f_g[:, s:e], f_so], -1)).squeeze(-1)
+                    )
             out.append(torch.cat(blocks, 1))
         return torch.stack(out)
 
     def head_block(
-        self, h: torch.Tensor, kernel_term: torch.Tensor, fs_query: torch.Tensor, f_g: torch.Tensor
+        self,
+        h: torch.Tensor,
+        layers: list[tuple[torch.Tensor, torch.Tensor]],
+        fs_query: torch.Tensor,
+        f_g: torch.Tensor,
     ) -> torch.Tensor:
-        """Logits (B, q) of a block of queries from their interpolated kernel scene terms h
-        (B, q, K, h0): the dense tensor work of the kernel head (kernel MLP, max pool, critic)."""
-        f_so = run_tail(self.kernel_tail, h + kernel_term).amax(2)
+        """Logits (B, q) of a block of queries from the kernel MLP's first pre-activation h
+        (B, q, K, h0) and its folded layers: the dense tensor work of the kernel head (ReLU, MLP,
+        max pool over the kernel, critic), and what `compile=True` hands to torch.compile."""
+        f_so = run_folded(h.relu_(), layers).amax(2)
         return self.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
 
     def forward(
@@ -343,6 +376,19 @@ class AffordanceNet(nn.Module):
         enc, support = self.encode_scene(scene_xyz, scene_feats)
         item = self.item(item_xyz, item_feats)
         return self.score(enc, support, item, query_xyz, query_feats, yaw)
+
+
+def kernel_bags(
+    idx: torch.Tensor, w: torch.Tensor, rows_per_batch: int, constants_at: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """embedding_bag indices and weights (B, Q, K, 4) over [scene rows (B * L); constants (B * K)]:
+    each kernel point's three neighbours in its batch's scene rows, then its constant row."""
+    b, q, k, _ = idx.shape
+    batch = torch.arange(b, device=idx.device).view(b, 1, 1, 1)
+    scene = idx + batch * rows_per_batch
+    const = constants_at + batch * k + torch.arange(k, device=idx.device).view(1, 1, k, 1)
+    const = const.expand(b, q, k, 1)
+    return torch.cat([scene, const], -1), torch.cat([w, torch.ones_like(w[..., :1])], -1)
 
 
 def parameter_count(model: nn.Module) -> int:

@@ -29,7 +29,7 @@ CHUNK = 1024
 # CPU searches with query x point count at or above this use the KD-tree.
 KDTREE_MIN_WORK = 1 << 15
 # CPU farthest point sampling uses Open3D's loop (then orders its picks) from this many points.
-OPEN3D_FPS_MIN_POINTS = 2048
+OPEN3D_FPS_MIN_POINTS = 1024
 # Relative margin under which the next KD-tree candidate counts as a possible tie (float64 rounding).
 _TIE_MARGIN = 1e-9
 
@@ -49,19 +49,10 @@ def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def _fps_numpy(xyz: np.ndarray, k: int, start: int) -> np.ndarray:
     # PyTorch's per-operation dispatch makes this sequential loop about 5x slower than numpy on CPU.
     # Distances as Open3D's loop computes them, so both paths pick alike.
-    n = xyz.shape[0]
     x, y, z = (np.ascontiguousarray(xyz[:, i], dtype=np.float64) for i in range(3))
-    dist = np.full(n, np.inf)
+    dist = np.full(xyz.shape[0], np.inf)
     idx = np.empty(k, dtype=np.int64)
     far = start
-    if n <= 1024 and n <= 4 * k:  # few points, most of them picked: one distance matrix, two ops a pick
-        dx, dy, dz = x[:, None] - x, y[:, None] - y, z[:, None] - z
-        table = (dx * dx + dy * dy) + dz * dz
-        for i in range(k):
-            idx[i] = far
-            np.minimum(dist, table[far], out=dist)
-            far = int(dist.argmax())
-        return idx
     for i in range(k):
         idx[i] = far
         dx, dy, dz = x - x[far], y - y[far], z - z[far]

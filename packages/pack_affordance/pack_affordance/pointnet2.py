@@ -48,6 +48,36 @@ def run_tail(tail: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
+def batch_norm_affine(bn: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
+    """(scale, shift) with bn(x) == x * scale + shift in eval mode (running statistics)."""
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    return scale, bn.bias - bn.running_mean * scale
+
+
+def folded_tail(
+    tail: nn.Sequential,
+) -> tuple[tuple[torch.Tensor, torch.Tensor], list[tuple[torch.Tensor, torch.Tensor]]]:
+    """An eval-mode mlp_tail with its batch norms folded: the first BN as (scale, shift) for the
+    caller to fold into its first linear terms, then (weight, bias) per Linear-BN pair, so each
+    layer is one addmm and an in-place ReLU (the same function up to float rounding)."""
+    layers = list(tail)
+    first = batch_norm_affine(layers[0])
+    folded = []
+    for i in range(2, len(layers), 3):
+        scale, shift = batch_norm_affine(layers[i + 1])
+        folded.append((layers[i].weight * scale[:, None], shift))
+    return first, folded
+
+
+def run_folded(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+    """The folded Linear-BN-ReLU layers on x (..., C), whose first BN and ReLU are already applied."""
+    shape = x.shape[:-1]
+    h = x.reshape(-1, x.shape[-1])
+    for weight, bias in layers:
+        h = torch.addmm(bias, h, weight.T).relu_()
+    return h.reshape(*shape, h.shape[-1])
+
+
 class SetAbstraction(nn.Module):
     """npoint centres by FPS; around each, up to nsample points within radius; shared MLP; max pool.
 

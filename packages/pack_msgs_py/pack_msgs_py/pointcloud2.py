@@ -15,6 +15,7 @@ from __future__ import annotations
 import array
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
@@ -63,6 +64,8 @@ _DATATYPE_NAME: dict[int, str] = {
 _RGB_DATATYPES = (FLOAT32, UINT32, INT32)  # 4-byte containers of the packed 0x00RRGGBB word
 _RGB_NAMES = ("rgb", "rgba")
 _RESERVED = ("x", "y", "z", *_RGB_NAMES)
+_ZERO_BYTE = array.array("B", [0])
+_XYZ_RECORD = np.dtype((np.void, 12))  # x, y, z float32, copied as one unit
 
 
 class CloudFormatError(ValueError):
@@ -130,9 +133,17 @@ def pack_rgb(rgb: Any) -> np.ndarray:
 
     That is the word RViz's RGB8 transformer and PCL read from a FLOAT32 ``rgb`` field.
     """
-    c = _rgb_to_uint8(rgb).astype(np.uint32)
-    word = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
-    return word.view(np.float32)
+    return _packed_words(_rgb_to_uint8(rgb)).view(np.float32)
+
+
+def _packed_words(c: np.ndarray) -> np.ndarray:
+    """Validated (N, 3) uint8 -> (N,) uint32 words, built in place (three passes, one array)."""
+    word = c[:, 0].astype(np.uint32)
+    word <<= 8
+    word |= c[:, 1]
+    word <<= 8
+    word |= c[:, 2]
+    return word
 
 
 def unpack_rgb(packed: Any) -> np.ndarray:
@@ -146,11 +157,11 @@ def unpack_rgb(packed: Any) -> np.ndarray:
             raise CloudFormatError(f"packed float rgb must be float32, got {arr.dtype}")
         word = arr.astype(np.float32, copy=False).view(np.uint32)
     elif arr.dtype.kind in "iu":
-        word = arr.astype(np.uint32)
+        word = arr.astype(np.uint32, copy=False)
     else:
         raise CloudFormatError(f"packed rgb must be float32 or integer, got {arr.dtype}")
     out = np.empty(word.shape + (3,), dtype=np.uint8)
-    out[..., 0] = word >> 16
+    out[..., 0] = word >> 16  # assignment keeps the low byte
     out[..., 1] = word >> 8
     out[..., 2] = word
     return out
@@ -160,9 +171,17 @@ def unpack_rgb(packed: Any) -> np.ndarray:
 
 
 def _encode_array(
-    xyz: Any, rgb: Any = None, extra_fields: Mapping[str, Any] | None = None
-) -> tuple[list[FieldSpec], np.ndarray]:
-    """Validate the inputs and fill ONE structured array in the canonical layout."""
+    xyz: Any,
+    rgb: Any = None,
+    extra_fields: Mapping[str, Any] | None = None,
+    for_message: bool = False,
+) -> tuple[list[FieldSpec], np.ndarray, array.array | None]:
+    """Validate the inputs and fill ONE structured array in the canonical layout.
+
+    With for_message the array lives in an array('B'), the type PointCloud2.data keeps as given:
+    the message's bytes are written in place (no copy, one allocation less: at 10k points the
+    allocator's page faults cost as much as the copy).
+    """
     points = np.asarray(xyz)
     if points.ndim != 2 or points.shape[1] != 3:
         raise CloudFormatError(f"xyz must have shape (N, 3), got {points.shape}")
@@ -171,10 +190,11 @@ def _encode_array(
     n = points.shape[0]
 
     names: list[str] = ["x", "y", "z"]
-    columns: list[np.ndarray] = [points[:, 0], points[:, 1], points[:, 2]]
+    colours = None
     if rgb is not None:
         names.append("rgb")
-        columns.append(pack_rgb(_rgb_to_uint8(rgb, n)))
+        colours = _rgb_to_uint8(rgb, n)
+    extras: list[np.ndarray] = []
     for name, values in (extra_fields or {}).items():
         if not isinstance(name, str) or not name:
             raise CloudFormatError(f"extra field names must be non-empty strings, got {name!r}")
@@ -186,14 +206,54 @@ def _encode_array(
         if not (np.issubdtype(col.dtype, np.number) or col.dtype == np.bool_):
             raise CloudFormatError(f"extra field {name!r} must be numeric, got dtype {col.dtype}")
         names.append(name)
-        columns.append(col)
+        extras.append(col)
 
-    buf = np.empty(n, dtype=np.dtype({"names": names, "formats": ["<f4"] * len(names)}))
-    # Write through a float32 (N, k) view of the same memory: packed rgb keeps its exact bits.
-    flat = buf.view(np.dtype("<f4")).reshape(n, len(names))
-    for i, col in enumerate(columns):
+    specs, record = _canonical_layout(tuple(names))
+    storage = None
+    if for_message and n:
+        storage = _ZERO_BYTE * (n * record.itemsize)  # zeroed, so the rgb word's top byte is 0
+        buf = np.frombuffer(storage, dtype=record)
+    else:
+        buf = np.empty(n, dtype=record)
+    # Write through a float32 (N, k) view of the same memory, by columns (a strided copy per column
+    # is faster than one (N, 3) block copy) or x, y, z as records. The packed rgb word 0x00RRGGBB is little
+    # endian: its bytes b, g, r, 0 are stored straight from the colour columns.
+    k = len(names)
+    flat = buf.view(np.dtype("<f4")).reshape(n, k)
+    if points.dtype == np.dtype("<f4") and points.flags.c_contiguous:
+        # x, y, z as one 12-byte record per point: a third of the time of three column copies.
+        np.ndarray((n,), dtype=_XYZ_RECORD, buffer=buf, strides=(record.itemsize,))[...] = points.view(
+            _XYZ_RECORD
+        ).reshape(n)
+    else:
+        for i in range(3):
+            flat[:, i] = points[:, i]
+    first_extra = 3
+    if colours is not None:
+        word = buf.view(np.uint8).reshape(n, 4 * k)[:, 12:16]
+        word[:, 0], word[:, 1], word[:, 2] = colours[:, 2], colours[:, 1], colours[:, 0]
+        if storage is None:
+            word[:, 3] = 0
+        first_extra = 4
+    for i, col in enumerate(extras, first_extra):
         flat[:, i] = col
-    return [FieldSpec(name, 4 * i, FLOAT32, 1) for i, name in enumerate(names)], buf
+    return list(specs), buf, storage
+
+
+@lru_cache(maxsize=32)
+def _canonical_layout(names: tuple[str, ...]) -> tuple[tuple[FieldSpec, ...], np.dtype]:
+    """Fields and record dtype of the canonical layout for these field names (made once)."""
+    specs = tuple(FieldSpec(name, 4 * i, FLOAT32, 1) for i, name in enumerate(names))
+    return specs, np.dtype({"names": list(names), "formats": ["<f4"] * len(names)})
+
+
+def _all_finite_xyz(points: np.ndarray, buf: np.ndarray, k: int) -> bool:
+    """Whether every stored x, y, z is finite (what is_dense promises), in one contiguous pass."""
+    if points.dtype == np.float32:  # stored as given
+        return bool(np.isfinite(points).all())
+    if np.issubdtype(points.dtype, np.integer):
+        return True
+    return bool(np.isfinite(buf.view(np.dtype("<f4")).reshape(len(buf), k)[:, :3]).all())
 
 
 def encode_cloud(
@@ -207,7 +267,7 @@ def encode_cloud(
     FLOAT32 in mapping order. rgb is (N, 3) uint8 or float in [0, 1] (rounded to uint8).
     Non-finite points are kept as they are: dropping them is the reader's job.
     """
-    fields, buf = _encode_array(xyz, rgb, extra_fields)
+    fields, buf, _ = _encode_array(xyz, rgb, extra_fields)
     return fields, buf.dtype.itemsize, buf.tobytes()
 
 
@@ -225,7 +285,7 @@ def cloud_to_msg(
     from sensor_msgs.msg import PointCloud2, PointField
     from std_msgs.msg import Header
 
-    fields, buf = _encode_array(xyz, rgb, extra_fields)
+    fields, buf, data = _encode_array(xyz, rgb, extra_fields, for_message=True)
     n = buf.shape[0]
     msg = PointCloud2()
     msg.header = Header(frame_id=frame_id, stamp=to_time_msg(stamp))
@@ -237,10 +297,8 @@ def cloud_to_msg(
     msg.is_bigendian = False
     msg.point_step = buf.dtype.itemsize
     msg.row_step = buf.dtype.itemsize * n
-    data = array.array("B")
-    data.frombytes(buf.view(np.uint8))  # one memcpy; the generated setter keeps an array('B') as is
-    msg.data = data
-    msg.is_dense = bool(np.isfinite(buf.view(np.dtype("<f4")).reshape(n, len(fields))[:, :3]).all())
+    msg.data = data if data is not None else array.array("B")  # the setter keeps an array('B') as is
+    msg.is_dense = _all_finite_xyz(np.asarray(xyz), buf, len(fields))
     return msg
 
 
@@ -266,6 +324,63 @@ def _field_dtype(f: _FieldLike, point_step: int, byteorder: str, as_type: str | 
             f"({_DATATYPE_NAME[int(f.datatype)]} at offset {f.offset})"
         )
     return dt
+
+
+@lru_cache(maxsize=64)
+def _layout(
+    fields: tuple[FieldSpec, ...],
+    point_step: int,
+    is_bigendian: bool,
+    read_fields: tuple[str, ...],
+    require_rgb: bool,
+) -> tuple[list[str], np.dtype, str | None, int | None]:
+    """The fields to read as (keys, one structured record dtype, the rgb key or None, the offset of
+    x when x, y, z are little-endian float32 side by side, else None); checked once per layout (a
+    driver sends the same layout every frame, and this is a third of a 10k decode)."""
+    byteorder = ">" if is_bigendian else "<"
+    # Collect the fields to read: name -> (offset, dtype). Duplicated names: the first wins.
+    wanted: dict[str, tuple[int, np.dtype]] = {}
+    for axis in ("x", "y", "z"):
+        f = _find(fields, axis)
+        if f is None:
+            present = [f.name for f in fields]
+            raise CloudFormatError(f"cloud has no {axis!r} field (fields: {present})")
+        wanted[axis] = (int(f.offset), _field_dtype(f, point_step, byteorder))
+    rgb_name: str | None = None
+    for name in _RGB_NAMES:
+        f = _find(fields, name)
+        if f is not None:
+            if int(f.datatype) not in _RGB_DATATYPES:
+                raise CloudFormatError(
+                    f"field {name!r} has datatype {_DATATYPE_NAME.get(int(f.datatype), f.datatype)}; "
+                    "expected FLOAT32 or UINT32 holding packed 0x00RRGGBB"
+                )
+            rgb_name = "\0" + name  # private key: may also be requested as a plain extra field
+            wanted[rgb_name] = (int(f.offset), _field_dtype(f, point_step, byteorder, "u4"))
+            break
+    if rgb_name is None and require_rgb:
+        raise CloudFormatError(f"cloud has no 'rgb' or 'rgba' field (fields: {[f.name for f in fields]})")
+    for name in read_fields:
+        if name in wanted:
+            continue
+        f = _find(fields, name)
+        if f is None:
+            raise CloudFormatError(
+                f"cloud has no requested field {name!r} (fields: {[f.name for f in fields]})"
+            )
+        wanted[name] = (int(f.offset), _field_dtype(f, point_step, byteorder))
+    keys = list(wanted)
+    record = np.dtype(
+        {
+            "names": [f"f{i}" for i in range(len(keys))],
+            "formats": [wanted[k][1] for k in keys],
+            "offsets": [wanted[k][0] for k in keys],
+            "itemsize": point_step,
+        }
+    )
+    x_at = wanted["x"][0]
+    side_by_side = all(wanted[a] == (x_at + 4 * i, np.dtype("<f4")) for i, a in enumerate("xyz"))
+    return keys, record, rgb_name, x_at if side_by_side else None
 
 
 def decode_cloud(
@@ -299,39 +414,10 @@ def decode_cloud(
     n = height * width
     if n and row_step < width * point_step:
         raise CloudFormatError(f"row_step {row_step} < width*point_step = {width}*{point_step}")
-    byteorder = ">" if is_bigendian else "<"
-
-    # Collect the fields to read: name -> (offset, dtype). Duplicated names: the first wins.
-    wanted: dict[str, tuple[int, np.dtype]] = {}
-    for axis in ("x", "y", "z"):
-        f = _find(fields, axis)
-        if f is None:
-            present = [f.name for f in fields]
-            raise CloudFormatError(f"cloud has no {axis!r} field (fields: {present})")
-        wanted[axis] = (int(f.offset), _field_dtype(f, point_step, byteorder))
-    rgb_name: str | None = None
-    for name in _RGB_NAMES:
-        f = _find(fields, name)
-        if f is not None:
-            if int(f.datatype) not in _RGB_DATATYPES:
-                raise CloudFormatError(
-                    f"field {name!r} has datatype {_DATATYPE_NAME.get(int(f.datatype), f.datatype)}; "
-                    "expected FLOAT32 or UINT32 holding packed 0x00RRGGBB"
-                )
-            rgb_name = "\0" + name  # private key: may also be requested as a plain extra field
-            wanted[rgb_name] = (int(f.offset), _field_dtype(f, point_step, byteorder, "u4"))
-            break
-    if rgb_name is None and require_rgb:
-        raise CloudFormatError(f"cloud has no 'rgb' or 'rgba' field (fields: {[f.name for f in fields]})")
-    for name in read_fields:
-        if name in wanted:
-            continue
-        f = _find(fields, name)
-        if f is None:
-            raise CloudFormatError(
-                f"cloud has no requested field {name!r} (fields: {[f.name for f in fields]})"
-            )
-        wanted[name] = (int(f.offset), _field_dtype(f, point_step, byteorder))
+    layout = tuple(FieldSpec(str(f.name), int(f.offset), int(f.datatype), int(f.count)) for f in fields)
+    keys, record, rgb_name, xyz_at = _layout(
+        layout, point_step, bool(is_bigendian), tuple(read_fields), require_rgb
+    )
 
     if n == 0:
         return Cloud(
@@ -342,32 +428,36 @@ def decode_cloud(
             stamp=stamp,
         )
 
-    keys = list(wanted)
-    record = np.dtype(
-        {
-            "names": [f"f{i}" for i in range(len(keys))],
-            "formats": [wanted[k][1] for k in keys],
-            "offsets": [wanted[k][0] for k in keys],
-            "itemsize": point_step,
-        }
-    )
     # A strided view over the message bytes: row padding is skipped, nothing is copied yet.
     points = np.ndarray((height, width), dtype=record, buffer=buf, strides=(row_step, point_step))
     col = {k: points[f"f{i}"] for i, k in enumerate(keys)}
 
-    xyz = np.empty((height, width, 3), dtype=np.float32)
-    xyz[..., 0] = col["x"]
-    xyz[..., 1] = col["y"]
-    xyz[..., 2] = col["z"]
-    xyz = xyz.reshape(n, 3)
-    finite = np.isfinite(xyz).all(axis=1)
-    keep: np.ndarray | None = None if finite.all() else finite
-    if keep is not None:
-        xyz = xyz[keep]
+    # One strided copy of the x, y, z records (or per column), then the finite test on the
+    # contiguous result: one isfinite pass, and only for clouds that have non-finite points a
+    # per-column combination (isfinite(...).all(axis=1) is ten times slower).
+    if xyz_at is not None:  # x, y, z float32 side by side: one 12-byte record per point
+        xyz = np.empty((height, width), dtype=_XYZ_RECORD)
+        xyz[...] = np.ndarray(
+            (height, width), dtype=_XYZ_RECORD, buffer=buf, offset=xyz_at, strides=(row_step, point_step)
+        )
+        xyz = xyz.view(np.float32).reshape(n, 3)
+    else:
+        xyz = np.empty((height, width, 3), dtype=np.float32)
+        xyz[..., 0] = col["x"]
+        xyz[..., 1] = col["y"]
+        xyz[..., 2] = col["z"]
+        xyz = xyz.reshape(n, 3)
+    finite = np.isfinite(xyz)
+    keep: np.ndarray | None = None
+    if not finite.all():
+        keep = np.flatnonzero(finite[:, 0] & finite[:, 1] & finite[:, 2])
+        xyz = xyz.take(keep, axis=0)  # take with indices: ten times a boolean mask on (N, 3)
 
     def column(key: str, dtype: Any) -> np.ndarray:
-        values = np.ascontiguousarray(col[key], dtype=dtype).reshape(n)
-        return values[keep] if keep is not None else values
+        values = col[key]
+        if keep is not None:
+            return values.reshape(n).take(keep).astype(dtype, copy=False)
+        return np.ascontiguousarray(values, dtype=dtype).reshape(n)
 
     rgb = unpack_rgb(column(rgb_name, np.uint32)) if rgb_name else None
     extras = {name: column(name, np.float32) for name in read_fields}

@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> dict:
     scene = load_cloud(args.scene)
     name, ixyz, irgb = item_arrays(args)
     path = resolve_checkpoint(args.checkpoint)
-    predictor = AffordancePredictor(path, threads=args.threads)
+    predictor = AffordancePredictor(path, threads=args.threads, compile=args.compile)
     t0 = time.perf_counter()
     heatmap = predictor.predict(scene.xyz, scene.rgb, ixyz, irgb, parse_yaws(args.yaws), seed=args.seed)
     seconds = time.perf_counter() - t0
@@ -102,6 +102,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--item-points", type=int, default=10000, help="points sampled on a catalogue item")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="torch.compile the kernel head (opt-in: slow first call; cache in TORCHINDUCTOR_CACHE_DIR, "
+        "default /tmp/torchinductor_$USER)",
+    )
     args = parser.parse_args(argv)
     try:
         result = run(args)

@@ -18,14 +18,19 @@ import sys
 import numpy as np
 
 from pack_affordance.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from pack_affordance.inference import compile_head
 from pack_affordance.metrics import binary_metrics
 from pack_affordance.training import evaluate
 from pack_affordance.training_data import load_dataset, split_scenes
 from pack_sim.datagen.dataset import DatasetError
 
 
-def validate(dataset: str, checkpoint: str, all_scenes: bool = False, progress: bool = True) -> dict:
+def validate(
+    dataset: str, checkpoint: str, all_scenes: bool = False, progress: bool = True, compile: bool = False
+) -> dict:
     model, info = load_checkpoint(resolve_checkpoint(checkpoint))
+    if compile:
+        compile_head(model)
     data, shard = load_dataset(dataset, progress=progress)
     scenes = np.arange(data.num_scenes) if all_scenes else split_scenes(shard)[1]
     subset = data.subset(scenes)
@@ -115,9 +120,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default="developed", help="'developed', 'baseline' or a path")
     parser.add_argument("--all-scenes", action="store_true", help="score every scene, not just held-out ones")
     parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="torch.compile the kernel head (opt-in: slow first call; cache in TORCHINDUCTOR_CACHE_DIR, "
+        "default /tmp/torchinductor_$USER)",
+    )
     args = parser.parse_args(argv)
     try:
-        report = validate(args.dataset, args.checkpoint, args.all_scenes, progress=not args.json)
+        report = validate(args.dataset, args.checkpoint, args.all_scenes, not args.json, args.compile)
     except (DatasetError, CheckpointError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
