@@ -109,6 +109,12 @@ PARAMETERS = (
     Param("yaws_deg", [0.0, 90.0], "Item yaws scored (degrees); each point keeps its best yaw."),
     Param("device", "cpu", "Torch device: cpu or cuda.", read_only=True),
     Param("threads", 0, "Torch CPU threads; 0 = torch's default.", read_only=True),
+    Param(
+        "compile",
+        False,
+        "Run the kernel head through torch.compile (slow first call; cached in TORCHINDUCTOR_CACHE_DIR).",
+        read_only=True,
+    ),
     Param("scene_frame", BOX_FRAME, "Required frame of scene clouds; empty = accept any."),
     Param("item_frame", ITEM_FRAME, "Required frame of item clouds; empty = accept any."),
     Param(
@@ -280,7 +286,9 @@ class AffordanceNode(LifecycleNode):
                 cloud_input_profiles(p[key])  # a typo fails here, not at activation
             config = scoring_config(p)
             path = resolve_checkpoint(p["checkpoint"])
-            predictor = AffordancePredictor(path, threads=p["threads"] or None, device=p["device"])
+            predictor = AffordancePredictor(
+                path, threads=p["threads"] or None, device=p["device"], compile=p["compile"]
+            )
             if p["features"] and p["features"] != predictor.features:
                 raise ValueError(
                     f"parameter features={p['features']!r} but checkpoint {path.name} uses "

@@ -157,7 +157,9 @@ class PlacementScorer:
         rng = np.random.default_rng(cfg.seed)
         s, i = scene.cloud, item.cloud
         sp = subsample(len(s), cfg.scene_points or len(s), rng)
-        ip = subsample(len(i), cfg.item_points or len(i), rng)
+        # The item's own generator: its subset (and so its cached encoding) must not depend on the
+        # scene's size.
+        ip = subsample(len(i), cfg.item_points or len(i), np.random.default_rng([cfg.seed, 1]))
         scene_rgb = s.rgb[sp] if s.rgb is not None else None
         heatmap = self.predictor.predict(
             s.xyz[sp],
