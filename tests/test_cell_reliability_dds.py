@@ -128,8 +128,13 @@ def test_affordance_node_answers_after_every_kind_of_bad_scene_cloud(cell: Cell,
         before = len(predictions)
     assert node.proc is not None and node.proc.poll() is None
     assert "Traceback" not in cell.log(node) and "severity" not in cell.log(node)
-    ours = [s for m in diagnostics for s in m.status if s.name == "/affordance_node"]
-    assert ours and ours[-1].level in (b"\x00", b"\x01")  # OK or WARN: working, never ERROR
+
+    def statuses() -> list:
+        return [s for m in diagnostics for s in m.status if s.name == "/affordance_node"]
+
+    assert listener.spin_until(lambda: len(statuses()) >= 3, 15.0), len(statuses())  # 1 Hz heartbeat
+    ours = statuses()
+    assert ours[-1].level in (b"\x00", b"\x01")  # OK or WARN: working, never ERROR
     beats = [int(next(v.value for v in s.values if v.key == "heartbeat")) for s in ours]
     assert beats == sorted(beats) and beats[-1] >= 3
     assert any("pair skipped" in s.message for s in ours)
