@@ -43,8 +43,10 @@ def item_arrays(args: argparse.Namespace) -> tuple[str, np.ndarray, np.ndarray]:
         cloud = load_cloud(args.item_cloud)
         return Path(args.item_cloud).stem, cloud.xyz, cloud.rgb
     from pack_sim.assets.item_cloud import item_cloud
+    from pack_sim.assets.item_library import ItemLibrary
 
-    cloud = item_cloud(args.item, args.item_points, seed=0)
+    library = ItemLibrary.from_files(args.catalogue, args.ycb_root)
+    cloud = item_cloud(args.item, args.item_points, seed=0, library=library)
     return args.item, cloud.xyz, cloud.rgb
 
 
@@ -100,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--top-k", type=int, default=5, help="distinct best positions to report")
     parser.add_argument("--item-points", type=int, default=10000, help="points sampled on a catalogue item")
+    parser.add_argument("--catalogue", default=None, help="YAML file of your own items (--item may be one)")
+    parser.add_argument("--ycb-root", default=None, help="folder with real YCB models for --item")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
     parser.add_argument(

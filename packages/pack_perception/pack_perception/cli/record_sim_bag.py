@@ -51,7 +51,7 @@ def record(args: argparse.Namespace) -> dict:
             raise ValueError(
                 "a .db3 is recorded through the RealSense SDK: pip install pyrealsense2 (or --out X.bag)"
             )
-    sim = PackingSim(camera_config(args), args.points, args.ycb_root)
+    sim = PackingSim(camera_config(args), args.points, args.ycb_root, catalogue=args.catalogue)
     sim.reset(args.seed, parse_items(args.items), args.mode)
     frame = sim.observe(seed=args.seed).frame
     rng = np.random.default_rng(args.seed)
