@@ -86,6 +86,8 @@ def test_bad_catalogue_files_and_ycb_roots_say_what_is_wrong(user_items: Path, t
         load_catalogue_file(bad)
     with pytest.raises(YCBFormatError, match="holds none of the catalogue's YCB folders"):
         ItemLibrary(ycb_root=user_items / "meshes")  # not a YCB layout: said, not silently ignored
+    with pytest.raises(CatalogueFileError, match="needs its YCB folder 099_tea_box"):
+        ItemLibrary.from_files(user_items / "catalogue.yaml").mesh("tea_box")  # no --ycb-root
 
 
 def test_a_sim_builds_and_drops_the_users_items(user_items: Path) -> None:
@@ -118,3 +120,22 @@ def test_pack_cell_packs_an_order_of_the_users_items(user_items: Path, tmp_path:
     report = json.loads((tmp_path / "mine" / "results.json").read_text())
     assert [i["item"] for i in report["items"]] == ["tea_box", "honey_jar", "melon"]
     assert sum(i["placed"] for i in report["items"]) >= 2, report["items"]
+
+
+def test_generate_data_takes_the_users_items(user_items: Path, tmp_path: Path) -> None:
+    """The catalogue's own items join the training items of a dataset (scenes and acting items)."""
+    exe = Path(sys.executable).parent / "generate_data"
+    res = subprocess.run(
+        [str(exe), "--labels", "semantic", "--scenes", "4", "--trials", "2", "--shard-size", "2"]
+        + ["--points", "1000", "--item-points", "500", "--no-progress", "--seed", "3"]
+        + ["--catalogue", str(user_items / "catalogue.yaml"), "--out", str(tmp_path / "data")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**__import__("os").environ, "PYTHONWARNINGS": "ignore"},
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    manifest = json.loads((tmp_path / "data" / "manifest.json").read_text())
+    config = manifest["config"]
+    assert {"honey_jar", "melon"} <= set(config["pool"]) and config["catalogue"].endswith("catalogue.yaml")
+    assert len(list((tmp_path / "data").glob("shard_*.npz"))) == 2

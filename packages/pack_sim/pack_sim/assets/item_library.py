@@ -122,6 +122,11 @@ class ItemLibrary:
                 path = Path(spec.mesh_path)
                 mesh = prepared_mesh(read_mesh(path), path, spec.mesh_pose, spec.mesh_scale)
                 self._meshes[name] = ItemMesh(name, mesh, convex_decomposition(mesh))
+            elif spec.shape == "mesh":  # a catalogue file's YCB item whose folder is not there
+                from pack_sim.assets.mesh_items import CatalogueFileError
+
+                where = f"under {self.ycb_root}" if self.ycb_root else "(no YCB root given: --ycb-root)"
+                raise CatalogueFileError(f"item {name!r} needs its YCB folder {spec.ycb_id} {where}")
             else:
                 self._meshes[name] = procedural_meshes.generate_item_mesh(spec)
         return self._meshes[name]

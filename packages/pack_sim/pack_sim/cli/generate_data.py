@@ -18,6 +18,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 from pack_sim.cli.common import USER_ERRORS
 from pack_sim.datagen.dataset import DatasetConfig, DatasetError
@@ -31,6 +32,19 @@ def parse_shards(text: str | None) -> list[int] | None:
         lo, _, hi = part.partition("-")
         out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
     return out
+
+
+def catalogue_pool(catalogue: str) -> dict:
+    """With a catalogue file: the file (absolute, the workers may start elsewhere) and a pool of the
+    training items plus the file's own items."""
+    if not catalogue:
+        return {}
+    from pack_sim.assets.catalogue import CATALOGUE, TRAINING_ITEMS
+    from pack_sim.assets.mesh_items import load_catalogue_file
+
+    path = str(Path(catalogue).resolve())
+    own = tuple(n for n in load_catalogue_file(path) if n not in CATALOGUE)
+    return {"catalogue": path, "pool": TRAINING_ITEMS + own}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,6 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--shard-size", type=int, default=d.shard_size, help="scenes per shard")
     parser.add_argument("--points", type=int, default=d.n_points, help="scene cloud size n")
     parser.add_argument("--item-points", type=int, default=d.m_points, help="item cloud size m")
+    parser.add_argument(
+        "--catalogue",
+        default="",
+        help="YAML file of your own items: they join the training items in the scenes and as acting items",
+    )
     parser.add_argument(
         "--empty-fraction",
         type=float,
@@ -83,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             m_points=args.item_points,
             seed=args.seed,
             empty_fraction=args.empty_fraction,
+            **catalogue_pool(args.catalogue),
         )
         t0 = time.perf_counter()
         if args.engine == "ray":

@@ -49,6 +49,7 @@ class DatasetConfig:
     min_items: int = 1
     max_items: int = 5
     pool: tuple[str, ...] = TRAINING_ITEMS  # scene and acting items
+    catalogue: str = ""  # a catalogue file of your own items (pack_sim.assets.mesh_items); "" = built-in
 
     def __post_init__(self) -> None:
         if self.labels not in ("semantic", "stability"):
@@ -77,6 +78,8 @@ class DatasetConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["pool"] = list(self.pool)
+        if not d["catalogue"]:  # datasets made before catalogue files keep their digest
+            del d["catalogue"]
         return d
 
     @classmethod
