@@ -30,30 +30,34 @@ def _textured_box(extents: tuple[float, float, float], colour: tuple[int, int, i
 
 @pytest.fixture(scope="module")
 def user_items(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A YCB root with one box that stands on its end, and a catalogue file with three meshes."""
+    """A YCB-layout folder made of generated meshes (a box that stands on its end, a jar whose
+    texture file is empty, a melon whose texture is missing), and a catalogue file that names them:
+    two from the YCB folder, the melon as a plain mesh file."""
     root = tmp_path_factory.mktemp("user_items")
-    ycb = root / "ycb" / "099_tea_box" / "google_16k"
-    ycb.mkdir(parents=True)
-    _textured_box((0.06, 0.04, 0.16), (30, 120, 40)).export(ycb / "textured.obj")  # upright: 16 cm tall
-    meshes = root / "meshes"
-    meshes.mkdir()
+    ycb = root / "ycb"
+    box_dir = ycb / "099_tea_box" / "google_16k"
+    box_dir.mkdir(parents=True)
+    _textured_box((0.06, 0.04, 0.16), (30, 120, 40)).export(box_dir / "textured.obj")  # upright: 16 cm
+    jar_dir = ycb / "098_honey_jar" / "google_16k"
+    jar_dir.mkdir(parents=True)
     jar = trimesh.creation.cylinder(radius=0.035, height=0.1, sections=24)
     jar.visual = trimesh.visual.TextureVisuals(uv=np.full((len(jar.vertices), 2), 0.5))
-    jar.export(meshes / "jar.obj")
-    for mtl in meshes.glob("*.mtl"):  # empty the texture file the export wrote and references
+    jar.export(jar_dir / "textured.obj")
+    for mtl in jar_dir.glob("*.mtl"):  # empty the texture file the export wrote and references
         for line in mtl.read_text().splitlines():
             if line.startswith("map_Kd"):
-                (meshes / line.split()[1]).write_bytes(b"")
-    melon = trimesh.creation.icosphere(subdivisions=2, radius=0.06)
-    melon.export(meshes / "melon.obj")
-    (meshes / "melon.mtl").write_text("newmtl melon\nKd 0.3 0.7 0.2\nmap_Kd missing_texture.png\n")
-    obj = (meshes / "melon.obj").read_text()
-    (meshes / "melon.obj").write_text("mtllib melon.mtl\nusemtl melon\n" + obj)
+                (jar_dir / line.split()[1]).write_bytes(b"")
+    melon_dir = ycb / "097_melon" / "google_16k"
+    melon_dir.mkdir(parents=True)
+    trimesh.creation.icosphere(subdivisions=2, radius=0.06).export(melon_dir / "textured.obj")
+    (melon_dir / "melon.mtl").write_text("newmtl melon\nKd 0.3 0.7 0.2\nmap_Kd texture_map.png\n")
+    obj = (melon_dir / "textured.obj").read_text()
+    (melon_dir / "textured.obj").write_text("mtllib melon.mtl\nusemtl melon\n" + obj)  # no texture_map.png
     (root / "catalogue.yaml").write_text(
         """items:
   tea_box: {ycb: 099_tea_box, hard: false, stackable: true, mass: 0.1}
-  honey_jar: {mesh: meshes/jar.obj, hard: true, stackable: false, mass: 0.45}
-  melon: {mesh: meshes/melon.obj, hard: false, stackable: false, mass: 0.9}
+  honey_jar: {ycb: 098_honey_jar, hard: true, stackable: false, mass: 0.45}
+  melon: {mesh: ycb/097_melon/google_16k/textured.obj, hard: false, stackable: false, mass: 0.9}
 """
     )
     return root
@@ -68,7 +72,7 @@ def test_items_lie_on_their_stable_pose_and_get_a_colour_when_the_texture_fails(
     assert jar.size[2] == pytest.approx(0.1, abs=2e-3) or jar.size[2] == pytest.approx(0.07, abs=2e-3)
     assert melon.size[2] == pytest.approx(0.12, abs=5e-3)
     messages = " ".join(str(w.message) for w in caught)
-    assert "jar.obj" in messages and "melon.obj" in messages
+    assert "098_honey_jar" in messages and "097_melon" in messages
     assert (jar.hard, jar.stackable, melon.hard, tea.hard) == (True, False, False, False)
     cloud = item_cloud("melon", 500, library=library)
     assert cloud.rgb.shape == (500, 3) and int(cloud.rgb[:, 1].mean()) > int(cloud.rgb[:, 0].mean())
@@ -85,7 +89,7 @@ def test_bad_catalogue_files_and_ycb_roots_say_what_is_wrong(user_items: Path, t
     with pytest.raises(CatalogueFileError, match="needs hard"):
         load_catalogue_file(bad)
     with pytest.raises(YCBFormatError, match="holds none of the catalogue's YCB folders"):
-        ItemLibrary(ycb_root=user_items / "meshes")  # not a YCB layout: said, not silently ignored
+        ItemLibrary(ycb_root=user_items / "ycb" / "099_tea_box")  # not a YCB root: said, not ignored
     with pytest.raises(CatalogueFileError, match="needs its YCB folder 099_tea_box"):
         ItemLibrary.from_files(user_items / "catalogue.yaml").mesh("tea_box")  # no --ycb-root
 
