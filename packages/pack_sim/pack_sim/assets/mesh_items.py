@@ -172,15 +172,15 @@ def textured(mesh: trimesh.Trimesh, source: Path) -> trimesh.Trimesh:
     return solid_texture(mesh, colour or DEFAULT_COLOUR)
 
 
-def read_mesh(path: Path) -> trimesh.Trimesh:
-    """One triangle mesh from a file; a file that holds none is an error naming it."""
+def read_mesh(path: Path, error: type[ValueError] = CatalogueFileError) -> trimesh.Trimesh:
+    """One triangle mesh from a file; a file that holds none raises ``error`` naming it."""
     try:
         loaded = trimesh.load(path, process=False)
     except Exception as exc:  # trimesh raises many types for broken files
-        raise CatalogueFileError(f"mesh {path} cannot be read: {exc}") from exc
+        raise error(f"mesh {path} cannot be read: {exc}") from exc
     mesh = loaded.to_mesh() if isinstance(loaded, trimesh.Scene) else loaded
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise CatalogueFileError(f"mesh {path} holds no triangle mesh")
+        raise error(f"mesh {path} holds no triangle mesh")
     return mesh
 
 

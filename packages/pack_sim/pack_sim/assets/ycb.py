@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from pack_sim.assets.mesh_items import prepared_mesh
+from pack_sim.assets.mesh_items import prepared_mesh, read_mesh
 from pack_sim.assets.procedural_meshes import ItemMesh
 
 
@@ -48,14 +48,9 @@ def load_ycb_mesh(
     """Load a YCB object as an ItemMesh: on its resting pose, bottom centre at the origin, convex
     parts from CoACD."""
     obj, _tex = ycb_mesh_paths(folder)
-    try:
-        loaded = trimesh.load(obj, process=False)
-    except Exception as exc:  # trimesh raises many types for broken files
-        raise YCBFormatError(f"YCB model {obj} cannot be read: {exc}") from exc
-    mesh = loaded.to_mesh() if isinstance(loaded, trimesh.Scene) else loaded
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise YCBFormatError(f"YCB model {obj} holds no triangle mesh")
-    mesh = prepared_mesh(mesh, obj, pose, scale)  # textured, on its most stable resting pose
+    mesh = prepared_mesh(
+        read_mesh(obj, YCBFormatError), obj, pose, scale
+    )  # textured, on its most stable resting pose
     return ItemMesh(name, mesh, convex_decomposition(mesh, decompose_threshold, max_parts))
 
 
