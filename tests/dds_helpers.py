@@ -47,8 +47,9 @@ class Participant:
         return True
 
     def close(self) -> None:
+        # The executor first: after spin_once its wait set still holds the nodes' handles, and
+        # destroy_node would wait for them forever (rclpy's destroy_when_not_in_use).
+        self.executor.shutdown(timeout_sec=5.0)
         for node in self.nodes:
-            self.executor.remove_node(node)
             node.destroy_node()
-        self.executor.shutdown()
         rclpy.shutdown(context=self.context)

@@ -99,6 +99,7 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
 
     rclpy.init(args=list(args) if args is not None else None)
     node = None
+    executor = None
     status = 0
     try:
         node = make_node()
@@ -114,6 +115,10 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
         else:
             raise
     finally:
+        if executor is not None:
+            # First: an interrupted spin leaves the executor's wait set holding the node's handles,
+            # and destroy_node would wait for them forever.
+            executor.shutdown(timeout_sec=5.0)
         if node is not None:
             close = getattr(node, "close", None)
             if callable(close):
