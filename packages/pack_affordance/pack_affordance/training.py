@@ -99,8 +99,9 @@ def positive_weight(rate: float, balance: ClassBalance) -> float:
     return math.sqrt(ratio) if balance == "sqrt" else ratio
 
 
-def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
-    logits = model(
+def batch_logits(model: torch.nn.Module, batch) -> torch.Tensor:
+    """The network's logits for every trial of a batch."""
+    return model(
         batch.scene_xyz,
         batch.scene_feats,
         batch.item_xyz,
@@ -109,7 +110,16 @@ def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Te
         batch.query_feats,
         batch.yaw,
     )
-    weight = torch.where(batch.label > 0.5, pos_weight, 1.0) * batch.mask
+
+
+def batch_weight(batch, pos_weight: float) -> torch.Tensor:
+    """Each trial's loss weight: positives weighted by pos_weight, padding by zero."""
+    return torch.where(batch.label > 0.5, pos_weight, 1.0) * batch.mask
+
+
+def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    logits = batch_logits(model, batch)
+    weight = batch_weight(batch, pos_weight)
     loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
     return loss / weight.sum().clamp_min(1e-9), logits
 
@@ -257,21 +267,9 @@ def weighted_loss_sum(model, batch, pos_weight: float) -> tuple[torch.Tensor, to
     """(sum of the weighted BCE over the batch's trials, their total weight): batch_loss unnormalised,
     so parts of one global batch can be normalised by the global weight."""
     weight = batch_weight(batch, pos_weight)
-    logits = model(
-        batch.scene_xyz,
-        batch.scene_feats,
-        batch.item_xyz,
-        batch.item_feats,
-        batch.query_xyz,
-        batch.query_feats,
-        batch.yaw,
-    )
+    logits = batch_logits(model, batch)
     loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
     return loss, weight.sum()
-
-
-def batch_weight(batch, pos_weight: float) -> torch.Tensor:
-    return torch.where(batch.label > 0.5, pos_weight, 1.0) * batch.mask
 
 
 def train_epoch_parts(
