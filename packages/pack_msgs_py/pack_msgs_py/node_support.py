@@ -90,6 +90,20 @@ def stamp_seconds(stamp: Any) -> float:
     return int(stamp.sec) + int(stamp.nanosec) * 1e-9
 
 
+def preload(*modules: str) -> None:
+    """Import slow optional modules (open3d: most of a second) while the node starts, so its first
+    message does not pay for them and a Ctrl-C landing during that message cannot leave one
+    half-imported (which ends the process with status 1). A module that is missing is left to the
+    code that uses it to report."""
+    import importlib
+
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+
+
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, threads: int = 1) -> int:
     """main() of a node executable. ``threads > 1`` spins a MultiThreadedExecutor (for nodes whose
     callbacks must keep running while another waits). The node's ``close()``, if it has one, runs

@@ -36,7 +36,15 @@ from pack_msgs_py import (
     msg_to_cloud,
 )
 from pack_msgs_py.box import box_from_parameters, box_parameter_table
-from pack_msgs_py.node_support import Health, Param, declare_parameters, guarded, publish_health, run_node
+from pack_msgs_py.node_support import (
+    Health,
+    Param,
+    declare_parameters,
+    guarded,
+    preload,
+    publish_health,
+    run_node,
+)
 from pack_msgs_py.pointcloud2 import Cloud
 from pack_perception.bags import REALSENSE_FRAME, BagCloud, BagError, read_cloud_bag
 from pack_perception.box_detection import detect_box_frame, pose_parameters
@@ -131,6 +139,7 @@ class CameraNode(Node):
             min_points=p["min_points"],
             seed=p["seed"],
         )
+        preload("open3d")  # conditioning's outlier filter
         self.publisher = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
         self.published = 0
         self._last_live = 0.0
