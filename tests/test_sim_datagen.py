@@ -17,6 +17,7 @@ import pytest
 
 from pack_sim.datagen.dataset import DatasetConfig, DatasetError, DatasetReader, shard_name
 from pack_sim.datagen.generator import acting_item_for, generate_dataset
+from pack_sim.plausibility import CLAUSES
 
 TINY = DatasetConfig(
     labels="semantic",
@@ -62,7 +63,7 @@ def test_tiny_generation_end_to_end(one_worker):
     for arrays in shards:
         assert arrays["scene_xyz"].shape == (1, 1500, 3) and arrays["item_xyz"].shape[1:] == (400, 3)
         np.testing.assert_array_equal(arrays["label"], arrays["stable"] & arrays["plausible"])
-        assert set(arrays["clause"]) <= {"corner", "on_item", "near_same", "far_from_other", "support"}
+        assert set(arrays["clause"]) <= set(CLAUSES)
         # Every trial's query point is a point of its scene's cloud.
         cloud = arrays["scene_xyz"][arrays["trial_scene"], arrays["trial_point"]]
         np.testing.assert_allclose(cloud[:, 2], arrays["trial_xyz"][:, 2])

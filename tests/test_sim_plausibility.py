@@ -90,3 +90,70 @@ def test_with_only_the_other_class_it_belongs_far_away():
 def test_walls_ground_and_nothing_are_implausible(support):
     verdict = is_plausible(acting("apple"), (0.0, 0.0, 0.3), support, [item("orange", 0, 0.1, 0.1)])
     assert not verdict.plausible and verdict.clause == "support"
+
+
+# --- the tightened rule ------------------------------------------------------------------------
+def test_an_unstable_placement_is_never_plausible():
+    corner = (0.2 - 0.0445 - 0.005, -(0.2 - 0.0875 - 0.005), 0.0)
+    assert is_plausible(acting("sugar_box"), corner, "floor", []).plausible
+    toppled = is_plausible(acting("sugar_box"), corner, "floor", [], stable=False)
+    assert not toppled.plausible and toppled.clause == "unstable"
+
+
+def test_a_hard_item_may_not_touch_a_soft_one_even_nearer_its_own_class():
+    # The bottle is by the can (MS 0.075 < MD 0.080), and its end touches the peach beside it.
+    scene = [item("chips_can", 0, 0.0, -0.075), item("peach", 1, 0.08, 0.0), item("peach", 2, 0.15, 0.15)]
+    touching = is_plausible(acting("bleach_cleanser"), (0.0, 0.0, 0.0), "floor", scene, touching=("peach#1",))
+    assert touching.ms < touching.md
+    assert not touching.plausible and touching.clause == "contact", touching.reason
+    clear = is_plausible(acting("bleach_cleanser"), (-0.09, -0.075, 0.0), "floor", scene)
+    assert clear.plausible and clear.clause == "near_same", clear.reason
+
+
+def test_clearance_counts_every_other_class_item_not_only_the_nearest_centre():
+    # The can is by the cracker box (MS 0.12 < MD 0.15), but the banana (190 mm long) ends 17 mm
+    # from it: the centres say plausible, the footprints do not.
+    scene = [item("cracker_box", 0, -0.12, 0.0), item("peach", 1, 0.0, 0.16)]
+    near = is_plausible(acting("chips_can"), (0.0, 0.0, 0.0), "floor", scene + [item("banana", 2, 0.15, 0.0)])
+    assert near.ms < near.md and not near.plausible and "from the other class" in near.reason
+    clear = is_plausible(
+        acting("chips_can"), (0.0, 0.0, 0.0), "floor", scene + [item("banana", 2, 0.17, 0.0)]
+    )
+    assert clear.plausible, clear.reason
+
+
+def test_soft_on_hard_stackable_is_the_one_allowed_contact_between_classes():
+    scene = [item("cracker_box", 0, -0.1, -0.1), item("chips_can", 1, 0.0, -0.1)]
+    on_box = is_plausible(acting("apple"), (-0.1, -0.1, 0.06), "cracker_box#0", scene)
+    assert on_box.plausible and on_box.clause == "on_item"
+    against_can = is_plausible(
+        acting("apple"),
+        (-0.06, -0.1, 0.06),
+        "cracker_box#0",
+        scene,
+        touching=("cracker_box#0", "chips_can#1"),
+    )
+    assert not against_can.plausible and against_can.clause == "contact"
+
+
+def test_support_is_judged_from_every_item_carrying_it():
+    scene = [item("cracker_box", 0, -0.1, -0.1), item("orange", 1, 0.0, -0.1)]
+    # Most of the weight on the cracker box, an edge on the orange: resting on the orange too.
+    leaning = is_plausible(
+        acting("sugar_box"),
+        (-0.05, -0.1, 0.06),
+        "cracker_box#0",
+        scene,
+        supports=("cracker_box#0", "orange#1"),
+    )
+    assert not leaning.plausible and leaning.clause == "on_item" and "orange" in leaning.reason
+    assert is_plausible(acting("sugar_box"), (-0.1, -0.1, 0.06), "cracker_box#0", scene[:1]).plausible
+
+
+def test_a_hard_item_may_not_hang_over_a_soft_one():
+    # A sugar box on the cracker box, its far end over a plum lying beside the cracker box.
+    scene = [item("cracker_box", 0, -0.1, -0.1), item("plum", 1, 0.02, -0.1)]
+    over = is_plausible(acting("sugar_box"), (-0.03, -0.1, 0.06), "cracker_box#0", scene, yaw=1.5708)
+    assert not over.plausible and over.clause == "overhang", over.reason
+    beside = is_plausible(acting("sugar_box"), (-0.1, -0.1, 0.06), "cracker_box#0", scene)
+    assert beside.plausible, beside.reason

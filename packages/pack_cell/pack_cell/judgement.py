@@ -35,8 +35,9 @@ def judge_placement(
     scene_before: Sequence[SceneItem],
     box: BoxSpec,
 ) -> Judgement:
-    """Judge one drop. ``outcome`` has ``final_position``, ``final_quaternion_wxyz`` and ``support``
-    (a TrialOutcome or PlacementResult as a dict); ``scene_before`` is the box before the drop."""
+    """Judge one drop. ``outcome`` has ``final_position``, ``final_quaternion_wxyz``, ``support``,
+    and where known ``stable``, ``supports`` and ``touching`` (a TrialOutcome or PlacementResult
+    as a dict); ``scene_before`` is the box before the drop."""
     verdict = judge_trial(
         ActingItem(spec.name, spec.hard, spec.stackable, spec.size),
         outcome["final_position"],
@@ -44,6 +45,9 @@ def judge_placement(
         outcome["support"],
         scene_before,
         box,
+        stable=bool(outcome.get("stable", True)),
+        supports=tuple(outcome.get("supports") or ()),
+        touching=tuple(outcome.get("touching") or ()),
     )
     distances = ms_md(aimed_xy, spec.hard, scene_before, special_case=True)
     outside = outcome.get("outside") or ("" if outcome.get("inside_box", True) else "outside the walls")

@@ -419,6 +419,10 @@ class PlacementResult(Payload, name="placement_result"):
     outside: str = ""
     """Why the rest position is not in the box (over a wall, on the ground, above the rim), in
     which case the item was taken out again; '' when it is in the box."""
+    supports: tuple[str, ...] = ()
+    """Every partner carrying part of the item's weight, most first ('floor', item instances)."""
+    touching: tuple[str, ...] = ()
+    """Every partner the item touches where it came to rest."""
 
 
 class ItemRequest(Payload, name="item_request"):

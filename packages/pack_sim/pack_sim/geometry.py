@@ -52,3 +52,43 @@ def in_corner(xy: Sequence[float], size: Sequence[float], yaw: float, box: BoxSp
     gap_x = box.half_x - (abs(xy[0]) + hx)
     gap_y = box.half_y - (abs(xy[1]) + hy)
     return gap_x <= tolerance and gap_y <= tolerance
+
+
+def footprint_corners(xy: Sequence[float], size: Sequence[float], yaw: float) -> np.ndarray:
+    """The four corners (4, 2) of an item's footprint rectangle at ``xy`` turned by ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    hx, hy = 0.5 * size[0], 0.5 * size[1]
+    local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+    return local @ np.array([[c, s], [-s, c]]) + np.asarray(xy[:2], dtype=float)
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def _separated(a: np.ndarray, b: np.ndarray) -> bool:
+    """An edge normal of ``a`` or ``b`` separates the two convex polygons (separating axis theorem)."""
+    for poly in (a, b):
+        for k in range(len(poly)):
+            edge = poly[(k + 1) % len(poly)] - poly[k]
+            normal = np.array([-edge[1], edge[0]])
+            pa, pb = a @ normal, b @ normal
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return True
+    return False
+
+
+def footprint_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """The horizontal gap between two footprints (corners from ``footprint_corners``), 0 where they
+    touch or overlap: apart, the shortest distance from a corner of one to an edge of the other.
+    Eight points each time, so plain numpy rather than a geometry library."""
+    if not _separated(a, b):
+        return 0.0
+    return min(
+        _point_segment_distance(p, q[k], q[(k + 1) % len(q)])
+        for ps, q in ((a, b), (b, a))
+        for p in ps
+        for k in range(len(q))
+    )

@@ -1,8 +1,9 @@
 """Trial labels from raw outcomes: the one place that turns a simulated drop into a training label.
 
 Data generation labels each trial with `judge_trial` + `label_of`; `relabel_shard` recomputes the
-verdicts and labels of a stored shard from its raw outcomes (rest pose, support, scene items), so
-a changed rule or the other labeling needs no re-simulation.
+verdicts and labels of a stored shard from its raw outcomes (rest pose, stability, every partner
+carrying or touching the item, scene items), so a changed rule or the other labeling needs no
+re-simulation.
 """
 
 from __future__ import annotations
@@ -25,9 +26,29 @@ def judge_trial(
     scene: Sequence[SceneItem],
     box: BoxSpec | None = None,
     rule: RuleConfig | None = None,
+    *,
+    stable: bool = True,
+    supports: Sequence[str] = (),
+    touching: Sequence[str] = (),
 ) -> Verdict:
-    """The plausibility verdict of where a trial's item came to rest."""
-    return is_plausible(acting, final_position, support, scene, box, wxyz_to_yaw(final_quaternion_wxyz), rule)
+    """The plausibility verdict of where a trial's item came to rest (never plausible unstable)."""
+    return is_plausible(
+        acting,
+        final_position,
+        support,
+        scene,
+        box,
+        wxyz_to_yaw(final_quaternion_wxyz),
+        rule,
+        stable=stable,
+        supports=supports,
+        touching=touching,
+    )
+
+
+def partners(text: str) -> tuple[str, ...]:
+    """A shard's 'supports' / 'touching' entry ('floor|cracker_box#0') as names."""
+    return tuple(p for p in str(text).split("|") if p)
 
 
 def label_of(labels: str, stable: bool, plausible: bool) -> bool:
@@ -50,13 +71,30 @@ def relabel_shard(
             arrays["acting"], arrays["acting_hard"], arrays["acting_stackable"], arrays["acting_size"]
         )
     ]
+    n = len(arrays["support"])
+    supports = arrays.get("supports", arrays["support"])  # shards before the all-contacts rule
+    touching = arrays.get("touching", np.full(n, ""))
     verdicts = [
-        judge_trial(acting[k], pos, quat, str(sup), scenes[k], box, rule)
-        for k, pos, quat, sup in zip(
+        judge_trial(
+            acting[k],
+            pos,
+            quat,
+            str(sup),
+            scenes[k],
+            box,
+            rule,
+            stable=bool(stable),
+            supports=partners(under),
+            touching=partners(touch),
+        )
+        for k, pos, quat, sup, stable, under, touch in zip(
             arrays["trial_scene"],
             arrays["final_position"],
             arrays["final_quaternion_wxyz"],
             arrays["support"],
+            arrays["stable"],
+            supports,
+            touching,
         )
     ]
     out = dict(arrays)

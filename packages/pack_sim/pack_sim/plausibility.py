@@ -5,19 +5,27 @@ developed model's training data and by the evaluation. It judges the rest positi
 item, given what it rests on and the items already in the box (with their hard/soft and
 stackable/nonstackable labels):
 
+0. Stable first: a placement that toppled, kept moving or left the box is never plausible.
 1. Empty box: the first item belongs in a corner (its footprint touching two walls).
-2. On an item: nothing rests on a nonstackable item; a stackable item may rest on a stackable
-   item of its own class or type (soft boxes stack on soft boxes: table 2.1 labels them
-   stackable, and this specific clause takes precedence); otherwise nothing rests on a soft item;
-   a soft item may rest on a hard stackable item; anything else on an item is implausible.
-3. On the floor, with items of its own class in the box: plausible when the nearest same-class
-   centre is nearer than the nearest other-class centre (MS < MD, thesis eq. 3.3) and within a
-   neighbourhood scaled by the two items' sizes.
-4. On the floor, with only other-class items in the box: plausible when it is far from them, near
-   the largest distance achievable in this box.
-5. Resting on a wall rim, outside the box, or on nothing: implausible.
+2. On items: judged against every item that carries part of its weight, not only the strongest
+   contact (a box leaning on an orange is on the orange too). Nothing rests on a nonstackable
+   item; a stackable item may rest on a stackable item of its own class or type (soft boxes stack
+   on soft boxes: table 2.1 labels them stackable, and this specific clause takes precedence);
+   otherwise nothing rests on a soft item; a soft item may rest on a hard stackable item;
+   anything else on an item is implausible.
+3. Hard and soft apart: the item may not touch an item of the other class at all (the one
+   exception: a soft item resting on a hard stackable one), and a hard item may not hang over a
+   soft one.
+4. On the floor, with items of its own class in the box: plausible when the nearest same-class
+   centre is nearer than the nearest other-class centre (MS < MD, thesis eq. 3.3), within a
+   neighbourhood scaled by the two items' sizes, and its footprint keeps a clearance from every
+   other-class item.
+5. On the floor, with only other-class items in the box: plausible when it is far from them, near
+   the largest distance achievable in this box, with the same clearance from each of them.
+6. Resting on a wall rim, outside the box, or on nothing: implausible.
 
-Distances are between xy centres in the box frame, as in the thesis's MS/MD metric.
+MS/MD are between xy centres in the box frame, as in the thesis's metric (eq. 3.1-3.2, unchanged);
+the clearance is between footprint rectangles.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ import numpy as np
 
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.poses import wxyz_to_yaw
-from pack_sim.geometry import footprint_radius, in_corner
+from pack_sim.geometry import footprint_corners, footprint_gap, footprint_radius, in_corner
 
 
 @dataclass(frozen=True)
@@ -62,6 +70,11 @@ class SceneItem:
     def footprint_radius(self) -> float:
         return footprint_radius(self.size)
 
+    @property
+    def corners(self) -> np.ndarray:
+        """Its footprint rectangle (4, 2) in the box frame."""
+        return footprint_corners(self.position, self.size, self.yaw)
+
 
 @dataclass(frozen=True)
 class ActingItem:
@@ -82,13 +95,19 @@ class RuleConfig:
     corner_tolerance: float = 0.03  # footprint within this of both walls counts as in the corner
     neighbourhood_slack: float = 0.06  # same-class neighbour: centres within r_a + r_b + slack
     far_fraction: float = 0.75  # only other class present: at least this fraction of the best distance
+    other_class_clearance: float = 0.02  # on the floor: footprint gap to every other-class item
+    overhang_tolerance: float = 0.01  # a hard item this far below a soft item's top still hangs over it
     grid_step: float = 0.01
+
+
+CLAUSES = ("unstable", "support", "on_item", "contact", "overhang", "corner", "near_same", "far_from_other")
+"""The clauses a verdict can name, in the order the rule tries them."""
 
 
 @dataclass(frozen=True)
 class Verdict:
     plausible: bool
-    clause: str  # which clause decided: corner | on_item | near_same | far_from_other | support
+    clause: str  # which clause decided: one of CLAUSES
     reason: str
     ms: float = float("nan")  # min xy distance to same-class centres
     md: float = float("nan")  # min xy distance to other-class centres
@@ -164,6 +183,19 @@ def best_far_distance(acting: ActingItem, others: np.ndarray, box: BoxSpec, step
     return float(np.linalg.norm(grid[:, None] - others[None], axis=2).min(1).max())
 
 
+def may_rest_on(acting: ActingItem, base: SceneItem) -> tuple[bool, str]:
+    """Clause 2: may the acting item rest on ``base``? (verdict, reason)"""
+    if not base.stackable:
+        return False, f"rests on nonstackable {base.name}"
+    if acting.stackable and (acting.hard == base.hard or acting.name == base.name):
+        return True, f"stackable on stackable {base.name} of its class"
+    if not base.hard:
+        return False, f"rests on soft {base.name}"
+    if not acting.hard:
+        return True, f"soft item on hard stackable {base.name}"
+    return False, f"{acting.name} does not belong on {base.name}"
+
+
 def is_plausible(
     acting: ActingItem,
     rest_position: Sequence[float],
@@ -172,37 +204,57 @@ def is_plausible(
     box: BoxSpec | None = None,
     yaw: float = 0.0,
     config: RuleConfig | None = None,
+    *,
+    stable: bool = True,
+    supports: Sequence[str] = (),
+    touching: Sequence[str] = (),
 ) -> Verdict:
     """Judge the acting item's rest position (bottom centre, box frame) by the packing semantics.
 
-    `support` is what the item rests on: 'floor', an instance name from `scene`, or 'wall' /
-    'ground' / 'none'. `scene` holds the items in the box other than the acting item.
+    `support` is what the item rests on most: 'floor', an instance name from `scene`, or 'wall' /
+    'ground' / 'none'; `supports` every partner that carries part of its weight (default: just
+    `support`) and `touching` every partner it touches at all. `scene` holds the items in the box
+    other than the acting item. An unstable placement is never plausible.
     """
     box = box or BoxSpec()
     cfg = config or RuleConfig()
+    if not stable:
+        return Verdict(False, "unstable", "not stable: a placement must stay where it was put")
     xy = np.asarray(rest_position[:2], dtype=float)
     by_instance = {s.instance: s for s in scene}
-    if support in by_instance:
-        base = by_instance[support]
-        if not base.stackable:
-            return Verdict(False, "on_item", f"rests on nonstackable {base.name}")
-        if acting.stackable and (acting.hard == base.hard or acting.name == base.name):
-            return Verdict(True, "on_item", f"stackable on stackable {base.name} of its class")
-        if not base.hard:
-            return Verdict(False, "on_item", f"rests on soft {base.name}")
-        if not acting.hard:
-            return Verdict(True, "on_item", f"soft item on hard stackable {base.name}")
-        return Verdict(False, "on_item", f"{acting.name} does not belong on {base.name}")
-    if support != "floor":
-        return Verdict(False, "support", f"rests on {support!r}, not the floor or an item")
+    bases = tuple(dict.fromkeys(supports or (support,)))
+    unknown = [b for b in bases if b != "floor" and b not in by_instance]
+    if unknown:
+        return Verdict(False, "support", f"rests on {unknown[0]!r}, not the floor or an item")
+    d = ms_md(xy, acting.hard, scene)
+    ms, md = (math.inf if v is None else v for v in (d.ms, d.md))
+    carried_by = [by_instance[b] for b in bases if b in by_instance]
+    on_items = [may_rest_on(acting, base) for base in carried_by]
+    bad = [reason for ok, reason in on_items if not ok]
+    if bad:
+        return Verdict(False, "on_item", bad[0])
+    for name in dict.fromkeys(touching):
+        other = by_instance.get(name)
+        if other is not None and other.hard != acting.hard and other not in carried_by:
+            # resting on a hard stackable one (allowed above) is the one hard-soft contact
+            return Verdict(False, "contact", f"{acting.name} touches {other.name} of the other class", ms, md)
+    here = footprint_corners(xy, acting.size, yaw)
+    if acting.hard:
+        bottom = float(rest_position[2]) if len(rest_position) > 2 else 0.0
+        for s in scene:
+            over = bottom >= s.position[2] + s.size[2] - cfg.overhang_tolerance
+            if not s.hard and over and footprint_gap(here, s.corners) == 0.0:
+                return Verdict(False, "overhang", f"{acting.name} hangs over soft {s.name}", ms, md)
+    if carried_by:
+        return Verdict(True, "on_item", on_items[0][1])
     if not scene:
         ok = in_corner(xy, acting.size, yaw, box, cfg.corner_tolerance)
         return Verdict(ok, "corner", "first item in a corner" if ok else "first item not in a corner")
     centres = np.array([s.position[:2] for s in scene], dtype=float)
     same = np.array([s.hard == acting.hard for s in scene])
     dist = np.linalg.norm(centres - xy, axis=1)
-    d = ms_md(xy, acting.hard, scene)
-    ms, md = (math.inf if v is None else v for v in (d.ms, d.md))
+    gap = min((footprint_gap(here, s.corners) for s in scene if s.hard != acting.hard), default=math.inf)
+    clear = gap >= cfg.other_class_clearance
     if same.any():
         nearest = scene[int(np.flatnonzero(same)[np.argmin(dist[same])])]
         reach = acting.footprint_radius + nearest.footprint_radius + cfg.neighbourhood_slack
@@ -212,13 +264,16 @@ def is_plausible(
             )
         if ms > reach:
             return Verdict(False, "near_same", f"too far from its class (MS {ms:.3f} > {reach:.3f})", ms, md)
+        if not clear:
+            return Verdict(False, "near_same", f"only {gap:.3f} m from the other class", ms, md)
         return Verdict(True, "near_same", f"next to its class (MS {ms:.3f} < MD {md:.3f})", ms, md)
     best = best_far_distance(acting, centres, box, cfg.grid_step)
-    ok = md >= cfg.far_fraction * best
+    ok = md >= cfg.far_fraction * best and clear
     return Verdict(
         ok,
         "far_from_other",
-        f"{'far from' if ok else 'too close to'} the other class (MD {md:.3f}, best {best:.3f})",
+        f"{'far from' if ok else 'too close to'} the other class (MD {md:.3f}, best {best:.3f}, "
+        f"gap {gap:.3f})",
         ms,
         md,
     )

@@ -49,6 +49,8 @@ class TrialOutcome:
     support: str  # 'floor', 'wall', 'ground', an item instance, or 'none'
     contacts: tuple[str, ...]
     sim_time: float
+    supports: tuple[str, ...] = ()  # every partner carrying part of its weight, most first
+    touching: tuple[str, ...] = ()  # every partner it touches
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -65,6 +67,34 @@ def main_support(contacts: dict[str, dict[str, float]], item_bottom_z: float, it
         if rec["impulse"] > best_imp:
             best, best_imp = name, rec["impulse"]
     return best
+
+
+SUPPORT_SHARE = 0.1
+"""A partner supports the item when it takes at least this share of the vertical impulse."""
+
+TOUCH_SEPARATION = 0.001
+"""A partner closer than this (m), or pushing at all, touches the item."""
+
+
+def supporting_partners(contacts: dict[str, dict[str, float]]) -> tuple[str, ...]:
+    """Every partner carrying part of the item's weight (its share of the vertical impulse at least
+    SUPPORT_SHARE), most first: a box leaning on two items is carried by both."""
+    lift = {name: rec.get("lift", 0.0) for name, rec in contacts.items()}
+    total = sum(lift.values())
+    if total <= 1e-12:
+        return ()
+    return tuple(sorted((n for n, v in lift.items() if v >= SUPPORT_SHARE * total), key=lambda n: -lift[n]))
+
+
+def touching_partners(contacts: dict[str, dict[str, float]]) -> tuple[str, ...]:
+    """Every partner in contact (pushing, or within TOUCH_SEPARATION), sorted."""
+    return tuple(
+        sorted(
+            n
+            for n, rec in contacts.items()
+            if rec["impulse"] > 1e-9 or rec["min_separation"] <= TOUCH_SEPARATION
+        )
+    )
 
 
 def run_trial(
@@ -125,6 +155,8 @@ def run_trial(
             support=support,
             contacts=tuple(sorted(contacts)),
             sim_time=float(elapsed),
+            supports=supporting_partners(contacts) or (support,),
+            touching=touching_partners(contacts),
         )
     finally:
         if not keep:

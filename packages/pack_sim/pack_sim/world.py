@@ -276,7 +276,9 @@ class PackingWorld:
         return best
 
     def contacts_with(self, placed: PlacedItem) -> dict[str, dict[str, float]]:
-        """Per contact partner: total impulse and the impulse-weighted mean contact height."""
+        """Per contact partner: total impulse, its vertical part (``lift``: how much of the item's
+        weight the partner carries), the impulse-weighted mean contact height and the smallest
+        separation."""
         out: dict[str, dict[str, float]] = {}
         for contact in self.scene.get_contacts():
             entities = [b.entity for b in contact.bodies]
@@ -284,10 +286,13 @@ class PackingWorld:
                 continue
             other = entities[1] if entities[0] is placed.entity else entities[0]
             name = self.body_name(other)
-            rec = out.setdefault(name, {"impulse": 0.0, "z_weighted": 0.0, "min_separation": np.inf})
+            rec = out.setdefault(
+                name, {"impulse": 0.0, "lift": 0.0, "z_weighted": 0.0, "min_separation": np.inf}
+            )
             for point in contact.points:
                 imp = float(np.linalg.norm(point.impulse))
                 rec["impulse"] += imp
+                rec["lift"] += abs(float(point.impulse[2]))
                 rec["z_weighted"] += imp * float(point.position[2])
                 rec["min_separation"] = min(rec["min_separation"], float(point.separation))
         for rec in out.values():

@@ -133,6 +133,12 @@ SHARD_ARRAYS: dict[str, tuple[str, tuple]] = {
     "label": ("b", ("T",)),
 }
 
+OPTIONAL_ARRAYS: dict[str, tuple[str, tuple]] = {
+    "supports": ("U", ("T",)),  # every partner carrying the item, '|'-joined (absent: just support)
+    "touching": ("U", ("T",)),  # every partner it touches, '|'-joined
+}
+"""Arrays newer shards carry; older shards without them stay readable."""
+
 
 def _check_dtype(name: str, arr: np.ndarray, kind: str, where: str) -> None:
     ok = {
@@ -153,7 +159,8 @@ def validate_shard_arrays(
         dims["N"] = n_points
     if m_points is not None:
         dims["M"] = m_points
-    for name, (kind, shape) in SHARD_ARRAYS.items():
+    wanted = {**SHARD_ARRAYS, **{k: v for k, v in OPTIONAL_ARRAYS.items() if k in arrays}}
+    for name, (kind, shape) in wanted.items():
         if name not in arrays:
             raise DatasetError(f"{where}: missing array {name!r}")
         arr = arrays[name]

@@ -132,6 +132,9 @@ def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: i
             outcome.support,
             scene_items,
             box,
+            stable=outcome.stable,
+            supports=outcome.supports,
+            touching=outcome.touching,
         )
         trials.append(
             {
@@ -193,6 +196,8 @@ def shard_arrays(
         "drift_xy": col(lambda k, t, o: o.drift_xy, np.float32),
         "rotation_change_deg": col(lambda k, t, o: o.rotation_change_deg, np.float32),
         "support": np.array([o.support for o in outs] or [""], dtype=str)[: len(outs)],
+        "supports": np.array(["|".join(o.supports) for o in outs] or [""], dtype=str)[: len(outs)],
+        "touching": np.array(["|".join(o.touching) for o in outs] or [""], dtype=str)[: len(outs)],
         "plausible": col(lambda k, t, o: t["plausible"], bool),
         "clause": np.array([t["clause"] for _k, t in trials] or [""], dtype=str)[: len(trials)],
         "ms": col(lambda k, t, o: t["ms"], np.float32),
