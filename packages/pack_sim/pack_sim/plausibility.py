@@ -38,6 +38,7 @@ import numpy as np
 
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.poses import wxyz_to_yaw
+from pack_sim.assets.catalogue import family_of
 from pack_sim.geometry import footprint_corners, footprint_gap, footprint_radius, in_corner
 
 
@@ -187,7 +188,7 @@ def may_rest_on(acting: ActingItem, base: SceneItem) -> tuple[bool, str]:
     """Clause 2: may the acting item rest on ``base``? (verdict, reason)"""
     if not base.stackable:
         return False, f"rests on nonstackable {base.name}"
-    if acting.stackable and (acting.hard == base.hard or acting.name == base.name):
+    if acting.stackable and (acting.hard == base.hard or family_of(acting.name) == family_of(base.name)):
         return True, f"stackable on stackable {base.name} of its class"
     if not base.hard:
         return False, f"rests on soft {base.name}"

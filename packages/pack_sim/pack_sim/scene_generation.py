@@ -7,6 +7,8 @@ them as possible. A soft item that finds no floor space may rest on a hard stack
 Random mode (the O2O-Afford baseline's data): every item is dropped at a uniformly random position.
 Each item is dropped with the same physical placement a trial uses and the world settles in between,
 so later decisions see where earlier items really came to rest. Deterministic from the generator.
+Order mode: the rule planner packs the items in the order given (an order's first items, as a
+packer meets them), without sorting stackable items first.
 """
 
 from __future__ import annotations
@@ -17,11 +19,14 @@ from typing import Literal
 import numpy as np
 
 from pack_msgs_py.poses import wxyz_to_yaw
-from pack_sim.assets.catalogue import TRAINING_ITEMS, ItemSpec
+from pack_sim.assets.catalogue import TRAINING_ITEMS, ItemSpec, family_of
 from pack_sim.geometry import footprint_half_extents
 from pack_sim.world import PackingWorld, PlacedItem
 
-SceneMode = Literal["semantic", "random"]
+SceneMode = Literal["semantic", "random", "order"]
+SCENE_MODES = ("semantic", "random", "order")
+OTHER_CLASS_GAP = 0.025
+"""The planner keeps this footprint gap from other-class items (the rule asks for 0.02 m)."""
 ROUND_SHAPES = ("sphere", "ellipsoid", "pear", "strawberry")
 
 
@@ -125,6 +130,24 @@ class ScenePlanner:
             ok &= ~overlap
         return pts[ok]
 
+    def clear_of_other_class(self, pts: np.ndarray, spec: ItemSpec, yaw: float) -> np.ndarray:
+        """Which positions keep OTHER_CLASS_GAP between the footprint and every other-class item."""
+        rect = footprint_rect(np.zeros(2), spec.size, yaw)
+        hx, hy = rect[2], rect[3]
+        ok = np.ones(len(pts), bool)
+        for placed in self.world.items.values():
+            if placed.spec.hard == spec.hard:
+                continue
+            r = placed_rect(placed)
+            g = OTHER_CLASS_GAP
+            ok &= ~(
+                (pts[:, 0] - hx < r[2] + g)
+                & (pts[:, 0] + hx > r[0] - g)
+                & (pts[:, 1] - hy < r[3] + g)
+                & (pts[:, 1] + hy > r[1] - g)
+            )
+        return ok
+
     def _pick_best(self, candidates: np.ndarray, score: np.ndarray) -> np.ndarray:
         """A random one among the candidates within near_tolerance of the best (lowest) score."""
         good = np.flatnonzero(score <= score.min() + self.near_tolerance)
@@ -146,9 +169,9 @@ class ScenePlanner:
         """(rule, x, y, yaw) for the next semantic placement, rule 'skipped' when nothing fits."""
         placed = list(self.world.items.values())
         if not placed:
-            return self._corner(spec)
+            return self.corner(spec)
         if spec.stackable:
-            same = [p for p in placed if p.spec.name == spec.name and self.free_top(p)]
+            same = [p for p in placed if family_of(p.spec.name) == family_of(spec.name) and self.free_top(p)]
             if same:
                 base = same[int(self.rng.integers(len(same)))]
                 jitter = self.rng.uniform(-0.005, 0.005, 2)
@@ -162,6 +185,9 @@ class ScenePlanner:
             if len(cand) == 0:
                 continue
             if len(same_class):
+                clear = self.clear_of_other_class(cand, spec, yaw)
+                if clear.any():
+                    cand = cand[clear]
                 d_same = np.linalg.norm(cand[:, None] - same_class[None], axis=2).min(1)
                 x, y = self._pick_best(cand, d_same)
                 return "near_same", float(x), float(y), yaw
@@ -188,7 +214,7 @@ class ScenePlanner:
         x, y = np.clip(xy, -lim, lim)
         return float(x), float(y)
 
-    def _corner(self, spec: ItemSpec) -> tuple[str, float, float, float]:
+    def corner(self, spec: ItemSpec) -> tuple[str, float, float, float]:
         yaw = self.yaw_choices(spec)[0]
         rect = footprint_rect(np.zeros(2), spec.size, yaw)
         sx, sy = self.rng.choice([-1.0, 1.0], 2)
@@ -234,8 +260,8 @@ def build_scene(
     """Place `items` into an empty world by the thesis's rules (or randomly) and settle it."""
     if world.items:
         raise ValueError("build_scene expects a world without items; call world.clear_items() first")
-    if mode not in ("semantic", "random"):
-        raise ValueError(f"unknown scene mode {mode!r}; use 'semantic' or 'random'")
+    if mode not in SCENE_MODES:
+        raise ValueError(f"unknown scene mode {mode!r}; use one of {', '.join(SCENE_MODES)}")
     specs = [world.library.spec(n) for n in items]  # raises UnknownItemError early
     if mode == "semantic":
         specs.sort(key=lambda s: not s.stackable)  # stackable first, stable order otherwise
@@ -243,7 +269,7 @@ def build_scene(
     placements: list[ScenePlacement] = []
     settled = True
     for spec in specs:
-        rule, x, y, yaw = planner.plan(spec) if mode == "semantic" else planner.random_position(spec)
+        rule, x, y, yaw = planner.random_position(spec) if mode == "random" else planner.plan(spec)
         if rule == "skipped":
             placements.append(ScenePlacement(spec.name, "", rule, x, y, yaw, None))
             continue

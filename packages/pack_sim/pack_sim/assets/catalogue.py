@@ -9,13 +9,13 @@ the footprint, z the height, all in the box frame's axes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from pack_sim.geometry import footprint_radius
 
 ShapeKind = Literal[
-    "box", "cylinder", "bottle", "sphere", "ellipsoid", "pear", "strawberry", "banana", "mesh"
+    "box", "cylinder", "bottle", "sphere", "ellipsoid", "pear", "strawberry", "banana", "bag", "mesh"
 ]
 RGB = tuple[int, int, int]
 
@@ -83,6 +83,22 @@ COLOURS: dict[str, tuple[RGB, ...]] = {
     "plum": ((110, 30, 80), (70, 20, 60)),
     "choco_pie_box": ((200, 20, 40), (90, 50, 30), (250, 240, 220)),
     "cleanser_bottle": ((60, 150, 220), (250, 250, 250), (20, 60, 140)),
+    # The families beyond table 2.1 (their look in variety data is drawn per variant, see variants).
+    "cereal_box": ((230, 170, 40), (200, 40, 30), (255, 255, 255)),
+    "tea_box": ((30, 110, 60), (230, 210, 150), (250, 250, 250)),
+    "soup_can": ((200, 30, 30), (250, 250, 250), (210, 190, 120)),
+    "tuna_can": ((40, 80, 160), (230, 230, 235), (250, 200, 40)),
+    "water_bottle": ((150, 200, 230), (40, 90, 200), (250, 250, 250)),
+    "jam_jar": ((140, 20, 50), (240, 230, 200), (200, 160, 60)),
+    "sauce_bottle": ((180, 40, 20), (250, 240, 220), (30, 30, 30)),
+    "butter_box": ((250, 230, 120), (30, 90, 170), (250, 250, 250)),
+    "tofu_box": ((245, 245, 240), (60, 150, 60), (30, 30, 30)),
+    "cookie_box": ((120, 70, 40), (250, 200, 80), (250, 250, 250)),
+    "tomato": ((220, 40, 30), (240, 90, 40), (60, 120, 40)),
+    "kiwi": ((140, 110, 60), (110, 90, 50)),
+    "avocado": ((50, 80, 30), (30, 50, 20)),
+    "bread_bag": ((230, 200, 150), (250, 250, 250), (200, 60, 40)),
+    "chips_bag": ((240, 200, 30), (220, 40, 40), (250, 250, 250)),
 }
 
 
@@ -101,6 +117,26 @@ def _item(
         COLOURS[name],
         **kw,
     )
+
+
+def labels_from_properties(rigid: bool, flat_top: bool, bears_load: bool) -> str:
+    """The table 2.1 labels from an item's physics: hard when rigid (soft: deformable or bruisable),
+    stackable when it rests stably on a flat face and carries an item on its flat top."""
+    return f"{'hard' if rigid else 'soft'} {'stackable' if flat_top and bears_load else 'nonstackable'}"
+
+
+def _family(
+    name: str,
+    rigid: bool,
+    flat_top: bool,
+    bears_load: bool,
+    size_mm: tuple[float, float, float],
+    grams: float,
+    shape: ShapeKind,
+    **kw,
+) -> ItemSpec:
+    """A family beyond table 2.1: its labels follow from its physical properties."""
+    return _item(name, labels_from_properties(rigid, flat_top, bears_load), size_mm, grams, shape, **kw)
 
 
 # fmt: off
@@ -133,11 +169,62 @@ _ITEMS: tuple[ItemSpec, ...] = (
     _item("cleanser_bottle", "hard nonstackable", (80, 80, 210), 650, "bottle", novel=True,
           extra={"neck_ratio": 0.3, "shoulder": 0.78}),
 )
+
+# Families beyond table 2.1, for data whose classes geometry must carry: boxes, cans, bottles, jars,
+# fruit and bags. Rigid / flat top / carries a load, then size (mm) and mass (g).
+_MORE_FAMILIES: tuple[ItemSpec, ...] = (
+    _family("cereal_box", True, True, True, (190, 270, 65), 500, "box"),
+    _family("tea_box", True, True, True, (130, 75, 65), 120, "box"),
+    _family("soup_can", True, True, True, (67, 67, 100), 400, "cylinder"),  # a can stands on its lid
+    _family("tuna_can", True, True, True, (85, 85, 40), 180, "cylinder"),
+    _family("water_bottle", True, False, False, (70, 70, 230), 520, "bottle",
+            extra={"neck_ratio": 0.4, "shoulder": 0.75}),
+    _family("jam_jar", True, False, False, (75, 75, 105), 450, "bottle",  # glass: a lid, no load
+            extra={"neck_ratio": 0.85, "shoulder": 0.86}),
+    _family("sauce_bottle", True, False, False, (60, 60, 190), 400, "bottle",
+            extra={"neck_ratio": 0.32, "shoulder": 0.62}),
+    _family("butter_box", False, True, True, (130, 65, 50), 250, "box"),  # soft: dents, but stacks
+    _family("tofu_box", False, True, True, (110, 90, 45), 400, "box"),
+    _family("cookie_box", False, True, True, (150, 110, 50), 200, "box"),
+    _family("tomato", False, False, False, (65, 65, 55), 90, "sphere", extra={"dimple": 0.06}),
+    _family("kiwi", False, False, False, (70, 55, 55), 75, "ellipsoid"),
+    _family("avocado", False, False, False, (70, 70, 105), 170, "pear"),
+    _family("bread_bag", False, False, False, (130, 220, 100), 400, "bag"),  # deformable: no flat top
+    _family("chips_bag", False, False, False, (180, 240, 70), 90, "bag"),
+)
 # fmt: on
 
-CATALOGUE: dict[str, ItemSpec] = {item.name: item for item in _ITEMS}
+FAMILY_SPLIT_SEED = 12
+"""Which of the families above training never sees: one per label group, drawn with this seed."""
+
+
+def _held_out_families(families: tuple[ItemSpec, ...]) -> frozenset[str]:
+    import numpy as np  # only here: the catalogue is otherwise plain data
+
+    rng = np.random.default_rng(FAMILY_SPLIT_SEED)
+    out = set()
+    for labels in sorted({s.label for s in families}):
+        group = sorted(s.name for s in families if s.label == labels)
+        out.add(group[int(rng.integers(len(group)))])
+    return frozenset(out)
+
+
+_HELD_OUT = _held_out_families(_MORE_FAMILIES)
+_ALL = _ITEMS + tuple(replace(s, novel=s.name in _HELD_OUT) for s in _MORE_FAMILIES)
+
+CATALOGUE: dict[str, ItemSpec] = {item.name: item for item in _ALL}
 TRAINING_ITEMS: tuple[str, ...] = tuple(i.name for i in _ITEMS if not i.novel)
+"""The fourteen items of thesis table 2.1."""
 NOVEL_ITEMS: tuple[str, ...] = tuple(i.name for i in _ITEMS if i.novel)
+"""The thesis's novel items (section 3.4)."""
+TRAINING_FAMILIES: tuple[str, ...] = TRAINING_ITEMS + tuple(
+    s.name for s in _MORE_FAMILIES if s.name not in _HELD_OUT
+)
+"""What variety data is made of: table 2.1 and the families that are not held out."""
+HELD_OUT_FAMILIES: tuple[str, ...] = NOVEL_ITEMS + tuple(
+    s.name for s in _MORE_FAMILIES if s.name in _HELD_OUT
+)
+"""Families no training data contains: the thesis's novel items and one family per label group."""
 
 
 def get_item(name: str, catalogue: dict[str, ItemSpec] | None = None) -> ItemSpec:
@@ -146,4 +233,25 @@ def get_item(name: str, catalogue: dict[str, ItemSpec] | None = None) -> ItemSpe
     try:
         return cat[name]
     except KeyError:
-        raise UnknownItemError(f"unknown item {name!r}; known items: {', '.join(sorted(cat))}") from None
+        pass
+    family, sep, k = name.partition(VARIANT_SEPARATOR)
+    if sep and family in cat:
+        from pack_sim.assets import variants
+
+        if k.isdigit():
+            return variants.variant_spec(cat[family], int(k))
+        if k.startswith("solid_"):
+            return variants.recoloured(cat[family], k.removeprefix("solid_"))
+    raise UnknownItemError(
+        f"unknown item {name!r}; known items: {', '.join(sorted(cat))} (and their variants, "
+        f"e.g. {next(iter(sorted(cat)))}{VARIANT_SEPARATOR}3)"
+    ) from None
+
+
+VARIANT_SEPARATOR = "~"
+"""``apple~7``: variant 7 of the apple family (see pack_sim.assets.variants)."""
+
+
+def family_of(name: str) -> str:
+    """``apple~7`` -> ``apple``; a family name stays as it is."""
+    return name.split(VARIANT_SEPARATOR, 1)[0]

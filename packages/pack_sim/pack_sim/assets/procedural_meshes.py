@@ -18,6 +18,7 @@ from PIL import Image
 
 from pack_sim.assets import textures
 from pack_sim.assets.catalogue import ItemSpec
+from pack_sim.assets.variants import texture_style
 
 
 @dataclass
@@ -258,8 +259,46 @@ def fit_to_size(mesh: ItemMesh, size: tuple[float, float, float]) -> ItemMesh:
 
 
 def generate_item_mesh(spec: ItemSpec) -> ItemMesh:
-    """Generate the item's mesh from its catalogue entry, fitted to its size, bottom centre at the origin."""
-    return fit_to_size(_generate_shape(spec), spec.size)
+    """Generate the item's mesh from its catalogue entry, fitted to its size, bottom centre at the
+    origin; a variant (pack_sim.assets.variants) is repainted in its own texture style."""
+    mesh = fit_to_size(_generate_shape(spec), spec.size)
+    style = texture_style(spec)
+    if style is not None:
+        material = mesh.visual.visual.material
+        h, w = np.asarray(material.image).shape[:2]
+        rng = item_rng(spec.name)
+        if spec.shape == "box":  # one panel per face of the 3 x 2 atlas
+            tile_h, tile_w = h // 2, w // 3
+            rows = [
+                np.concatenate([textures.paint(style, spec.colors, rng, tile_h, tile_w) for _ in range(3)], 1)
+                for _ in range(2)
+            ]
+            image = np.concatenate(rows, 0)
+        else:
+            image = textures.paint(style, spec.colors, rng, h, w)
+        material.image = Image.fromarray(image)
+    return mesh
+
+
+def bag_mesh(spec: ItemSpec, rows: int = 24, cols: int = 32) -> ItemMesh:
+    """A filled bag (bread, chips) lying flat: a squashed superellipsoid, pillow-like, with a flat
+    patch underneath where it rests. Convex, so its hull is its collision shape."""
+    eps_v, eps_h = 0.6, 0.35  # exponents: rounded top and bottom, nearly square in plan view
+    theta = np.linspace(-np.pi / 2, np.pi / 2, rows)
+    phi = np.linspace(-np.pi, np.pi, cols + 1)
+    phi[-1] = -np.pi
+
+    def power(v: np.ndarray, e: float) -> np.ndarray:
+        return np.sign(v) * np.abs(v) ** e
+
+    ct, st = power(np.cos(theta), eps_v)[:, None], power(np.sin(theta), eps_v)[:, None]
+    cp, sp = power(np.cos(phi), eps_h)[None], power(np.sin(phi), eps_h)[None]
+    pts = np.stack([ct * cp, ct * sp, np.broadcast_to(st, (rows, cols + 1))], -1)
+    pts[..., 2] = np.maximum(pts[..., 2], -0.8)  # the flat patch it rests on
+    pts = pts * 0.5 + np.array([0.0, 0.0, 0.5])
+    v, f, uv = grid_mesh(pts)
+    image = textures.label_wrap(spec.colors, item_rng(spec.name), label_range=(0.3, 0.7), cap_from=1.0)
+    return ItemMesh(spec.name, textured(v, f, uv, image), [pts.reshape(-1, 3)])
 
 
 def _generate_shape(spec: ItemSpec) -> ItemMesh:
@@ -287,4 +326,6 @@ def _generate_shape(spec: ItemSpec) -> ItemMesh:
         return revolution_mesh(spec, knots, image, splits=[shoulder])
     if spec.shape == "banana":
         return banana_mesh(spec)
+    if spec.shape == "bag":
+        return bag_mesh(spec)
     return fruit_mesh(spec)

@@ -111,3 +111,42 @@ def fruit_skin(
     if bottom_color is not None and bottom_to > 0:
         img[size - int(bottom_to * size) - 1 :] = np.asarray(bottom_color, float)
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def paint(
+    style: str, colors: tuple[RGB, ...], rng: np.random.Generator, height: int = 256, width: int = 256
+) -> np.ndarray:
+    """One texture in a variant's style (see pack_sim.assets.variants), the same for every kind of
+    item: solid, stripes, patches (label-like rectangles), printed (a packaging panel), speckled
+    (a fruit-like skin) or checks."""
+    base = np.asarray(colors[0], float)
+    others = [np.asarray(c, float) for c in colors[1:]] or [base]
+    img = np.empty((height, width, 3), float)
+    img[:] = base
+    yy, xx = np.mgrid[0:height, 0:width] / np.array([height, width])[:, None, None]
+    if style == "solid":
+        pass
+    elif style == "stripes":
+        along = yy if rng.random() < 0.5 else xx
+        period = rng.uniform(0.08, 0.35)
+        band = np.floor(along / period).astype(int) % (len(others) + 1)
+        for i, c in enumerate(others, start=1):
+            img[band == i] = c
+    elif style == "patches":
+        for _ in range(rng.integers(2, 6)):
+            x0, y0 = rng.uniform(0, 0.8, 2)
+            w, h = rng.uniform(0.1, 0.45, 2)
+            img[(xx > x0) & (xx < x0 + w) & (yy > y0) & (yy < y0 + h)] = others[
+                int(rng.integers(len(others)))
+            ]
+    elif style == "printed":
+        return printed_panel(height, width, colors, rng)
+    elif style == "speckled":
+        return fruit_skin(colors, rng, size=max(height, width))[:height, :width]
+    elif style == "checks":
+        n = int(rng.integers(3, 9))
+        img[(np.floor(yy * n) + np.floor(xx * n)) % 2 == 1] = others[0]
+    else:
+        raise ValueError(f"unknown texture style {style!r}")
+    img += rng.normal(0, 3, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)

@@ -2,9 +2,14 @@
 
     generate_data --labels semantic  --scenes 500 --trials 16 --workers 2 --out data/semantic
     generate_data --labels stability --scenes 500 --trials 16 --workers 2 --out data/stability
+    generate_data --labels semantic --variety --order-fraction 0.3 --proposal-fraction 0.5 \
+        --scenes 4000 --workers 2 --out data/variety
 
 semantic: rule-built scenes (thesis 2.2), label = stable AND plausible (the developed model).
 stability: randomly filled scenes, label = stable (the O2O-Afford baseline).
+--variety / --order-fraction / --proposal-fraction: data whose classes geometry carries (item
+variants), with order prefixes and drops aimed where the rule can accept them; train the baseline
+on the same data with train_affordance --labels stability.
 Rerunning the same command resumes a killed run. On a cluster, run one task per shard with
 --shards K (same folder, same options), then the plain command once to adopt them into the manifest;
 or let Ray do that: one Ray task per shard on a running cluster (the folder on storage every node sees):
@@ -34,17 +39,19 @@ def parse_shards(text: str | None) -> list[int] | None:
     return out
 
 
-def catalogue_pool(catalogue: str) -> dict:
+def catalogue_pool(catalogue: str, variety: bool = False) -> dict:
     """With a catalogue file: the file (absolute, the workers may start elsewhere) and a pool of the
     training items plus the file's own items."""
+    from pack_sim.assets.catalogue import CATALOGUE, TRAINING_FAMILIES, TRAINING_ITEMS
+
+    base = {"variety": True, "pool": TRAINING_FAMILIES} if variety else {"pool": TRAINING_ITEMS}
     if not catalogue:
-        return {}
-    from pack_sim.assets.catalogue import CATALOGUE, TRAINING_ITEMS
+        return base if variety else {}
     from pack_sim.assets.mesh_items import load_catalogue_file
 
     path = str(Path(catalogue).resolve())
     own = tuple(n for n in load_catalogue_file(path) if n not in CATALOGUE)
-    return {"catalogue": path, "pool": TRAINING_ITEMS + own}
+    return base | {"catalogue": path, "pool": base["pool"] + own}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,6 +83,25 @@ def main(argv: list[str] | None = None) -> int:
         default=d.empty_fraction,
         help="share of empty-box scenes (first item of an order)",
     )
+    parser.add_argument(
+        "--variety",
+        action="store_true",
+        help="items as variants of every training family (sizes, colours and textures drawn "
+        "independently of the class, pack_sim.assets.variants), so geometry carries the class",
+    )
+    parser.add_argument(
+        "--order-fraction",
+        type=float,
+        default=d.order_fraction,
+        help="share of scenes that are the first 1-9 items of an order, packed in order by the rule planner",
+    )
+    parser.add_argument(
+        "--proposal-fraction",
+        type=float,
+        default=d.proposal_fraction,
+        help="share of trials aimed at places the rule can accept (corners, beside the own class, "
+        "far from the other, on stackable tops) instead of uniform points",
+    )
     parser.add_argument("--shards", default=None, help="cluster task: only these shards, e.g. 3 or 0-7,12")
     parser.add_argument(
         "--engine",
@@ -102,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
             m_points=args.item_points,
             seed=args.seed,
             empty_fraction=args.empty_fraction,
-            **catalogue_pool(args.catalogue),
+            order_fraction=args.order_fraction,
+            proposal_fraction=args.proposal_fraction,
+            **catalogue_pool(args.catalogue, args.variety),
         )
         t0 = time.perf_counter()
         if args.engine == "ray":

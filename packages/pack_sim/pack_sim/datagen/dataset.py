@@ -50,6 +50,9 @@ class DatasetConfig:
     max_items: int = 5
     pool: tuple[str, ...] = TRAINING_ITEMS  # scene and acting items
     catalogue: str = ""  # a catalogue file of your own items (pack_sim.assets.mesh_items); "" = built-in
+    variety: bool = False  # every item a variant of its pool family (pack_sim.assets.variants)
+    order_fraction: float = 0.0  # share of scenes that are the first 1-9 items of an order
+    proposal_fraction: float = 0.0  # share of trials aimed at places the rule can accept
 
     def __post_init__(self) -> None:
         if self.labels not in ("semantic", "stability"):
@@ -59,6 +62,11 @@ class DatasetConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not 0 <= self.empty_fraction < 1:
             raise ValueError(f"empty_fraction must be in [0, 1), got {self.empty_fraction}")
+        for name in ("order_fraction", "proposal_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.empty_fraction + self.order_fraction > 1:
+            raise ValueError("empty_fraction + order_fraction must be at most 1")
         if not 0 <= self.min_items <= self.max_items:
             raise ValueError("need 0 <= min_items <= max_items")
         object.__setattr__(self, "pool", tuple(self.pool))
@@ -78,8 +86,14 @@ class DatasetConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["pool"] = list(self.pool)
-        if not d["catalogue"]:  # datasets made before catalogue files keep their digest
-            del d["catalogue"]
+        for name, off in (
+            ("catalogue", ""),
+            ("variety", False),
+            ("order_fraction", 0.0),
+            ("proposal_fraction", 0.0),
+        ):
+            if d[name] == off:  # datasets made before these options keep their digest
+                del d[name]
         return d
 
     @classmethod
@@ -136,6 +150,8 @@ SHARD_ARRAYS: dict[str, tuple[str, tuple]] = {
 OPTIONAL_ARRAYS: dict[str, tuple[str, tuple]] = {
     "supports": ("U", ("T",)),  # every partner carrying the item, '|'-joined (absent: just support)
     "touching": ("U", ("T",)),  # every partner it touches, '|'-joined
+    "proposal": ("U", ("T",)),  # where the drop was aimed: pack_sim.datagen.proposals.PROPOSAL_KINDS
+    "scene_kind": ("U", ("S",)),  # empty | rule | order | random
 }
 """Arrays newer shards carry; older shards without them stay readable."""
 

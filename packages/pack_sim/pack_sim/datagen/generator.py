@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from pack_sim.assets.catalogue import CATALOGUE, ItemSpec
+from pack_sim.assets.variants import TRAINING_VARIANTS, variant_name
 from pack_sim.datagen.dataset import (
     FORMAT_VERSION,
     DatasetConfig,
@@ -39,10 +41,11 @@ from pack_sim.datagen.dataset import (
     validate_shard_arrays,
     write_shard,
 )
+from pack_sim.datagen.proposals import applicable_kinds, nearest_point, propose
 from pack_sim.labels import judge_trial, label_of
 from pack_sim.packing_sim import PackingSim
 from pack_sim.plausibility import ActingItem, SceneItem
-from pack_sim.scene_generation import ROUND_SHAPES, sample_scene_items
+from pack_sim.scene_generation import ROUND_SHAPES, ScenePlanner, sample_scene_items
 
 ITEM_CLOUD_SEED = 0
 
@@ -93,37 +96,83 @@ class SceneSample:
     items: list[dict]
     acting: ActingItem
     trials: list[dict]
+    kind: str = "rule"  # empty | rule | order | random
+
+
+ORDER_LENGTH = 10
+"""Order scenes are the first 1..ORDER_LENGTH-1 items of an order of this length."""
+
+
+def scene_items_for(config: DatasetConfig, rng: np.random.Generator) -> tuple[str, list[str]]:
+    """(scene kind, items): an empty box, a rule scene of min..max items, or an order's first items."""
+    u = rng.random()
+    if u < config.empty_fraction:
+        return "empty", []
+    if u < config.empty_fraction + config.order_fraction:
+        n = int(rng.integers(1, ORDER_LENGTH))
+        return "order", [str(config.pool[i]) for i in rng.integers(0, len(config.pool), n)]
+    kind = "rule" if config.scene_mode == "semantic" else "random"
+    return kind, sample_scene_items(rng, config.pool, max(1, config.min_items), config.max_items)
+
+
+def with_variants(config: DatasetConfig, names: list[str], rng: np.random.Generator) -> list[str]:
+    """Each family name as one of its training variants (variety data), else unchanged."""
+    if not config.variety:
+        return names
+    # Your own catalogue items (meshes) keep their one look; every built-in family is generated.
+    return [variant_name(n, int(rng.choice(TRAINING_VARIANTS))) if n in CATALOGUE else n for n in names]
+
+
+def trial_drop(
+    planner: ScenePlanner, spec: ItemSpec, xyz: np.ndarray, rng: np.random.Generator, fraction: float
+) -> tuple[str, int, float]:
+    """(proposal kind, scene point, yaw) of one trial: a uniform point, or with probability
+    ``fraction`` a proposal of a kind the box offers, snapped to the cloud."""
+    if fraction > 0 and rng.random() < fraction:
+        kinds = applicable_kinds(planner, spec)
+        kind = kinds[int(rng.integers(len(kinds)))]
+        aim = propose(kind, planner, spec, rng)
+        if aim is not None:
+            return kind, nearest_point(xyz, aim[0], aim[1]), aim[2]
+    return "uniform", int(rng.integers(len(xyz))), trial_yaw(rng, spec.shape)
 
 
 def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: int) -> SceneSample:
     """Build scene i, observe it, and run its K trials from the restored scene state."""
     rng = scene_rng(config, scene_index)
+    looks = np.random.default_rng(np.random.SeedSequence([config.seed, 3, scene_index]))  # variants
     scene_seed = int(rng.integers(2**31))
-    if rng.random() < config.empty_fraction:
-        items: list[str] = []
-    else:
-        items = sample_scene_items(rng, config.pool, max(1, config.min_items), config.max_items)
-    sim.reset(scene_seed, items, config.scene_mode)
+    kind, items = scene_items_for(config, rng)
+    items = with_variants(config, items, looks)
+    sim.reset(scene_seed, items, "order" if kind == "order" else config.scene_mode)
     obs = sim.observe(seed=scene_seed)
     states = sim.item_states()
     index_of = {s["instance"]: k for k, s in enumerate(states)}
     instance = np.array(
         [index_of.get(name, -1 if name == "floor" else -2) for name in obs.cloud.instance], dtype=np.int16
     )
-    acting = acting_item_for(config, scene_index)
+    acting = with_variants(config, [acting_item_for(config, scene_index)], looks)[0]
     spec = sim.library.spec(acting)
     acting_item = ActingItem(spec.name, spec.hard, spec.stackable, spec.size)
     scene_items = [SceneItem.from_state(s) for s in states]
-    points = rng.choice(
-        len(obs.cloud), size=config.trials_per_scene, replace=config.trials_per_scene > len(obs.cloud)
-    )
     box = sim.world.box
     trials = []
-    for point in points:
+    if config.proposal_fraction > 0:
+        planner = ScenePlanner(sim.world, looks)
+        drops = [
+            trial_drop(planner, spec, obs.cloud.xyz, looks, config.proposal_fraction)
+            for _ in range(config.trials_per_scene)
+        ]
+    else:  # the original draw, so datasets made before proposals come out the same
+        points = rng.choice(
+            len(obs.cloud), size=config.trials_per_scene, replace=config.trials_per_scene > len(obs.cloud)
+        )
+        drops = [("uniform", int(p), None) for p in points]
+    for proposal, point, aimed_yaw in drops:
         x, y, z = (float(v) for v in obs.cloud.xyz[point])
         x = float(np.clip(x, -box.half_x, box.half_x))
         y = float(np.clip(y, -box.half_y, box.half_y))
-        yaw = trial_yaw(rng, spec.shape)
+        yaw = trial_yaw(rng, spec.shape) if aimed_yaw is None else aimed_yaw
         outcome = sim.trial(acting, x, y, yaw)
         verdict = judge_trial(
             acting_item,
@@ -147,10 +196,11 @@ def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: i
                 "ms": verdict.ms,
                 "md": verdict.md,
                 "label": label_of(config.labels, outcome.stable, verdict.plausible),
+                "proposal": proposal,
             }
         )
     return SceneSample(
-        scene_index, scene_seed, obs.cloud.xyz, obs.cloud.rgb, instance, states, acting_item, trials
+        scene_index, scene_seed, obs.cloud.xyz, obs.cloud.rgb, instance, states, acting_item, trials, kind
     )
 
 
@@ -198,6 +248,8 @@ def shard_arrays(
         "support": np.array([o.support for o in outs] or [""], dtype=str)[: len(outs)],
         "supports": np.array(["|".join(o.supports) for o in outs] or [""], dtype=str)[: len(outs)],
         "touching": np.array(["|".join(o.touching) for o in outs] or [""], dtype=str)[: len(outs)],
+        "proposal": np.array([t["proposal"] for _k, t in trials] or [""], dtype=str)[: len(trials)],
+        "scene_kind": np.array([s.kind for s in samples], dtype=str),
         "plausible": col(lambda k, t, o: t["plausible"], bool),
         "clause": np.array([t["clause"] for _k, t in trials] or [""], dtype=str)[: len(trials)],
         "ms": col(lambda k, t, o: t["ms"], np.float32),

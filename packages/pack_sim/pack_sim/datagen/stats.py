@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pack_msgs_py.box import BoxSpec
+from pack_sim.assets.catalogue import family_of
 from pack_sim.datagen.dataset import DatasetReader
 from pack_sim.topview import draw_box_outline, new_figure, save_figure
 
@@ -17,27 +18,37 @@ def support_kind(support: str) -> str:
 
 
 def dataset_stats(reader: DatasetReader) -> dict:
-    """Counts over all shards: per acting item, per outcome combination, per rule clause, per support."""
+    """Counts over all shards: per acting item family (variants together), per outcome combination,
+    per rule clause (and its positives), per support, per drop proposal kind, per scene kind."""
     per_item: dict[str, Counter] = defaultdict(Counter)
     combos: Counter = Counter()
     clauses: Counter = Counter()
     supports: Counter = Counter()
+    proposals: dict[str, Counter] = defaultdict(Counter)
+    clause_positives: Counter = Counter()
+    scene_kinds: Counter = Counter()
     scenes = 0
     scene_sizes: Counter = Counter()
     for arrays in reader:
         scenes += len(arrays["scene_index"])
         for items_json in arrays["scene_items"]:
             scene_sizes[items_json.count('"instance"')] += 1
+        scene_kinds.update(str(k) for k in arrays.get("scene_kind", ["rule"] * len(arrays["scene_index"])))
         acting = arrays["acting"][arrays["trial_scene"]]
-        for name, stable, plausible, label, clause, support in zip(
+        aimed = arrays.get("proposal", np.full(len(acting), "uniform"))
+        for name, stable, plausible, label, clause, support, proposal in zip(
             acting,
             arrays["stable"],
             arrays["plausible"],
             arrays["label"],
             arrays["clause"],
             arrays["support"],
+            aimed,
         ):
-            c = per_item[str(name)]
+            proposals[str(proposal)]["trials"] += 1
+            proposals[str(proposal)]["positives"] += int(label)
+            clause_positives[str(clause)] += int(label)
+            c = per_item[family_of(str(name))]
             c["trials"] += 1
             c["positives"] += int(label)
             c["stable"] += int(stable)
@@ -62,6 +73,9 @@ def dataset_stats(reader: DatasetReader) -> dict:
             f"{c} ({'plausible' if p else 'implausible'})": n for (c, p), n in sorted(clauses.items())
         },
         "supports": dict(supports),
+        "clause_positives": dict(sorted(clause_positives.items())),
+        "proposals": {k: dict(v) for k, v in sorted(proposals.items())},
+        "scene_kinds": dict(sorted(scene_kinds.items())),
     }
 
 
@@ -71,7 +85,7 @@ def format_stats(stats: dict) -> str:
         f"positives: {stats['positives']} ({stats['positive_rate']:.1%})",
         f"scene item counts: {stats['scene_item_counts']}",
         "",
-        f"{'acting item':18s} {'trials':>7s} {'pos':>6s} {'stable':>7s} {'plaus.':>7s} {'pos rate':>9s}",
+        f"{'acting family':18s} {'trials':>7s} {'pos':>6s} {'stable':>7s} {'plaus.':>7s} {'pos rate':>9s}",
     ]
     for name, c in stats["per_item"].items():
         lines.append(
@@ -81,6 +95,11 @@ def format_stats(stats: dict) -> str:
     lines += ["", "outcomes:"] + [f"  {k:28s} {v}" for k, v in stats["outcomes"].items()]
     lines += ["rule clauses:"] + [f"  {k:28s} {v}" for k, v in stats["clauses"].items()]
     lines += ["rests on:"] + [f"  {k:28s} {v}" for k, v in sorted(stats["supports"].items())]
+    lines += ["positives per clause:"] + [f"  {k:28s} {v}" for k, v in stats["clause_positives"].items()]
+    lines += ["drops aimed by:"] + [
+        f"  {k:28s} {v['trials']} trials, {v['positives']} positive" for k, v in stats["proposals"].items()
+    ]
+    lines += [f"scene kinds: {stats['scene_kinds']}"]
     return "\n".join(lines)
 
 

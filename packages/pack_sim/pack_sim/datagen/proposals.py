@@ -1,0 +1,83 @@
+"""Where a trial drops its item: uniformly over the scene, or at a place the rule could accept.
+
+Uniform drops alone give the rare clauses of the rule (the corner of an empty box, far from the
+other class, stacking) tens of positives in a dataset, not thousands. A proposal aims at one such
+place, drawn with the rule planner's own geometry (pack_sim.scene_generation.ScenePlanner), and is
+snapped to the nearest point of the scene cloud, because the network scores cloud points. Each
+trial stores its proposal kind, so dataset_stats can count positives per kind and per clause.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pack_sim.assets.catalogue import ItemSpec
+from pack_sim.scene_generation import ScenePlanner
+
+PROPOSAL_KINDS = ("uniform", "corner", "beside_same", "far_from_other", "on_top")
+
+NEIGHBOURHOOD = 0.03
+"""beside_same: footprint centres within r_a + r_b + this of a same-class item (m)."""
+
+
+def applicable_kinds(planner: ScenePlanner, spec: ItemSpec) -> tuple[str, ...]:
+    """The proposal kinds that make sense in this box for this item (never 'uniform')."""
+    placed = list(planner.world.items.values())
+    kinds = ["corner"]
+    if any(p.spec.hard == spec.hard for p in placed):
+        kinds.append("beside_same")
+    if any(p.spec.hard != spec.hard for p in placed):
+        kinds.append("far_from_other")
+    if any(p.spec.stackable for p in placed):
+        kinds.append("on_top")
+    return tuple(kinds)
+
+
+def propose(
+    kind: str, planner: ScenePlanner, spec: ItemSpec, rng: np.random.Generator
+) -> tuple[float, float, float] | None:
+    """(x, y, yaw) of one drop of the given kind, or None where this box offers no such place."""
+    placed = list(planner.world.items.values())
+    if kind == "corner":
+        _rule, x, y, yaw = planner.corner(spec)
+        jitter = rng.uniform(-0.01, 0.01, 2)
+        return float(x + jitter[0]), float(y + jitter[1]), yaw
+    if kind == "on_top":
+        tops = [p for p in placed if p.spec.stackable]
+        if not tops:
+            return None
+        base = tops[int(rng.integers(len(tops)))]
+        jitter = rng.uniform(-0.015, 0.015, 2)
+        yaw = planner.yaw_choices(spec)[0]
+        x, y = planner.clamp_inside(spec, yaw, np.asarray(base.position[:2]) + jitter)
+        return x, y, yaw
+    if kind not in ("beside_same", "far_from_other"):
+        raise ValueError(f"unknown proposal kind {kind!r}; use one of {', '.join(PROPOSAL_KINDS)}")
+    same = [p for p in placed if p.spec.hard == spec.hard]
+    other = [p for p in placed if p.spec.hard != spec.hard]
+    for yaw in planner.yaw_choices(spec):
+        cand = planner.free_positions(spec, yaw)
+        if len(cand) == 0:
+            continue
+        if kind == "beside_same" and same:
+            centres = np.array([p.position[:2] for p in same])
+            reach = np.array([p.spec.footprint_radius for p in same]) + spec.footprint_radius + NEIGHBOURHOOD
+            near = (np.linalg.norm(cand[:, None] - centres[None], axis=2) <= reach[None]).any(1)
+            pick = cand[near]
+        elif kind == "far_from_other" and other:
+            centres = np.array([p.position[:2] for p in other])
+            d = np.linalg.norm(cand[:, None] - centres[None], axis=2).min(1)
+            pick = cand[d >= np.quantile(d, 0.9)]
+        else:
+            return None
+        if len(pick):
+            x, y = pick[int(rng.integers(len(pick)))]
+            return float(x), float(y), yaw
+    return None
+
+
+def nearest_point(xyz: np.ndarray, x: float, y: float) -> int:
+    """The scene cloud point nearest in xy to (x, y); among equals the highest (what a drop meets)."""
+    d = np.hypot(xyz[:, 0] - x, xyz[:, 1] - y)
+    close = np.flatnonzero(d <= d.min() + 1e-4)
+    return int(close[np.argmax(xyz[close, 2])])
