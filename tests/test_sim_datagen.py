@@ -192,3 +192,44 @@ def test_labels_can_be_recomputed_from_raw_outcomes(one_worker):
             np.testing.assert_array_equal(again[key], arrays[key], err_msg=key)
         baseline = relabel_shard(arrays, "stability")
         np.testing.assert_array_equal(baseline["label"], arrays["stable"])
+
+
+def test_variety_data_has_variants_order_prefixes_and_aimed_drops(tmp_path):
+    from pack_sim.assets.catalogue import TRAINING_FAMILIES, family_of
+    from pack_sim.assets.variants import TRAINING_VARIANTS
+    from pack_sim.datagen.proposals import PROPOSAL_KINDS
+    from pack_sim.datagen.stats import dataset_stats
+    from pack_sim.labels import relabel_shard
+
+    config = DatasetConfig(
+        labels="semantic",
+        scenes=6,
+        trials_per_scene=8,
+        shard_size=3,
+        n_points=1500,
+        m_points=400,
+        seed=3,
+        empty_fraction=0.2,
+        pool=TRAINING_FAMILIES,
+        variety=True,
+        order_fraction=0.6,
+        proposal_fraction=0.75,
+    )
+    assert "variety" in config.to_dict() and "variety" not in TINY.to_dict()  # old digests stay
+    generate_dataset(config, tmp_path, workers=1, progress=False)
+    kinds, aimed = set(), set()
+    for arrays in load_all(tmp_path):
+        for name in arrays["acting"]:
+            family, _, k = str(name).partition("~")
+            assert family in TRAINING_FAMILIES and int(k) in TRAINING_VARIANTS
+        for text in arrays["scene_items"]:
+            assert all(int(s["name"].partition("~")[2]) in TRAINING_VARIANTS for s in json.loads(text))
+        kinds |= set(arrays["scene_kind"])
+        aimed |= set(arrays["proposal"])
+        again = relabel_shard(arrays, "semantic")  # supports and touching are stored: same verdicts
+        np.testing.assert_array_equal(again["label"], arrays["label"])
+    assert "order" in kinds and aimed <= set(PROPOSAL_KINDS) and len(aimed - {"uniform"}) >= 2
+    stats = dataset_stats(DatasetReader(tmp_path))
+    assert sum(v["trials"] for v in stats["proposals"].values()) == 48
+    assert set(stats["clause_positives"]) <= set(CLAUSES)
+    assert all(family_of(n) == n for n in stats["per_item"])  # variants counted per family

@@ -180,7 +180,7 @@ _MORE_FAMILIES: tuple[ItemSpec, ...] = (
     _family("water_bottle", True, False, False, (70, 70, 230), 520, "bottle",
             extra={"neck_ratio": 0.4, "shoulder": 0.75}),
     _family("jam_jar", True, False, False, (75, 75, 105), 450, "bottle",  # glass: a lid, no load
-            extra={"neck_ratio": 0.85, "shoulder": 0.86}),
+            extra={"neck_ratio": 0.8, "shoulder": 0.72}),
     _family("sauce_bottle", True, False, False, (60, 60, 190), 400, "bottle",
             extra={"neck_ratio": 0.32, "shoulder": 0.62}),
     _family("butter_box", False, True, True, (130, 65, 50), 250, "box"),  # soft: dents, but stacks
