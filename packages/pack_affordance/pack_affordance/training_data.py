@@ -20,6 +20,7 @@ from tqdm import tqdm
 from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
 from pack_affordance.model import ModelConfig, input_features
 from pack_sim.datagen.dataset import MANIFEST, DatasetReader
+from pack_sim.labels import relabel_shard
 
 VALIDATION_EVERY = 10  # every 10th shard is held out: whole scenes the model never trains on
 
@@ -84,14 +85,20 @@ def manifest_digest(folder: str | Path) -> str:
 
 
 def load_dataset(
-    folder: str | Path, shards: list[int] | None = None, progress: bool = True
+    folder: str | Path, shards: list[int] | None = None, progress: bool = True, labels: str | None = None
 ) -> tuple[TrialSet, np.ndarray]:
-    """Load (some) shards into one TrialSet; also returns each scene's shard index."""
+    """Load (some) shards into one TrialSet; also returns each scene's shard index.
+
+    ``labels`` ('semantic' or 'stability'): recompute every trial's label from its raw outcome
+    with today's rule (pack_sim.labels.relabel_shard), so one simulated dataset trains both models
+    and a changed rule needs no new simulation; None keeps the labels stored in the shards."""
     reader = DatasetReader(folder)
     indices = reader.shard_indices if shards is None else shards
     parts, item_names, item_xyz, item_rgb = [], [], [], []
     for i in tqdm(indices, desc=f"loading {Path(folder).name}", unit="shard", disable=not progress):
         a = reader.load_shard(i)
+        if labels is not None:
+            a = relabel_shard(a, labels)
         for k, name in enumerate(a["item_names"]):
             if name not in item_names:
                 item_names.append(str(name))

@@ -4,6 +4,8 @@ train_affordance data/semantic --config packages/pack_affordance/config/develope
     --out out/train/developed
 train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml \
     --out out/train/baseline
+train_affordance data/variety --labels stability --config packages/pack_affordance/config/baseline.yaml \
+    --out out/train/baseline    # the baseline on the same scenes, stability labels
 train_affordance data/semantic --out /tmp/quick --epochs 1 --max-scenes 64    # a smoke run
 train_affordance data/semantic --config ... --out out/train/developed --resume  # after an interruption
 torchrun --nproc-per-node 2 -m pack_affordance.cli.train data/semantic --out out/train/ddp  # 2 DDP ranks
@@ -65,6 +67,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-augment", action="store_true", help="turn augmentation off")
     parser.add_argument("--max-scenes", type=int, default=None, help="use at most this many training scenes")
+    parser.add_argument(
+        "--labels",
+        choices=["semantic", "stability"],
+        default=None,
+        help="recompute the labels from the trials' raw outcomes with today's rule (default: the "
+        "dataset's stored labels); --labels stability trains the baseline on the developed model's scenes",
+    )
     parser.add_argument("--resume", action="store_true", help="continue from --out/last.pt")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
@@ -83,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         dist = dist_mod.from_environment()
         if dist.active:
             return train_distributed(args, dist, manifest, model_config, train_config)
-        data, scene_shard = load_dataset(args.dataset, progress=not args.quiet)
+        data, scene_shard = load_dataset(args.dataset, progress=not args.quiet, labels=args.labels)
         train_idx, val_idx = split_scenes(scene_shard)
         if args.max_scenes is not None:
             train_idx = train_idx[: args.max_scenes]
@@ -93,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{args.dataset} is too small to hold out scenes: it needs at least 10 shards "
                 f"(has {len(set(scene_shard))})"
             )
-        data_info = dataset_info(args.dataset, manifest)
+        data_info = dataset_info(args.dataset, manifest, args.labels)
         summary = train(
             data.subset(train_idx),
             data.subset(val_idx),
@@ -112,10 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def dataset_info(dataset: str, manifest: Manifest) -> dict:
+def dataset_info(dataset: str, manifest: Manifest, labels: str | None = None) -> dict:
     return {
         "dataset": str(dataset),
-        "labels": manifest.config.labels,
+        "labels": labels or manifest.config.labels,
+        "relabelled": labels is not None,
         "manifest_sha256": manifest_digest(dataset),
         "config_digest": manifest.config.digest(),
         "code_version": manifest.code_version,
@@ -143,8 +153,8 @@ def train_distributed(
                 f"cannot feed {dist.world} ranks"
             )
         quiet = args.quiet or not dist.is_main
-        train_set, _ = load_dataset(args.dataset, mine, progress=not quiet)
-        val_set, _ = load_dataset(args.dataset, val_shards, progress=not quiet)
+        train_set, _ = load_dataset(args.dataset, mine, progress=not quiet, labels=args.labels)
+        val_set, _ = load_dataset(args.dataset, val_shards, progress=not quiet, labels=args.labels)
         if args.max_scenes is not None:
             train_set = train_set.subset(np.arange(min(train_set.num_scenes, args.max_scenes // dist.world)))
             val_set = val_set.subset(np.arange(min(val_set.num_scenes, max(args.max_scenes // 4, 8))))
@@ -154,7 +164,7 @@ def train_distributed(
             model_config,
             train_config,
             args.out,
-            dataset_info(args.dataset, manifest),
+            dataset_info(args.dataset, manifest, args.labels),
             resume=args.resume,
             progress=not quiet,
             device=device,

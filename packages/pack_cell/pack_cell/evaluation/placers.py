@@ -17,8 +17,11 @@ from pack_cell.judgement import judge_placement
 from pack_cell.placement_loop import place_item
 from pack_cell.sim_cell import YAWS, SimCell
 from pack_msgs_py.payloads import PlacementResult
+from pack_sim.assets.catalogue import ItemSpec
+from pack_sim.geometry import footprint_half_extents
 from pack_sim.packing_sim import PackingSim, placement_result
-from pack_sim.plausibility import Distances, SceneItem
+from pack_sim.plausibility import ActingItem, Distances, SceneItem, Verdict, is_plausible
+from pack_sim.scene_generation import ROUND_SHAPES, ScenePlanner
 
 
 @dataclass
@@ -149,34 +152,95 @@ class RandomStablePlacer:
         raise AssertionError("unreachable")
 
 
+def preference(v: Verdict, soft_on_hard: bool = False) -> tuple[int, float]:
+    """The oracle's order among places the rule accepts: stacked on its own class (saves floor),
+    then beside its own class, tightest first (MS - MD), then a corner, then far from the other
+    class, farthest first; a soft item on a hard stackable one last (thesis 2.2: when it finds no
+    floor space), as it takes the top a box could have used."""
+    if v.clause == "on_item":
+        return (4 if soft_on_hard else 0), 0.0
+    if v.clause == "near_same":
+        return 1, v.ms - v.md
+    if v.clause == "far_from_other":
+        return 3, -v.md
+    return (2 if v.clause == "corner" else 5), 0.0
+
+
 class OraclePlacer:
-    """The rule-based oracle with full state: simulates drops on a grid over the box floor (both yaws),
-    judges each with the data generator's plausibility rule, and takes the stable, plausible one
-    that is nearest its own class relative to the other (smallest MS - MD)."""
+    """The rule-based oracle with full state, strong enough to be an upper bound: every place the
+    rule could accept is a candidate (all four corners, the floor on a 1 cm grid clear of other
+    items, the top of every stackable item; each useful yaw), judged first by the rule at its
+    expected rest (no simulation), then simulated best first until a drop is stable and
+    plausible. Best first: on a stackable item of its kind, then tight beside its own class (small
+    MS - MD), a corner, far from the other class. None of up to ``max_trials`` drops working is
+    this placer's failure: an order it cannot complete counts as infeasible."""
 
     name = "oracle"
 
-    def __init__(self, grid: int = 7) -> None:
-        self.grid = grid
+    def __init__(self, grid_step: float = 0.01, max_trials: int = 40) -> None:
+        self.grid_step, self.max_trials = grid_step, max_trials
+
+    def candidates(self, sim: PackingSim, spec: ItemSpec, scene: list[SceneItem]) -> list[tuple]:
+        """(rank key, x, y, yaw) of every candidate the rule accepts at its expected rest, best first."""
+        box, world = sim.world.box, sim.world
+        planner = ScenePlanner(world, np.random.default_rng(0))
+        acting = ActingItem(spec.name, spec.hard, spec.stackable, spec.size)
+        yaws = (0.0,) if spec.shape in ROUND_SHAPES else YAWS
+        step = max(1, int(round(self.grid_step / 0.005)))  # the planner's grid is 5 mm
+        aims: list[tuple[float, float, float, float, str]] = []  # x, y, z, yaw, support
+        for yaw in yaws:
+            hx, hy = footprint_half_extents(spec.size, yaw)
+            for sx in (-1.0, 1.0):
+                for sy in (-1.0, 1.0):
+                    x, y = sx * (box.half_x - hx - 0.004), sy * (box.half_y - hy - 0.004)
+                    z, under = world.footprint_height(spec.size, x, y, yaw)
+                    aims.append((x, y, z, yaw, under))
+            free = planner.free_positions(spec, yaw)
+            on_grid = np.all(
+                np.isclose(np.round(free / (0.005 * step)) * 0.005 * step, free, atol=1e-6), axis=1
+            )
+            aims += [(float(x), float(y), 0.0, yaw, "floor") for x, y in free[on_grid]]
+            for base in (s for s in scene if s.stackable):
+                x, y = planner.clamp_inside(spec, yaw, np.asarray(base.position[:2]))
+                z, under = world.footprint_height(spec.size, x, y, yaw)
+                aims.append((x, y, z, yaw, under))
+        out = []
+        by_instance = {s.instance: s for s in scene}
+        for x, y, z, yaw, under in aims:
+            support = "floor" if under == "floor" or z < 0.003 else under
+            v = is_plausible(acting, (x, y, z), support, scene, box, yaw)
+            if not v.plausible:
+                continue
+            base = by_instance.get(support)
+            out.append((preference(v, base is not None and base.hard != spec.hard), x, y, yaw))
+        out.sort(key=lambda c: c[0])
+        return out
 
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
         box, scene, spec = sim.world.box, scene_items(sim), sim.library.spec(item)
-        # Centres from flush against one wall to flush against the other (corners included), for
-        # the item's larger side, so either yaw fits.
-        r = max(spec.size[:2]) / 2 + 0.003
-        best: tuple[tuple, tuple[float, float, float]] | None = None
+        ranked = self.candidates(sim, spec, scene)
         tries = 0
-        for x in np.linspace(-box.half_x + r, box.half_x - r, self.grid):
-            for y in np.linspace(-box.half_y + r, box.half_y - r, self.grid):
-                for yaw in YAWS:
-                    tries += 1
-                    outcome = sim.trial(item, float(x), float(y), yaw)
-                    result = placement_result(outcome, outside=sim.outside_reason(outcome))
-                    j = judge_placement(spec, (float(x), float(y)), result.to_dict(), scene, box)
-                    margin = (j.distances.ms or 0.0) - (j.distances.md or 0.0)
-                    key = (not (outcome.stable and j.plausible), not outcome.stable, margin)
-                    if best is None or key < best[0]:
-                        best = (key, (float(x), float(y), yaw))
-        assert best is not None
-        x, y, yaw = best[1]
-        return _drop(self.name, sim, item, x, y, yaw, scene, trials=tries)
+        fallback: tuple[float, float, float] | None = None
+        for _key, x, y, yaw in ranked[: self.max_trials]:
+            tries += 1
+            outcome = sim.trial(item, x, y, yaw)
+            result = placement_result(outcome, outside=sim.outside_reason(outcome))
+            j = judge_placement(spec, (x, y), result.to_dict(), scene, box)
+            if outcome.stable and j.plausible:
+                return _drop(self.name, sim, item, x, y, yaw, scene, trials=tries)
+            if fallback is None and outcome.stable and not result.outside:
+                fallback = (x, y, yaw)
+        if fallback is None:  # nothing the rule accepts fits: the first stable place on a coarse grid
+            fallback = self._any_stable(sim, item, spec)
+        x, y, yaw = fallback
+        return _drop(self.name, sim, item, x, y, yaw, scene, trials=tries + 1)
+
+    @staticmethod
+    def _any_stable(sim: PackingSim, item: str, spec: ItemSpec) -> tuple[float, float, float]:
+        box = sim.world.box
+        r = max(spec.size[:2]) / 2 + 0.003
+        for x in np.linspace(-box.half_x + r, box.half_x - r, 5):
+            for y in np.linspace(-box.half_y + r, box.half_y - r, 5):
+                if sim.trial(item, float(x), float(y), 0.0).stable:
+                    return float(x), float(y), 0.0
+        return 0.0, 0.0, 0.0
