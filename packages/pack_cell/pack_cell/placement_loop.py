@@ -34,7 +34,14 @@ class PlacementFailed(RuntimeError):
 
 
 class BoxFull(PlacementFailed):
-    """No candidate left the item at rest inside the box: the order cannot go on."""
+    """No candidate left the item at rest inside the box: the order cannot go on. ``result`` and
+    ``aimed`` are the last attempt's (the item was taken out again)."""
+
+    def __init__(
+        self, message: str, result: PlacementResult | None = None, aimed: PlacementCandidate | None = None
+    ):
+        super().__init__(message)
+        self.result, self.aimed = result, aimed
 
 
 @dataclass(frozen=True)
@@ -194,7 +201,9 @@ def place_item(
     if result.outside:
         raise BoxFull(
             f"box full: none of {len(candidates)} candidate(s) left {name} in the box "
-            f"(last: {result.outside})"
+            f"(last: {result.outside})",
+            result,
+            PlacementCandidate(x=x, y=y, z=c.z, yaw=c.yaw, score=c.score),
         )
     aimed = PlacementCandidate(x=x, y=y, z=c.z, yaw=c.yaw, score=c.score)
     judgement = judge_placement(spec, (x, y), result.to_dict(), scene_before, client.box)

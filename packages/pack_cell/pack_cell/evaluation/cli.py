@@ -5,9 +5,11 @@
     evaluate_affordance all --quick --out out/eval_quick   # small samples, a few minutes (CI)
     evaluate_affordance real --recording my_box.bag:apple --out out/eval_real
 
-Experiments: single (thesis 3.3), novel (3.4), real (3.5, recordings through the camera path),
-list (3.6), rates (success rates with 95 % intervals, four placers). Writes report.md,
-results.json and figures/ into --out; seeded, so the same command gives the same numbers.
+Experiments: single (thesis 3.3), novel (3.4), held_out (held-out families and recoloured items,
+10 scenes each), real (3.5, recordings through the camera path), list (3.6), rates (success rates
+in distribution, held out and recoloured, with 95 % intervals, four placers), orders (whole orders
+from an empty box, with and without retries, against the oracle). Writes report.md, results.json
+and figures/ into --out; seeded, so the same command gives the same numbers.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-EXPERIMENTS = ("single", "novel", "real", "list", "rates")
+EXPERIMENTS = ("single", "novel", "held_out", "real", "list", "rates", "orders")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -65,7 +67,10 @@ def run(args: argparse.Namespace) -> Path:
     from pack_affordance.inference import AffordancePredictor
     from pack_cell.config import load_cell_config
     from pack_cell.evaluation import experiments as ex
+    from pack_cell.evaluation.held_out import held_out_items
+    from pack_cell.evaluation.orders import whole_orders
     from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, RandomStablePlacer
+    from pack_cell.evaluation.rates import success_rates
     from pack_cell.evaluation.report import write_report
     from pack_sim.packing_sim import PackingSim
 
@@ -87,21 +92,28 @@ def run(args: argparse.Namespace) -> Path:
         sim.library.spec(item)  # unknown item: fail before any work
     paths = {"developed": resolve_checkpoint(args.developed), "baseline": resolve_checkpoint(args.baseline)}
     threads = args.threads or None
-    models = {name: ModelPlacer(name, AffordancePredictor(p, threads=threads)) for name, p in paths.items()}
-    ev = ex.Evaluation(
-        sim,
-        models,
-        {"random_stable": RandomStablePlacer(), "oracle": OraclePlacer()},
-        out,
-        args.quick,
-        args.seed,
-    )
+    predictors = {name: AffordancePredictor(p, threads=threads) for name, p in paths.items()}
+    models = {name: ModelPlacer(name, predictor) for name, predictor in predictors.items()}
+    baselines = {"random_stable": RandomStablePlacer(), "oracle": OraclePlacer()}
+    ev = ex.Evaluation(sim, models, baselines, out, args.quick, args.seed)
+    cell_config = load_cell_config(args.config)
+    thesis_order, retries = cell_config.thesis_order, int(cell_config.defaults()["retries"])
+    order_placers = {
+        **{
+            f"{n}{suffix}": ModelPlacer(f"{n}{suffix}", p, retries=r)
+            for n, p in predictors.items()
+            for suffix, r in (("", 0), ("+retries", retries))
+        },
+        "oracle": baselines["oracle"],
+    }
     runners = {
         "single": lambda: ex.single_items(ev, novel=False),
         "novel": lambda: ex.single_items(ev, novel=True),
+        "held_out": lambda: held_out_items(ev),
         "real": lambda: ex.real_data(ev, recordings),
         "list": lambda: ex.packing_lists(ev),
-        "rates": lambda: ex.success_rates(ev),
+        "rates": lambda: success_rates(ev, {**models, **baselines}),
+        "orders": lambda: whole_orders(ev, order_placers, thesis_order),
     }
     sections = []
     for name in chosen:

@@ -18,19 +18,15 @@ from tqdm import tqdm
 
 from pack_affordance.figures import save_heatmap_png
 from pack_cell.evaluation import reference
-from pack_cell.evaluation.experiment_figures import save_clusters_png, save_placement_png, save_rates_png
+from pack_cell.evaluation.experiment_figures import save_clusters_png, save_placement_png
 from pack_cell.evaluation.placers import ModelPlacer, Placement, Placer, scene_items
 from pack_cell.evaluation.statistics import (
     ClusterCentres,
     after_all_ms_md,
     cluster_centres,
-    difference_interval,
-    mean_interval,
     mean_sd,
-    wilson_interval,
 )
 from pack_cell.sim_cell import YAWS
-from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.packing_sim import PackingSim
 from pack_sim.plausibility import Distances, SceneItem, ms_md
 
@@ -446,145 +442,4 @@ def packing_lists(ev: Evaluation) -> Section:
         )
         section.figures.append(ev.rel(figure))
         section.findings.append(_list_finding(order, runs))
-    return section
-
-
-# --- 5: success rates -----------------------------------------------------------------------------------
-
-RATE_METRICS = ("stable", "ms_lt_md", "plausible", "stable_and_plausible")
-
-
-def _rate(k: int, n: int) -> dict:
-    low, high = wilson_interval(k, n) if n else (0.0, 0.0)
-    return {"k": k, "n": n, "rate": k / n if n else 0.0, "low": low, "high": high}
-
-
-def placement_rates(placements: Sequence[Placement]) -> dict[str, dict]:
-    """Each of RATE_METRICS with its Wilson interval (MS < MD over the placements where it is defined)."""
-    defined = [p for p in placements if p.distances.ms_lt_md is not None]
-    return {
-        "stable": _rate(sum(p.stable for p in placements), len(placements)),
-        "ms_lt_md": _rate(sum(bool(p.distances.ms_lt_md) for p in defined), len(defined)),
-        "plausible": _rate(sum(p.plausible for p in placements), len(placements)),
-        "stable_and_plausible": _rate(sum(p.success for p in placements), len(placements)),
-    }
-
-
-def items_before_failure(
-    ev: Evaluation, placer: Placer, orders: Sequence[Sequence[str]], desc: str
-) -> list[int]:
-    """For each order, packed from an empty box: items placed stably and plausibly before the first
-    one that is not."""
-    counts = []
-    for j, order in enumerate(tqdm(orders, desc=desc, leave=False)):
-        ev.sim.reset(seed=ev.seed + 20_000 + j, items=[])
-        count = 0
-        for i, item in enumerate(order):
-            if not placer.place(ev.sim, item, ev.seed + 20_000 + 100 * j + i).success:
-                break
-            count += 1
-        counts.append(count)
-    return counts
-
-
-def run_summary(counts: Sequence[int], order_len: int) -> dict:
-    m, low, high = mean_interval(counts)
-    return {
-        "counts": list(counts),
-        "mean": m,
-        "low": low,
-        "high": high,
-        "completed": sum(c == order_len for c in counts),
-    }
-
-
-def success_rates(ev: Evaluation) -> Section:
-    n_scenes = 12 if ev.quick else 200
-    n_orders, order_len = (2, 4) if ev.quick else (30, 10)
-    placers: dict[str, Placer] = {**ev.models, **ev.baselines}
-    section = Section(
-        "rates",
-        "Success rates over random scenes (beyond the thesis)",
-        f"{n_scenes} scenes from the generator (seeds {ev.seed + 10_000}.., 1-5 items from the training "
-        "pool) each get one random training item, placed by each placer: the developed model, the baseline, "
-        "random_stable (random positions until a simulated drop is stable) and oracle (the data's "
-        "plausibility rule with full state, over a 7 x 7 grid and two yaws). Stable: the drop came to rest "
-        "in the box; MS < MD: over placements where both classes are present (special case applied); "
-        "plausible: the data generator's rule where the item came to rest. Packing runs: "
-        f"{n_orders} random orders of {order_len} items into an empty box; count of items placed stably and "
-        "plausibly before the first failure. Intervals: 95 % (Wilson for rates, normal for means).",
-    )
-    rng = np.random.default_rng(ev.seed + 10_000)
-    acting = [str(rng.choice(TRAINING_ITEMS)) for _ in range(n_scenes)]
-    rates: dict[str, dict[str, dict]] = {}
-    raw: dict[str, list[dict]] = {}
-    for name, placer in placers.items():
-        placements = [
-            place_in_scene(ev, placer, acting[i], None, ev.seed + 10_000 + i)
-            for i in tqdm(range(n_scenes), desc=f"rates: {name}", leave=False)
-        ]
-        raw[name] = [p.row() for p in placements]
-        rates[name] = placement_rates(placements)
-    orders = [
-        [str(x) for x in np.random.default_rng(ev.seed + 20_000 + j).choice(TRAINING_ITEMS, order_len)]
-        for j in range(n_orders)
-    ]
-    runs = {
-        name: run_summary(items_before_failure(ev, placer, orders, f"runs: {name}"), order_len)
-        for name, placer in placers.items()
-    }
-    section.results = {"rates": rates, "runs": runs, "placements": raw, "acting": acting, "orders": orders}
-
-    def cell(r: dict) -> str:
-        return f"{100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}] (n={r['n']})"
-
-    section.tables.append(
-        Table(
-            "Placement rates with 95 % intervals",
-            ["placer", *RATE_METRICS],
-            [[name, *(cell(r[m]) for m in RATE_METRICS)] for name, r in rates.items()],
-        )
-    )
-    gaps = []
-    for metric in ("ms_lt_md", "plausible", "stable_and_plausible"):
-        a, b = rates["developed"][metric], rates["baseline"][metric]
-        if a["n"] and b["n"]:
-            d, low, high = difference_interval(a["k"], a["n"], b["k"], b["n"])
-            gaps.append([metric, f"{100 * d:+.1f} points", f"[{100 * low:+.1f}, {100 * high:+.1f}]"])
-            section.results.setdefault("gaps", {})[metric] = {"difference": d, "low": low, "high": high}
-    section.tables.append(
-        Table("Developed minus baseline", ["metric", "difference", "95 % interval (Newcombe)"], gaps)
-    )
-    section.tables.append(
-        Table(
-            f"Items packed before the first failure ({n_orders} orders of {order_len})",
-            ["placer", "mean", "95 % interval", "orders completed"],
-            [
-                [n, f"{r['mean']:.2f}", f"[{r['low']:.2f}, {r['high']:.2f}]", f"{r['completed']}/{n_orders}"]
-                for n, r in runs.items()
-            ],
-        )
-    )
-    figure = ev.figure("rates.png")
-    save_rates_png(figure, rates, RATE_METRICS, f"{n_scenes} placements on random scenes")
-    section.figures.append(ev.rel(figure))
-
-    dev = rates["developed"]
-    met = dev["plausible"]["rate"] >= 0.9 and dev["stable"]["rate"] >= 0.95
-    bounds = dev["plausible"]["low"] >= 0.9 and dev["stable"]["low"] >= 0.95
-    section.findings.append(
-        f"Targets (plausible >= 90 % with stable >= 95 %): {'MET' if met else 'NOT MET'} by the point "
-        f"estimates: the developed model is plausible in {cell(dev['plausible'])} and stable in "
-        f"{cell(dev['stable'])} of placements (stable and plausible {cell(dev['stable_and_plausible'])}); "
-        f"the lower 95 % bounds {'meet them too' if bounds else 'do not both meet them'}. The baseline is "
-        f"plausible in {cell(rates['baseline']['plausible'])}."
-    )
-    d, o = runs["developed"], runs["oracle"]
-    section.findings.append(
-        f"Whole orders: over {n_orders} orders of {order_len} items from an empty box the "
-        f"developed model places {d['mean']:.2f} [{d['low']:.2f}, {d['high']:.2f}] items before its first "
-        f"failure and completes {d['completed']}/{n_orders} (the oracle {o['mean']:.2f}, {o['completed']}/"
-        f"{n_orders}); it fails on the very first item in {sum(c == 0 for c in d['counts'])} orders "
-        "(an empty box wants a corner)."
-    )
     return section

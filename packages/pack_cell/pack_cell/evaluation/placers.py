@@ -14,7 +14,7 @@ import numpy as np
 
 from pack_affordance.inference import AffordancePredictor, Heatmap
 from pack_cell.judgement import judge_placement
-from pack_cell.placement_loop import place_item
+from pack_cell.placement_loop import BoxFull, place_item
 from pack_cell.sim_cell import YAWS, SimCell
 from pack_msgs_py.payloads import PlacementResult
 from pack_sim.assets.catalogue import ItemSpec
@@ -106,14 +106,36 @@ def _drop(
 
 
 class ModelPlacer:
-    """Thesis algorithm 1 through the cell's placement loop: the best point, no retries."""
+    """Thesis algorithm 1 through the cell's placement loop: the best point, and with ``retries``
+    the next candidates after an unstable drop (as packer_node does)."""
 
-    def __init__(self, name: str, predictor: AffordancePredictor, item_points: int = 10000) -> None:
-        self.name, self.predictor, self.item_points = name, predictor, item_points
+    def __init__(
+        self, name: str, predictor: AffordancePredictor, item_points: int = 10000, retries: int = 0
+    ) -> None:
+        self.name, self.predictor, self.item_points, self.retries = name, predictor, item_points, retries
 
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
-        cell = SimCell(sim, self.predictor, YAWS, top_k=1, item_points=self.item_points)
-        step = place_item(cell, 0, item, retries=0, seed=seed)
+        cell = SimCell(sim, self.predictor, YAWS, top_k=self.retries + 1, item_points=self.item_points)
+        scene = scene_items(sim)
+        try:
+            step = place_item(cell, 0, item, retries=self.retries, seed=seed)
+        except BoxFull as full:  # it came to rest outside the box and was taken out: a failure
+            assert full.result is not None and full.aimed is not None
+            spec, a = sim.library.spec(item), full.aimed
+            j = judge_placement(spec, (a.x, a.y), full.result.to_dict(), scene, sim.world.box)
+            return Placement(
+                self.name,
+                item,
+                spec.hard,
+                (a.x, a.y),
+                a.yaw,
+                full.result,
+                scene,
+                j.distances,
+                j.plausible,
+                j.clause,
+                trials=0,
+            )
         j, a = step.judgement, step.aimed
         return Placement(
             self.name,

@@ -115,12 +115,17 @@ def scene_items_for(config: DatasetConfig, rng: np.random.Generator) -> tuple[st
     return kind, sample_scene_items(rng, config.pool, max(1, config.min_items), config.max_items)
 
 
-def with_variants(config: DatasetConfig, names: list[str], rng: np.random.Generator) -> list[str]:
-    """Each family name as one of its training variants (variety data), else unchanged."""
+def with_variants(
+    config: DatasetConfig,
+    names: list[str],
+    rng: np.random.Generator,
+    variants: tuple[int, ...] = TRAINING_VARIANTS,
+) -> list[str]:
+    """Each family name as one of ``variants`` (variety data), else unchanged."""
     if not config.variety:
         return names
     # Your own catalogue items (meshes) keep their one look; every built-in family is generated.
-    return [variant_name(n, int(rng.choice(TRAINING_VARIANTS))) if n in CATALOGUE else n for n in names]
+    return [variant_name(n, int(rng.choice(variants))) if n in CATALOGUE else n for n in names]
 
 
 def trial_drop(

@@ -1,0 +1,168 @@
+"""Whole orders from an empty box: what a customer meets.
+
+Random 10-item orders of the table 2.1 items and the thesis's 7-item order, each packed item by
+item into an empty box by each placer, on past a failure (a failed item stays where it fell, as in
+a cell without a person to fix it). Per order: which items were placed stably and plausibly, how
+many before the first failure, whether the first item went into a corner. An order the oracle
+cannot complete counts as infeasible; the models' completion is reported against the feasible
+orders. ``pack_order`` is the unit of work (one order, one placer), a plain function of its
+indices, so a Ray cluster can run the orders (pack_cell.evaluation.fanout).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from pack_cell.evaluation.experiment_figures import save_rates_png
+from pack_cell.evaluation.experiments import Evaluation, Section, Table
+from pack_cell.evaluation.placers import Placer
+from pack_cell.evaluation.rates import against, cell, rate_with_interval
+from pack_cell.evaluation.statistics import mean_interval
+from pack_sim.assets.catalogue import TRAINING_ITEMS
+
+ORDER_SEED = 20_000
+
+
+def random_orders(seed: int, n: int, length: int) -> list[list[str]]:
+    return [
+        [str(x) for x in np.random.default_rng(seed + ORDER_SEED + j).choice(TRAINING_ITEMS, length)]
+        for j in range(n)
+    ]
+
+
+def pack_order(ev: Evaluation, placer: Placer, items: Sequence[str], index: int) -> dict:
+    """Pack one order from an empty box; every item's result row."""
+    ev.sim.reset(seed=ev.seed + ORDER_SEED + index, items=[])
+    rows = [
+        placer.place(ev.sim, item, ev.seed + ORDER_SEED + 100 * index + i).row()
+        for i, item in enumerate(items)
+    ]
+    ok = [r["stable"] and r["plausible"] for r in rows]
+    return {
+        "order": list(items),
+        "success": ok,
+        "before_failure": ok.index(False) if False in ok else len(ok),
+        "completed": all(ok),
+        "first_in_corner": bool(ok[0] and rows[0]["clause"] == "corner"),
+        "rows": rows,
+    }
+
+
+RunOrders = Callable[[str, list[list[str]]], list[dict]]
+"""(placer name, orders) -> one pack_order result per order, in order."""
+
+
+def mean_cell(m: dict) -> str:
+    return f"{m['mean']:.2f} [{m['low']:.2f}, {m['high']:.2f}]"
+
+
+def summary(runs: Sequence[dict], feasible: Sequence[bool]) -> dict:
+    counts = [r["before_failure"] for r in runs]
+    m, low, high = mean_interval(counts)
+    on_feasible = [r for r, f in zip(runs, feasible) if f]
+    return {
+        "before_failure": {"mean": m, "low": low, "high": high, "counts": counts},
+        "completed": rate_with_interval(sum(r["completed"] for r in runs), len(runs)),
+        "completed_of_feasible": rate_with_interval(
+            sum(r["completed"] for r in on_feasible), len(on_feasible)
+        ),
+        "first_in_corner": rate_with_interval(sum(r["first_in_corner"] for r in runs), len(runs)),
+        "items_placed": rate_with_interval(
+            sum(sum(r["success"]) for r in runs), sum(len(r["success"]) for r in runs)
+        ),
+    }
+
+
+def whole_orders(
+    ev: Evaluation,
+    placers: dict[str, Placer],
+    thesis_order: Sequence[str],
+    run_orders: RunOrders | None = None,
+) -> Section:
+    n_orders, length = (2, 4) if ev.quick else (30, 10)
+    orders = random_orders(ev.seed, n_orders, length)
+    run_orders = run_orders or (
+        lambda name, todo: [pack_order(ev, placers[name], o, j) for j, o in enumerate(todo)]
+    )
+    section = Section(
+        "orders",
+        "Whole orders from an empty box",
+        f"{n_orders} random orders of {length} table 2.1 items (seeds {ev.seed + ORDER_SEED}..) and the "
+        f"thesis's {len(thesis_order)}-item order, packed item by item into an empty box by each placer, "
+        "on past a failure. Models: thesis algorithm 1 (the best point, no retries) and with retries "
+        "(the next "
+        "candidates after an unstable drop, as packer_node's retries). Success: the item came to rest "
+        "stably and plausibly. Feasible: the oracle completes the order; 'of feasible' counts the models' "
+        "completed orders among those.",
+    )
+    runs = {name: run_orders(name, orders) for name in placers}
+    feasible = [r["completed"] for r in runs["oracle"]] if "oracle" in runs else [True] * n_orders
+    stats = {name: summary(r, feasible) for name, r in runs.items()}
+    thesis_runs = {name: run_orders(name, [list(thesis_order)])[0] for name in placers}
+    section.results = {
+        "orders": orders,
+        "feasible": feasible,
+        "summary": stats,
+        "runs": runs,
+        "thesis_order": thesis_runs,
+    }
+    section.tables.append(
+        Table(
+            f"{n_orders} random orders of {length} items ({sum(feasible)} feasible for the oracle)",
+            [
+                "placer",
+                "items before the first failure",
+                "completed",
+                "completed of feasible",
+                "first item in a corner",
+            ],
+            [
+                [
+                    name,
+                    mean_cell(s["before_failure"]),
+                    cell(s["completed"]),
+                    cell(s["completed_of_feasible"]),
+                    cell(s["first_in_corner"]),
+                ]
+                for name, s in stats.items()
+            ],
+        )
+    )
+    section.tables.append(
+        Table(
+            f"The thesis order ({', '.join(thesis_order)})",
+            ["placer", "stable and plausible", "per item"],
+            [
+                [
+                    name,
+                    f"{sum(r['success'])}/{len(r['success'])}",
+                    " ".join("+" if ok else "-" for ok in r["success"]),
+                ]
+                for name, r in thesis_runs.items()
+            ],
+        )
+    )
+    figure = ev.figure("orders.png")
+    save_rates_png(
+        figure,
+        {
+            name: {m: s[m] for m in ("completed", "completed_of_feasible", "first_in_corner", "items_placed")}
+            for name, s in stats.items()
+        },
+        ["completed", "completed_of_feasible", "first_in_corner", "items_placed"],
+        f"{n_orders} orders of {length} items from an empty box",
+    )
+    section.figures.append(ev.rel(figure))
+    if "developed" in stats:
+        d = stats["developed"]
+        share = d["completed_of_feasible"]
+        section.findings.append(
+            f"The developed model, no retries, completes {cell(share)} of the feasible orders "
+            f"(target >= 90 %: {against(share['rate'], 0.9)}) and puts the first item into a corner in "
+            f"{cell(d['first_in_corner'])} (target >= 95 %: {against(d['first_in_corner']['rate'], 0.95)}); "
+            "the thesis order: "
+            f"{sum(thesis_runs['developed']['success'])}/{len(thesis_order)} stable and plausible."
+        )
+    return section

@@ -1,0 +1,153 @@
+"""Success rates of single placements, in distribution and off it, side by side.
+
+Each scene of each set (pack_cell.evaluation.scene_sets) is built once per placer from the same
+seed and gets its acting item placed; rates come with 95 % Wilson intervals and the developed
+model's gap to the baseline with a Newcombe interval. The unit of work, one scene for every
+placer, is ``rate_scene``: a plain function of its indices, so a Ray cluster can run the scenes
+(pack_cell.evaluation.fanout) and give the same rows as this process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from pack_cell.evaluation.experiment_figures import save_rates_png
+from pack_cell.evaluation.experiments import Evaluation, Section, Table
+from pack_cell.evaluation.placers import Placer
+from pack_cell.evaluation.scene_sets import SCENE_SETS, SceneSet
+from pack_cell.evaluation.statistics import difference_interval, wilson_interval
+
+RATE_METRICS = ("stable", "ms_lt_md", "plausible", "stable_and_plausible")
+
+
+def scene_set(name: str) -> SceneSet:
+    return next(s for s in SCENE_SETS if s.name == name)
+
+
+def rate_scene(ev: Evaluation, placers: dict[str, Placer], set_name: str, index: int) -> dict[str, dict]:
+    """Scene ``index`` of a set, placed by every placer: one result row per placer."""
+    chosen = scene_set(set_name)
+    scene = chosen.scene(ev.seed, index)
+    seed = ev.seed + chosen.seed_offset + index
+    rows = {}
+    for name, placer in placers.items():
+        ev.sim.reset(seed=seed, items=list(scene.items), mode=scene.mode)
+        row = placer.place(ev.sim, scene.acting, seed).row()
+        rows[name] = row | {"set": set_name, "index": index, "scene_kind": scene.kind}
+    return rows
+
+
+def rate_with_interval(k: int, n: int) -> dict:
+    """k of n as a rate with its 95 % Wilson interval."""
+    low, high = wilson_interval(k, n) if n else (0.0, 0.0)
+    return {"k": k, "n": n, "rate": k / n if n else 0.0, "low": low, "high": high}
+
+
+def rates_of(rows: Sequence[dict]) -> dict[str, dict]:
+    """Each of RATE_METRICS with its Wilson interval (MS < MD over the rows where it is defined),
+    and the empty-box scenes whose item went stably and plausibly into a corner."""
+    defined = [r for r in rows if r["ms_lt_md"] is not None]
+    empty = [r for r in rows if r.get("scene_kind") == "empty"]
+    return {
+        "stable": rate_with_interval(sum(r["stable"] for r in rows), len(rows)),
+        "ms_lt_md": rate_with_interval(sum(bool(r["ms_lt_md"]) for r in defined), len(defined)),
+        "plausible": rate_with_interval(sum(r["plausible"] for r in rows), len(rows)),
+        "stable_and_plausible": rate_with_interval(
+            sum(r["stable"] and r["plausible"] for r in rows), len(rows)
+        ),
+        "empty_box_corner": rate_with_interval(
+            sum(r["stable"] and r["plausible"] and r["clause"] == "corner" for r in empty), len(empty)
+        ),
+    }
+
+
+def against(value: float, target: float) -> str:
+    """'met', or by how many points a rate misses its target."""
+    return "met" if value >= target else f"missed by {100 * (target - value):.1f} points"
+
+
+def cell(r: dict) -> str:
+    if not r["n"]:
+        return "n.a. (n=0)"
+    return f"{100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}] (n={r['n']})"
+
+
+RunScenes = Callable[[str, int], list[dict[str, dict]]]
+"""(set name, number of scenes) -> one rate_scene result per scene, in order."""
+
+
+def success_rates(ev: Evaluation, placers: dict[str, Placer], run_scenes: RunScenes | None = None) -> Section:
+    n_scenes = 12 if ev.quick else 200
+    run_scenes = run_scenes or (lambda name, n: [rate_scene(ev, placers, name, i) for i in range(n)])
+    section = Section(
+        "rates",
+        "Success rates in distribution, held out and recoloured",
+        f"{n_scenes} scenes per set, each with one acting item placed by every placer: the developed model "
+        "and the baseline (thesis algorithm 1: the best point, no retries), random_stable (random positions "
+        "until a simulated drop is stable) and oracle (the plausibility rule with full state over every "
+        "corner, a 1 cm floor grid and every stackable top, simulated best first). "
+        f"{100 * 0.1:.0f} % of the scenes are empty boxes and 30 % the first 1-9 items of an order, as in "
+        "training. Sets: "
+        + "; ".join(f"**{s.name}**: {s.title}" for s in SCENE_SETS)
+        + ". Stable: came to rest in the box; MS < MD: where both classes are present (special case "
+        "applied); plausible: the data's rule where the item came to rest (never when unstable). "
+        "Intervals: 95 % (Wilson; Newcombe for differences).",
+    )
+    rates: dict[str, dict[str, dict]] = {}
+    for chosen in SCENE_SETS:
+        results = run_scenes(chosen.name, n_scenes)
+        by_placer = {name: [r[name] for r in results] for name in placers}
+        rates[chosen.name] = {name: rates_of(rows) for name, rows in by_placer.items()}
+        section.results.setdefault("placements", {})[chosen.name] = by_placer
+        section.tables.append(
+            Table(
+                f"{chosen.name}: {chosen.title}",
+                ["placer", *RATE_METRICS, "empty box: corner"],
+                [
+                    [name, *(cell(r[m]) for m in (*RATE_METRICS, "empty_box_corner"))]
+                    for name, r in rates[chosen.name].items()
+                ],
+            )
+        )
+    section.results["rates"] = rates
+    side = [
+        [name, *(cell(rates[s.name][name]["stable_and_plausible"]) for s in SCENE_SETS)] for name in placers
+    ]
+    section.tables.insert(
+        0, Table("Stable and plausible, side by side", ["placer", *(s.name for s in SCENE_SETS)], side)
+    )
+    gaps = []
+    for s in SCENE_SETS:
+        a, b = (
+            rates[s.name]["developed"]["stable_and_plausible"],
+            rates[s.name]["baseline"]["stable_and_plausible"],
+        )
+        d, low, high = difference_interval(a["k"], a["n"], b["k"], b["n"])
+        gaps.append([s.name, f"{100 * d:+.1f} points", f"[{100 * low:+.1f}, {100 * high:+.1f}]"])
+        section.results.setdefault("gaps", {})[s.name] = {"difference": d, "low": low, "high": high}
+    section.tables.insert(
+        1,
+        Table("Developed minus baseline, stable and plausible", ["set", "difference", "95 % interval"], gaps),
+    )
+    figure = ev.figure("rates_by_set.png")
+    save_rates_png(
+        figure,
+        {s.name: {p: rates[s.name][p]["stable_and_plausible"] for p in placers} for s in SCENE_SETS},
+        list(placers),
+        f"stable and plausible over {n_scenes} scenes per set",
+    )
+    section.figures.append(ev.rel(figure))
+    dev = {s.name: rates[s.name]["developed"] for s in SCENE_SETS}
+    inside = dev["in_distribution"]["stable_and_plausible"]
+    gap = section.results["gaps"]["in_distribution"]["difference"]
+    section.findings.append(
+        f"In distribution the developed model is stable and plausible in {cell(inside)} "
+        f"(target >= 95 %: {against(inside['rate'], 0.95)}), {100 * gap:+.1f} points against the baseline "
+        f"(target >= +30: {against(gap, 0.3)})."
+    )
+    held = dev["held_out"]["plausible"]
+    section.findings.append(
+        f"Held out it is plausible in {cell(held)} (target >= 90 %: {against(held['rate'], 0.9)}); "
+        f"recoloured, stable and plausible in {cell(dev['recoloured']['stable_and_plausible'])}."
+    )
+    return section
