@@ -6,9 +6,12 @@ OUT ?= out/demo
 # DEMO_ITEMS=apple,lemon,... is given.
 DEMO_ITEMS ?=
 
-# Training data (issue: interaction data at scale): scenes per dataset, 16 trials each, 2 workers.
-DATA_SCENES ?= 2000
+# Training data: one variety dataset (item variants whose look is independent of their class, order
+# prefixes, drops aimed where the rule can accept them), 16 trials a scene, 2 workers. Both models
+# train on it: the developed model on its semantic labels, the baseline relabelled by stability.
+DATA_SCENES ?= 4000
 WORKERS ?= 2
+DATA ?= data/variety
 
 # Trained models: out/train/<name>; `make ship` copies the best checkpoints into the package.
 TRAIN_OUT ?= out/train
@@ -34,22 +37,20 @@ bench: setup
 	$(PY) scripts/bench_cell.py
 
 data: setup
-	$(VENV)/bin/generate_data --labels semantic --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out data/semantic
-	$(VENV)/bin/generate_data --labels stability --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out data/stability
-	$(VENV)/bin/dataset_stats data/semantic
-	$(VENV)/bin/dataset_stats data/stability
+	$(VENV)/bin/generate_data --labels semantic --variety --order-fraction 0.3 --proposal-fraction 0.5 --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out $(DATA)
+	$(VENV)/bin/dataset_stats $(DATA)
 
 train: setup
-	$(VENV)/bin/train_affordance data/semantic --config packages/pack_affordance/config/developed.yaml --out $(TRAIN_OUT)/developed --resume
-	$(VENV)/bin/train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml --out $(TRAIN_OUT)/baseline --resume
+	$(VENV)/bin/train_affordance $(DATA) --config packages/pack_affordance/config/developed.yaml --out $(TRAIN_OUT)/developed --resume
+	$(VENV)/bin/train_affordance $(DATA) --labels stability --config packages/pack_affordance/config/baseline.yaml --out $(TRAIN_OUT)/baseline --resume
 
 ship:
 	cp $(TRAIN_OUT)/developed/best.pt $(CHECKPOINTS)/developed.pt
 	cp $(TRAIN_OUT)/baseline/best.pt $(CHECKPOINTS)/baseline.pt
 
 validate: setup
-	$(VENV)/bin/validate_affordance data/semantic --checkpoint developed
-	$(VENV)/bin/validate_affordance data/stability --checkpoint baseline
+	$(VENV)/bin/validate_affordance $(DATA) --checkpoint developed
+	$(VENV)/bin/validate_affordance $(DATA) --checkpoint baseline
 
 # The evaluation suite (thesis chapter 3 + success rates): report.md, results.json, figures/.
 EVAL_OUT ?= out/eval

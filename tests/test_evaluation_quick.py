@@ -39,6 +39,8 @@ def test_report_has_every_experiment_and_its_figures(report: Path) -> None:
         "## Recorded scenes",
         "## Packing lists",
         "## Success rates",
+        "## Held-out families and recoloured items",
+        "## Whole orders from an empty box",
     ):
         assert heading in md, heading
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
@@ -67,7 +69,7 @@ def _numbers(value: object) -> list[float]:
 
 def test_results_are_finite_and_recomputable(report: Path) -> None:
     data = json.loads((report / "results.json").read_text())
-    assert set(data["experiments"]) == {"single", "novel", "real", "list", "rates"}
+    assert set(data["experiments"]) == {"single", "novel", "held_out", "real", "list", "rates", "orders"}
     assert all(math.isfinite(x) for x in _numbers(data))
     rows = [
         row
@@ -77,8 +79,15 @@ def test_results_are_finite_and_recomputable(report: Path) -> None:
     ]
     rows += [
         row
-        for placements in data["experiments"]["rates"]["results"]["placements"].values()
+        for by_placer in data["experiments"]["rates"]["results"]["placements"].values()
+        for placements in by_placer.values()
         for row in placements
+    ]
+    rows += [
+        row
+        for runs in data["experiments"]["orders"]["results"]["runs"].values()
+        for run in runs
+        for row in run["rows"]
     ]
     assert len(rows) > 40
     for row in rows:
@@ -98,11 +107,34 @@ def test_results_are_finite_and_recomputable(report: Path) -> None:
 
 def test_rates_follow_from_the_stored_placements(report: Path) -> None:
     rates = json.loads((report / "results.json").read_text())["experiments"]["rates"]["results"]
-    for placer, placements in rates["placements"].items():
-        assert len(placements) == 12
-        stable = rates["rates"][placer]["stable"]
-        assert stable["k"] == sum(p["stable"] for p in placements) and stable["n"] == 12
-        assert stable["low"] <= stable["rate"] <= stable["high"]
-        both = rates["rates"][placer]["stable_and_plausible"]["k"]
-        assert both == sum(p["stable"] and p["plausible"] for p in placements)
-    assert set(rates["rates"]) == {"developed", "baseline", "random_stable", "oracle"}
+    assert set(rates["rates"]) == {"in_distribution", "held_out", "recoloured"}
+    for name, by_placer in rates["placements"].items():
+        assert set(by_placer) == {"developed", "baseline", "random_stable", "oracle"}
+        for placer, placements in by_placer.items():
+            assert len(placements) == 12 and {p["set"] for p in placements} == {name}
+            stable = rates["rates"][name][placer]["stable"]
+            assert stable["k"] == sum(p["stable"] for p in placements) and stable["n"] == 12
+            assert stable["low"] <= stable["rate"] <= stable["high"]
+            both = rates["rates"][name][placer]["stable_and_plausible"]["k"]
+            assert both == sum(p["stable"] and p["plausible"] for p in placements)
+            assert not any(p["plausible"] and not p["stable"] for p in placements)  # the tightened rule
+    held = {p["item"] for p in rates["placements"]["held_out"]["developed"]}
+    assert all("~" in item for item in held)  # variants only: families and looks training never saw
+    recoloured = {p["item"] for p in rates["placements"]["recoloured"]["oracle"]}
+    assert all("~solid_" in item for item in recoloured)
+
+
+def test_whole_orders_count_from_their_runs(report: Path) -> None:
+    orders = json.loads((report / "results.json").read_text())["experiments"]["orders"]["results"]
+    assert set(orders["runs"]) == {"developed", "developed+retries", "baseline", "baseline+retries", "oracle"}
+    feasible = orders["feasible"]
+    assert feasible == [run["completed"] for run in orders["runs"]["oracle"]]
+    for placer, runs in orders["runs"].items():
+        s = orders["summary"][placer]
+        assert s["completed"]["k"] == sum(r["completed"] for r in runs)
+        assert s["completed_of_feasible"]["n"] == sum(feasible)
+        for run in runs:
+            ok = [row["stable"] and row["plausible"] for row in run["rows"]]
+            assert run["success"] == ok and run["before_failure"] == (ok + [False]).index(False)
+            assert run["first_in_corner"] == (ok[0] and run["rows"][0]["clause"] == "corner")
+    assert len(orders["thesis_order"]["developed"]["success"]) == 7

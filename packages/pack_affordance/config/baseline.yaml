@@ -1,9 +1,10 @@
-# The O2O-Afford baseline: xyz only (xyz repeated as features) on the stability dataset, no augmentation
-# (as O2O-Afford). train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml --out out/train/baseline
+# The O2O-Afford baseline: xyz only (xyz repeated as features), stability labels, no augmentation (as
+# O2O-Afford), on the developed model's scenes relabelled by stability:
+# train_affordance data/variety --labels stability --config packages/pack_affordance/config/baseline.yaml --out out/train/baseline
 model:
   features: xyz
 train:
-  epochs: 12
+  epochs: 9
   batch_scenes: 8
   lr: 0.001
   lr_decay: 0.85

@@ -22,16 +22,26 @@ from pack_affordance.inference import compile_head
 from pack_affordance.metrics import binary_metrics
 from pack_affordance.training import evaluate
 from pack_affordance.training_data import load_dataset, split_scenes
+from pack_sim.assets.catalogue import family_of
 from pack_sim.datagen.dataset import DatasetError
 
 
 def validate(
-    dataset: str, checkpoint: str, all_scenes: bool = False, progress: bool = True, compile: bool = False
+    dataset: str,
+    checkpoint: str,
+    all_scenes: bool = False,
+    progress: bool = True,
+    compile: bool = False,
+    labels: str | None = None,
 ) -> dict:
+    """``labels``: relabel the trials (see training_data.load_dataset); default: as the checkpoint
+    was trained (a baseline trained with --labels stability is validated on stability labels)."""
     model, info = load_checkpoint(resolve_checkpoint(checkpoint))
     if compile:
         compile_head(model)
-    data, shard = load_dataset(dataset, progress=progress)
+    trained = info.get("data") or {}
+    labels = labels or (trained.get("labels") if trained.get("relabelled") else None)
+    data, shard = load_dataset(dataset, progress=progress, labels=labels)
     scenes = np.arange(data.num_scenes) if all_scenes else split_scenes(shard)[1]
     subset = data.subset(scenes)
     metrics, scores, labels = evaluate(model, subset, 8, seed=0, progress=progress)
@@ -39,8 +49,9 @@ def validate(
     item_of_trial = subset.scene_item[subset.trial_scene]
     order = np.concatenate([subset.trials_of(s) for s in range(subset.num_scenes)])
     per_item = {}
-    for k, name in enumerate(subset.item_names):
-        sel = item_of_trial[order] == k
+    families = np.array([family_of(n) for n in subset.item_names])  # variants count with their family
+    for name in sorted(set(families)):
+        sel = np.isin(item_of_trial[order], np.flatnonzero(families == name))
         if sel.any():
             m = binary_metrics(scores[sel], labels[sel])
             per_item[name] = {key: round(m[key], 4) for key in ("count", "positive_rate", "f1", "ap")}
@@ -121,6 +132,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--all-scenes", action="store_true", help="score every scene, not just held-out ones")
     parser.add_argument("--json", action="store_true", help="print JSON")
     parser.add_argument(
+        "--labels",
+        choices=["semantic", "stability"],
+        default=None,
+        help="relabel the trials with today's rule (default: the labels the checkpoint was trained on)",
+    )
+    parser.add_argument(
         "--compile",
         action="store_true",
         help="torch.compile the kernel head (opt-in: slow first call; cache in TORCHINDUCTOR_CACHE_DIR, "
@@ -128,7 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     try:
-        report = validate(args.dataset, args.checkpoint, args.all_scenes, not args.json, args.compile)
+        report = validate(
+            args.dataset, args.checkpoint, args.all_scenes, not args.json, args.compile, args.labels
+        )
     except (DatasetError, CheckpointError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
