@@ -150,3 +150,35 @@ def test_the_nodes_and_the_default_paths_never_import_ray():
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
+
+
+def test_evaluation_placements_on_the_cluster_equal_the_local_ones(cluster, tmp_path):
+    """evaluate_affordance --engine ray: the rates scenes and a whole order as Ray tasks give the
+    very rows of the local run (same checkpoints, seed and torch threads)."""
+    from pack_affordance.checkpoint import resolve_checkpoint
+    from pack_cell.evaluation.fanout import EvalSetup, RayRunner, build
+    from pack_cell.evaluation.orders import pack_order
+    from pack_cell.evaluation.rates import rate_scene
+    from pack_msgs_py.box import BoxSpec
+
+    setup = EvalSetup(
+        developed=str(resolve_checkpoint("developed")),
+        baseline=str(resolve_checkpoint("baseline")),
+        box=BoxSpec(),
+        catalogue="",
+        seed=0,
+        quick=True,
+        retries=1,
+        threads=1,
+    )
+    ev, placers, order_placers = build(setup, tmp_path)
+    local = [rate_scene(ev, placers, "held_out", i) for i in range(3)]
+    order = ["sugar_box", "apple", "chips_can"]
+    local_order = pack_order(ev, order_placers["developed+retries"], order, 0)
+    runner = RayRunner(setup)  # joins the test cluster the fixture connected to
+    try:
+        assert runner.run_scenes("held_out", 3) == local
+        assert runner.run_orders("developed+retries", [order]) == [local_order]
+    finally:
+        runner.close()
+    assert {row["item"] for row in local[0].values()} == {local[0]["developed"]["item"]}

@@ -4,6 +4,7 @@
     evaluate_affordance single novel --out out/eval_single
     evaluate_affordance all --quick --out out/eval_quick   # small samples, a few minutes (CI)
     evaluate_affordance real --recording my_box.bag:apple --out out/eval_real
+    evaluate_affordance rates orders --engine ray --address auto --out out/eval_cluster
 
 Experiments: single (thesis 3.3), novel (3.4), held_out (held-out families and recoloured items,
 10 scenes each), real (3.5, recordings through the camera path), list (3.6), rates (success rates
@@ -42,7 +43,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         metavar="PATH:ITEM",
         help="a user recording (.bag file or ROS 2 bag folder) and the item to score in it (real)",
     )
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads per model (0: torch's default)")
+    ap.add_argument(
+        "--engine",
+        choices=["local", "ray"],
+        default="local",
+        help="ray: the rates scenes and whole orders as Ray tasks (one CPU each; the same rows as a local "
+        "run with the same --threads)",
+    )
+    ap.add_argument("--address", default=None, help="--engine ray: the cluster to join (auto, HOST:6379)")
+    ap.add_argument(
+        "--workers", type=int, default=None, help="--engine ray without --address: CPUs of a local Ray"
+    )
     ap.add_argument("--config", default="", help="cell config (the box; default: the shipped cell.yaml)")
     ap.add_argument(
         "--catalogue", default="", help="YAML file of your own items (--recording ITEM may be one)"
@@ -64,15 +76,13 @@ def _machine() -> str:
 
 def run(args: argparse.Namespace) -> Path:
     from pack_affordance.checkpoint import resolve_checkpoint
-    from pack_affordance.inference import AffordancePredictor
     from pack_cell.config import load_cell_config
     from pack_cell.evaluation import experiments as ex
+    from pack_cell.evaluation.fanout import EvalSetup, RayRunner, build, setup_dict
     from pack_cell.evaluation.held_out import held_out_items
     from pack_cell.evaluation.orders import whole_orders
-    from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, RandomStablePlacer
     from pack_cell.evaluation.rates import success_rates
     from pack_cell.evaluation.report import write_report
-    from pack_sim.packing_sim import PackingSim
 
     chosen = (
         EXPERIMENTS if "all" in args.experiments else tuple(e for e in EXPERIMENTS if e in args.experiments)
@@ -87,39 +97,42 @@ def run(args: argparse.Namespace) -> Path:
         recordings.append((Path(path), item))
     t0 = time.perf_counter()
     out = Path(args.out)
-    sim = PackingSim(n_points=10000, box=load_cell_config(args.config).box, catalogue=args.catalogue or None)
-    for _, item in recordings:
-        sim.library.spec(item)  # unknown item: fail before any work
-    paths = {"developed": resolve_checkpoint(args.developed), "baseline": resolve_checkpoint(args.baseline)}
-    threads = args.threads or None
-    predictors = {name: AffordancePredictor(p, threads=threads) for name, p in paths.items()}
-    models = {name: ModelPlacer(name, predictor) for name, predictor in predictors.items()}
-    baselines = {"random_stable": RandomStablePlacer(), "oracle": OraclePlacer()}
-    ev = ex.Evaluation(sim, models, baselines, out, args.quick, args.seed)
     cell_config = load_cell_config(args.config)
-    thesis_order, retries = cell_config.thesis_order, int(cell_config.defaults()["retries"])
-    order_placers = {
-        **{
-            f"{n}{suffix}": ModelPlacer(f"{n}{suffix}", p, retries=r)
-            for n, p in predictors.items()
-            for suffix, r in (("", 0), ("+retries", retries))
-        },
-        "oracle": baselines["oracle"],
-    }
+    paths = {"developed": resolve_checkpoint(args.developed), "baseline": resolve_checkpoint(args.baseline)}
+    setup = EvalSetup(
+        developed=str(paths["developed"]),
+        baseline=str(paths["baseline"]),
+        box=cell_config.box,
+        catalogue=args.catalogue,
+        seed=args.seed,
+        quick=args.quick,
+        retries=int(cell_config.defaults()["retries"]),
+        threads=args.threads,
+    )
+    ev, rate_placers, order_placers = build(setup, out)
+    for _, item in recordings:
+        ev.sim.library.spec(item)  # unknown item: fail before any work
+    runner = RayRunner(setup, args.address, args.workers) if args.engine == "ray" else None
     runners = {
         "single": lambda: ex.single_items(ev, novel=False),
         "novel": lambda: ex.single_items(ev, novel=True),
         "held_out": lambda: held_out_items(ev),
         "real": lambda: ex.real_data(ev, recordings),
         "list": lambda: ex.packing_lists(ev),
-        "rates": lambda: success_rates(ev, {**models, **baselines}),
-        "orders": lambda: whole_orders(ev, order_placers, thesis_order),
+        "rates": lambda: success_rates(ev, rate_placers, runner.run_scenes if runner else None),
+        "orders": lambda: whole_orders(
+            ev, order_placers, cell_config.thesis_order, runner.run_orders if runner else None
+        ),
     }
     sections = []
-    for name in chosen:
-        t = time.perf_counter()
-        sections.append(runners[name]())
-        print(f"{name}: {time.perf_counter() - t:.0f} s", file=sys.stderr)
+    try:
+        for name in chosen:
+            t = time.perf_counter()
+            sections.append(runners[name]())
+            print(f"{name}: {time.perf_counter() - t:.0f} s", file=sys.stderr)
+    finally:
+        if runner is not None:
+            runner.close()
     meta = {
         "command": "evaluate_affordance " + " ".join(_argv(args)),
         "machine": _machine(),
@@ -128,6 +141,8 @@ def run(args: argparse.Namespace) -> Path:
         "quick": args.quick,
         "experiments": list(chosen),
         "checkpoints": {k: p.name for k, p in paths.items()},
+        "engine": args.engine,
+        "setup": setup_dict(setup),
     }
     return write_report(out, sections, meta)
 

@@ -1,0 +1,121 @@
+"""The evaluation's placements on a Ray cluster: the rates scenes and the whole orders fanned out.
+
+Why Ray, as for data generation (pack_sim.datagen.ray_engine): a rates scene (every placer on one
+seeded scene) and a whole order (one placer, one order from an empty box) are independent, seeded
+units of work, so a cluster scheduler does the fan-out and this module only says what a task is.
+A task builds, once per Ray worker process, the same Evaluation the local run builds (the same
+checkpoints, box, catalogue, seed and torch threads) and runs ``rates.rate_scene`` or
+``orders.pack_order``, the very functions of the local path: the rows come back identical to a
+local run with the same --threads. Ray is imported only here.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from pack_cell.evaluation.experiments import Evaluation
+from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, Placer, RandomStablePlacer
+from pack_msgs_py.box import BoxSpec
+
+SCENES_PER_TASK = 4
+"""Rates scenes per Ray task: a worker's SAPIEN scene and models are reused within and across tasks."""
+
+THREAD_VARS = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@dataclass(frozen=True)
+class EvalSetup:
+    """Everything a worker needs to build the run's Evaluation (plain data: it travels to workers)."""
+
+    developed: str  # checkpoint paths
+    baseline: str
+    box: BoxSpec
+    catalogue: str
+    seed: int
+    quick: bool
+    retries: int  # the '+retries' placers of the orders
+    threads: int  # torch threads per model
+
+
+def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], dict[str, Placer]]:
+    """(evaluation, rates placers, orders placers): what cli.run builds, from a setup."""
+    from pack_affordance.inference import AffordancePredictor
+    from pack_sim.packing_sim import PackingSim
+
+    sim = PackingSim(n_points=10000, box=setup.box, catalogue=setup.catalogue or None)
+    predictors = {
+        name: AffordancePredictor(path, threads=setup.threads or None)
+        for name, path in (("developed", setup.developed), ("baseline", setup.baseline))
+    }
+    models: dict[str, ModelPlacer] = {name: ModelPlacer(name, p) for name, p in predictors.items()}
+    baselines: dict[str, Placer] = {"random_stable": RandomStablePlacer(), "oracle": OraclePlacer()}
+    order_placers: dict[str, Placer] = {}
+    for name, predictor in predictors.items():
+        order_placers[name] = models[name]
+        order_placers[f"{name}+retries"] = ModelPlacer(f"{name}+retries", predictor, retries=setup.retries)
+    order_placers["oracle"] = baselines["oracle"]
+    ev = Evaluation(sim, dict(models), baselines, out, setup.quick, setup.seed)
+    return ev, {**models, **baselines}, order_placers
+
+
+_BUILT: tuple[EvalSetup, tuple] | None = None  # per Ray worker process
+
+
+def _built(setup: EvalSetup) -> tuple[Evaluation, dict[str, Placer], dict[str, Placer]]:
+    global _BUILT
+    if _BUILT is None or _BUILT[0] != setup:
+        _BUILT = (setup, build(setup, Path(os.environ.get("TMPDIR", "/tmp")) / "pack_eval_worker"))
+    return _BUILT[1]
+
+
+def rates_task(setup: EvalSetup, set_name: str, indices: list[int]) -> list[dict[str, dict]]:
+    """Body of one Ray task: some scenes of a rates set, every placer on each."""
+    from pack_cell.evaluation.rates import rate_scene
+
+    ev, placers, _ = _built(setup)
+    return [rate_scene(ev, placers, set_name, i) for i in indices]
+
+
+def order_task(setup: EvalSetup, placer: str, order: list[str], index: int) -> dict:
+    """Body of one Ray task: one whole order by one placer."""
+    from pack_cell.evaluation.orders import pack_order
+
+    ev, _, order_placers = _built(setup)
+    return pack_order(ev, order_placers[placer], order, index)
+
+
+class RayRunner:
+    """``run_scenes`` and ``run_orders`` for rates.success_rates and orders.whole_orders, on Ray."""
+
+    def __init__(self, setup: EvalSetup, address: str | None = None, workers: int | None = None) -> None:
+        from pack_sim.datagen.ray_engine import init_ray
+
+        self.setup = setup
+        self.ray, self.owned = init_ray(address, workers)
+        env = {k: os.environ.get(k, str(setup.threads or 1)) for k in THREAD_VARS}
+        options = {"num_cpus": 1, "max_retries": 3, "runtime_env": {"env_vars": env}}
+        self._rates = self.ray.remote(**options)(rates_task)
+        self._order = self.ray.remote(**options)(order_task)
+
+    def run_scenes(self, set_name: str, n: int) -> list[dict[str, dict]]:
+        chunks = [list(range(i, min(i + SCENES_PER_TASK, n))) for i in range(0, n, SCENES_PER_TASK)]
+        refs = [self._rates.remote(self.setup, set_name, chunk) for chunk in chunks]
+        return [row for chunk in self.ray.get(refs) for row in chunk]
+
+    def run_orders(self, placer: str, orders: list[list[str]]) -> list[dict]:
+        refs = [self._order.remote(self.setup, placer, list(o), j) for j, o in enumerate(orders)]
+        return list(self.ray.get(refs))
+
+    def close(self) -> None:
+        if self.owned:
+            self.ray.shutdown()
+
+
+def setup_dict(setup: EvalSetup) -> dict:
+    """The setup as it goes into results.json (checkpoints by file name: no machine's paths)."""
+    d = asdict(setup)
+    d["box"] = asdict(setup.box)
+    d["developed"], d["baseline"] = Path(setup.developed).name, Path(setup.baseline).name
+    return d
