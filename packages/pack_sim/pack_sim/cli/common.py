@@ -28,9 +28,10 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--mode",
-        choices=["semantic", "random"],
+        choices=["semantic", "random", "order"],
         default="semantic",
-        help="semantic: thesis 2.2 rules; random: uniformly random drops (baseline data)",
+        help="semantic: thesis 2.2 rules; random: uniformly random drops (baseline data); order: the "
+        "rules, items packed in the order given",
     )
     g.add_argument(
         "--ycb-root",
