@@ -1,14 +1,12 @@
 """train_affordance: train the affordance network on a generated interaction dataset.
 
-train_affordance data/semantic --config packages/pack_affordance/config/developed.yaml \
+train_affordance data/variety --config packages/pack_affordance/config/developed.yaml \
     --out out/train/developed
-train_affordance data/stability --config packages/pack_affordance/config/baseline.yaml \
-    --out out/train/baseline
 train_affordance data/variety --labels stability --config packages/pack_affordance/config/baseline.yaml \
-    --out out/train/baseline    # the baseline on the same scenes, stability labels
-train_affordance data/semantic --out /tmp/quick --epochs 1 --max-scenes 64    # a smoke run
-train_affordance data/semantic --config ... --out out/train/developed --resume  # after an interruption
-torchrun --nproc-per-node 2 -m pack_affordance.cli.train data/semantic --out out/train/ddp  # 2 DDP ranks
+    --out out/train/baseline    # the baseline on the same scenes, relabelled by stability
+train_affordance data/variety --out /tmp/quick --epochs 1 --max-scenes 64    # a smoke run
+train_affordance data/variety --config ... --out out/train/developed --resume  # after an interruption
+torchrun --nproc-per-node 2 -m pack_affordance.cli.train data/variety --out out/train/ddp  # 2 DDP ranks
 
 The config is YAML with a `model:` section (pack_affordance.model.ModelConfig fields) and a
 `train:` section (pack_affordance.training.TrainConfig fields, `augment:` nested); command-line

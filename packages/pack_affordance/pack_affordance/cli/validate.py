@@ -1,8 +1,8 @@
 """validate_affordance: a checkpoint's metrics on a dataset's held-out scenes, overall and per item.
 
-validate_affordance data/semantic --checkpoint developed
-validate_affordance data/stability --checkpoint baseline --json > metrics.json
-validate_affordance data/semantic --checkpoint out/train/developed/best.pt --all-scenes
+validate_affordance data/variety --checkpoint developed
+validate_affordance data/variety --checkpoint baseline --json > metrics.json   # its stability labels
+validate_affordance data/variety --checkpoint out/train/developed/best.pt --all-scenes
 
 The held-out scenes are the ones training never sees (every 10th shard); --all-scenes scores
 every scene instead (e.g. a dataset generated only for testing). Trials are scored exactly as

@@ -1,7 +1,7 @@
 """dataset_stats: per-item and per-label counts of a generated dataset, and a PNG of them.
 
-dataset_stats data/semantic                      # prints the tables, writes data/semantic/stats.png
-dataset_stats data/semantic --png /tmp/s.png --json
+dataset_stats data/variety                       # prints the tables, writes data/variety/stats.png
+dataset_stats data/variety --png /tmp/s.png --json
 """
 
 from __future__ import annotations
