@@ -11,6 +11,7 @@ indices, so a Ray cluster can run the orders (pack_cell.evaluation.fanout).
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -71,6 +72,13 @@ def summary(runs: Sequence[dict], feasible: Sequence[bool]) -> dict:
         "first_in_corner": rate_with_interval(sum(r["first_in_corner"] for r in runs), len(runs)),
         "items_placed": rate_with_interval(
             sum(sum(r["success"]) for r in runs), sum(len(r["success"]) for r in runs)
+        ),
+        "first_failures": dict(
+            Counter(
+                f"{r['order'][r['before_failure']]}: {r['rows'][r['before_failure']]['clause']}"
+                for r in runs
+                if not r["completed"]
+            ).most_common()
         ),
     }
 
@@ -141,6 +149,16 @@ def whole_orders(
                     " ".join("+" if ok else "-" for ok in r["success"]),
                 ]
                 for name, r in thesis_runs.items()
+            ],
+        )
+    )
+    section.tables.append(
+        Table(
+            "Where the orders failed first (item: the deciding clause of the rule)",
+            ["placer", "first failures"],
+            [
+                [name, ", ".join(f"{k} x{n}" for k, n in s["first_failures"].items()) or "none"]
+                for name, s in stats.items()
             ],
         )
     )

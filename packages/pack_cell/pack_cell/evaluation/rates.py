@@ -9,6 +9,7 @@ placer, is ``rate_scene``: a plain function of its indices, so a Ray cluster can
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Sequence
 
 from pack_cell.evaluation.experiment_figures import save_rates_png
@@ -128,6 +129,27 @@ def success_rates(ev: Evaluation, placers: dict[str, Placer], run_scenes: RunSce
     section.tables.insert(
         1,
         Table("Developed minus baseline, stable and plausible", ["set", "difference", "95 % interval"], gaps),
+    )
+    why = []
+    for s in SCENE_SETS:
+        for name in ("developed", "baseline"):
+            failed = Counter(
+                r["clause"]
+                for r in section.results["placements"][s.name][name]
+                if not (r["stable"] and r["plausible"])
+            )
+            section.results.setdefault("failures", {}).setdefault(s.name, {})[name] = dict(failed)
+            why.append([s.name, name, ", ".join(f"{c} {k}" for c, k in failed.most_common()) or "none"])
+    section.tables.insert(
+        2,
+        Table(
+            "Why placements failed: the deciding clause of the rule",
+            ["set", "model", "failed placements by clause"],
+            why,
+            "unstable: toppled, kept moving or left the box; contact / overhang: touches or hangs over the "
+            "other class; near_same / far_from_other / corner: on the floor in the wrong place; on_item: "
+            "on an item it may not rest on; outside_box: came to rest outside and was taken out.",
+        ),
     )
     figure = ev.figure("rates_by_set.png")
     save_rates_png(
