@@ -5,7 +5,7 @@ Every figure in the card is read from the checkpoints (config, data digest, trai
 recomputed here (held-out metrics per item, with validate_affordance's code); nothing is typed in.
 Also copies each run's training curves to docs/figures/.
 
-    .venv/bin/python scripts/write_model_card.py [--train-out out/train] [--data data]
+    .venv/bin/python scripts/write_model_card.py [--train-out out/train] [--data data/variety]
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from pack_msgs_py.cloud_files import atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = {"developed": ("semantic", "developed.yaml"), "baseline": ("stability", "baseline.yaml")}
+"""Both train on one simulated dataset: the developed model on its semantic labels, the baseline
+relabelled by stability (train_affordance --labels stability)."""
 
 
 def median_epoch_s(rows: list[dict]) -> float:
@@ -39,23 +41,25 @@ def section(name: str, train_out: Path, data: Path) -> str:
     model, info = load_checkpoint(path)
     cfg = model.config
     labels, config_file = RUNS[name]
-    report = validate(str(data / labels), name, progress=False)
+    report = validate(str(data), name, progress=False)  # on the labels the checkpoint trained on
     o = report["overall"]
     log = train_out / name / "log.csv"
     rows = list(csv.DictReader(open(log))) if log.is_file() else []
     tc = info["train_config"]
+    relabelled = ", relabelled by stability" if info["data"].get("relabelled") else ""
     lines = [
         f"## {name}.pt",
         "",
         f"- Inputs: **{cfg.features}**; labels: **{info['data']['labels']}** "
         f"({'stable and plausible' if labels == 'semantic' else 'stable'}).",
         f"- {parameter_count(model):,} parameters, {path.stat().st_size / 2**20:.1f} MB.",
-        f"- Data: `make data` ({labels} dataset, manifest sha256 "
+        f"- Data: `make data` (the variety dataset{relabelled}, manifest sha256 "
         f"`{info['data']['manifest_sha256'][:16]}...`, "
         f"generator code `{info['data']['code_version']}`); {info['train_scenes']} training scenes "
         f"({info['train_trials']} trials, {100 * info['positive_rate']:.1f} % positive), "
         f"{info['val_scenes']} held-out scenes ({info['val_trials']} trials).",
-        f"- Training: `train_affordance data/{labels} --config packages/pack_affordance/config/{config_file} "
+        f"- Training: `train_affordance {data}{' --labels stability' if labels == 'stability' else ''} "
+        f"--config packages/pack_affordance/config/{config_file} "
         f"--out out/train/{name}`: {tc['epochs']} epochs of {tc['batch_scenes']} scenes per step, Adam "
         f"lr {tc['lr']} x {tc['lr_decay']} per epoch, positive weight {info['pos_weight']:.2f} "
         f"({tc['class_balance']} of the negative/positive ratio), augmentation "
@@ -79,7 +83,8 @@ def section(name: str, train_out: Path, data: Path) -> str:
         ]
     lines += [
         "",
-        "| acting item | trials | positive % | F1 at 0.5 | F1 at the operating threshold | AP |",
+        "| acting family (variants together) | trials | positive % | F1 at 0.5 | F1 at the operating "
+        "threshold | AP |",
         "|---|---|---|---|---|---|",
     ]
     for item, m in report["per_item"].items():
@@ -110,7 +115,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--train-out", default="out/train")
-    parser.add_argument("--data", default="data")
+    parser.add_argument("--data", default="data/variety")
     args = parser.parse_args()
     head = (ROOT / "docs/model_card_head.md").read_text()
     body = "\n".join(section(n, Path(args.train_out), Path(args.data)) for n in RUNS)
