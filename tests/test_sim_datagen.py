@@ -233,3 +233,31 @@ def test_variety_data_has_variants_order_prefixes_and_aimed_drops(tmp_path):
     assert sum(v["trials"] for v in stats["proposals"].values()) == 48
     assert set(stats["clause_positives"]) <= set(CLAUSES)
     assert all(family_of(n) == n for n in stats["per_item"])  # variants counted per family
+
+
+def test_order_prefixes_packed_by_a_model_are_its_own_boxes(tmp_path):
+    """--order-packer: the checkpoint packs the order prefixes through the cell's placement loop;
+    the dataset records which checkpoint (path and sha256), and a changed checkpoint is refused."""
+    from pack_cell.order_prefixes import ModelOrderPacker, checkpoint_tag
+
+    tag = checkpoint_tag("developed")
+    config = DatasetConfig(
+        labels="semantic",
+        scenes=2,
+        trials_per_scene=2,
+        shard_size=2,
+        n_points=1500,
+        m_points=400,
+        seed=4,
+        empty_fraction=0.0,
+        order_fraction=1.0,
+        order_packer=tag,
+        order_model_share=1.0,
+    )
+    generate_dataset(config, tmp_path, workers=1, progress=False)
+    (arrays,) = load_all(tmp_path)
+    assert list(arrays["scene_kind"]) == ["order_model", "order_model"]
+    assert all(json.loads(text) for text in arrays["scene_items"])  # the model put items in the box
+    assert DatasetReader(tmp_path).config.order_packer == tag and len(tag.rpartition("#")[2]) == 16
+    with pytest.raises(ValueError, match="has changed"):
+        ModelOrderPacker(tag.rpartition("#")[0] + "#0000000000000000")

@@ -39,6 +39,15 @@ def parse_shards(text: str | None) -> list[int] | None:
     return out
 
 
+def packer_tag(checkpoint: str) -> str:
+    """The --order-packer checkpoint as the dataset records it (path and sha256 prefix)."""
+    if not checkpoint:
+        return ""
+    from pack_cell.order_prefixes import checkpoint_tag
+
+    return checkpoint_tag(checkpoint)
+
+
 def catalogue_pool(catalogue: str, variety: bool = False) -> dict:
     """With a catalogue file: the file (absolute, the workers may start elsewhere) and a pool of the
     training items plus the file's own items."""
@@ -102,6 +111,14 @@ def main(argv: list[str] | None = None) -> int:
         help="share of trials aimed at places the rule can accept (corners, beside the own class, "
         "far from the other, on stackable tops) instead of uniform points",
     )
+    parser.add_argument(
+        "--order-packer",
+        default="",
+        metavar="CHECKPOINT",
+        help="a checkpoint ('developed' or a path) that packs --order-model-share of the order prefixes "
+        "through the cell's placement loop, so its own mistakes are in the data (default: the rule planner)",
+    )
+    parser.add_argument("--order-model-share", type=float, default=d.order_model_share)
     parser.add_argument("--shards", default=None, help="cluster task: only these shards, e.g. 3 or 0-7,12")
     parser.add_argument(
         "--engine",
@@ -130,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             empty_fraction=args.empty_fraction,
             order_fraction=args.order_fraction,
             proposal_fraction=args.proposal_fraction,
+            order_packer=packer_tag(args.order_packer),
+            order_model_share=args.order_model_share,
             **catalogue_pool(args.catalogue, args.variety),
         )
         t0 = time.perf_counter()

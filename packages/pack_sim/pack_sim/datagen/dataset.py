@@ -53,6 +53,8 @@ class DatasetConfig:
     variety: bool = False  # every item a variant of its pool family (pack_sim.assets.variants)
     order_fraction: float = 0.0  # share of scenes that are the first 1-9 items of an order
     proposal_fraction: float = 0.0  # share of trials aimed at places the rule can accept
+    order_packer: str = ""  # "path#sha": this checkpoint packs a share of the order prefixes
+    order_model_share: float = 0.5  # with order_packer: the share of order scenes the model packs
 
     def __post_init__(self) -> None:
         if self.labels not in ("semantic", "stability"):
@@ -62,7 +64,7 @@ class DatasetConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not 0 <= self.empty_fraction < 1:
             raise ValueError(f"empty_fraction must be in [0, 1), got {self.empty_fraction}")
-        for name in ("order_fraction", "proposal_fraction"):
+        for name in ("order_fraction", "proposal_fraction", "order_model_share"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.empty_fraction + self.order_fraction > 1:
@@ -91,6 +93,8 @@ class DatasetConfig:
             ("variety", False),
             ("order_fraction", 0.0),
             ("proposal_fraction", 0.0),
+            ("order_packer", ""),
+            ("order_model_share", 0.5),
         ):
             if d[name] == off:  # datasets made before these options keep their digest
                 del d[name]
@@ -151,7 +155,7 @@ OPTIONAL_ARRAYS: dict[str, tuple[str, tuple]] = {
     "supports": ("U", ("T",)),  # every partner carrying the item, '|'-joined (absent: just support)
     "touching": ("U", ("T",)),  # every partner it touches, '|'-joined
     "proposal": ("U", ("T",)),  # where the drop was aimed: pack_sim.datagen.proposals.PROPOSAL_KINDS
-    "scene_kind": ("U", ("S",)),  # empty | rule | order | random
+    "scene_kind": ("U", ("S",)),  # empty | rule | order | order_model | random
 }
 """Arrays newer shards carry; older shards without them stay readable."""
 

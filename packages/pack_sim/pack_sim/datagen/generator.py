@@ -96,7 +96,7 @@ class SceneSample:
     items: list[dict]
     acting: ActingItem
     trials: list[dict]
-    kind: str = "rule"  # empty | rule | order | random
+    kind: str = "rule"  # empty | rule | order | order_model | random
 
 
 ORDER_LENGTH = 10
@@ -128,6 +128,22 @@ def with_variants(
     return [variant_name(n, int(rng.choice(variants))) if n in CATALOGUE else n for n in names]
 
 
+_ORDER_PACKER: tuple[str, object] | None = None  # per worker process: (tag, ModelOrderPacker)
+
+
+def order_packer(tag: str):
+    """The checkpoint that packs model order prefixes, loaded once per process. It packs through
+    the cell's placement loop, so it lives in pack_cell, imported only for such datasets."""
+    global _ORDER_PACKER
+    if _ORDER_PACKER is None or _ORDER_PACKER[0] != tag:
+        try:
+            from pack_cell.order_prefixes import ModelOrderPacker
+        except ImportError as exc:  # pragma: no cover - pack_cell is part of this workspace
+            raise DatasetError(f"order_packer needs the pack_cell package: {exc}") from exc
+        _ORDER_PACKER = (tag, ModelOrderPacker(tag))
+    return _ORDER_PACKER[1]
+
+
 def trial_drop(
     planner: ScenePlanner, spec: ItemSpec, xyz: np.ndarray, rng: np.random.Generator, fraction: float
 ) -> tuple[str, int, float]:
@@ -149,7 +165,12 @@ def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: i
     scene_seed = int(rng.integers(2**31))
     kind, items = scene_items_for(config, rng)
     items = with_variants(config, items, looks)
-    sim.reset(scene_seed, items, "order" if kind == "order" else config.scene_mode)
+    if kind == "order" and config.order_packer and looks.random() < config.order_model_share:
+        kind = "order_model"  # the model packs this prefix: its own mistakes are in the box
+        sim.reset(scene_seed, [], config.scene_mode)
+        order_packer(config.order_packer).pack(sim, items, scene_seed)
+    else:
+        sim.reset(scene_seed, items, "order" if kind == "order" else config.scene_mode)
     obs = sim.observe(seed=scene_seed)
     states = sim.item_states()
     index_of = {s["instance"]: k for k, s in enumerate(states)}
