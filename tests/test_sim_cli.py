@@ -56,7 +56,7 @@ def test_run_trial_prints_the_outcome(tmp_path):
     [
         (("--item", "durian", "--x", "0", "--y", "0"), "unknown item 'durian'"),
         (("--item", "apple", "--x", "0.5", "--y", "0"), "outside the box"),
-        (("--items", "apple,kiwi", "--item", "apple", "--x", "0", "--y", "0"), "unknown item 'kiwi'"),
+        (("--items", "apple,durian", "--item", "apple", "--x", "0", "--y", "0"), "unknown item 'durian'"),
         (("--item", "apple", "--x", "0", "--y", "0", "--ycb-root", "/nonexistent/ycb"), "does not exist"),
     ],
 )

@@ -55,7 +55,7 @@ def user_items(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (melon_dir / "textured.obj").write_text("mtllib melon.mtl\nusemtl melon\n" + obj)  # no texture_map.png
     (root / "catalogue.yaml").write_text(
         """items:
-  tea_box: {ycb: 099_tea_box, hard: false, stackable: true, mass: 0.1}
+  herbal_tea: {ycb: 099_tea_box, hard: false, stackable: true, mass: 0.1}
   honey_jar: {ycb: 098_honey_jar, hard: true, stackable: false, mass: 0.45}
   melon: {mesh: ycb/097_melon/google_16k/textured.obj, hard: false, stackable: false, mass: 0.9}
 """
@@ -66,7 +66,7 @@ def user_items(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_items_lie_on_their_stable_pose_and_get_a_colour_when_the_texture_fails(user_items: Path) -> None:
     with pytest.warns(UserWarning) as caught:
         library = ItemLibrary.from_files(user_items / "catalogue.yaml", user_items / "ycb")
-        tea, jar, melon = (library.spec(n) for n in ("tea_box", "honey_jar", "melon"))
+        tea, jar, melon = (library.spec(n) for n in ("herbal_tea", "honey_jar", "melon"))
     # The upright tea box is laid on its largest face: 4 cm tall, not 16.
     assert tea.size[2] == pytest.approx(0.04, abs=1e-3) and max(tea.size[:2]) == pytest.approx(0.16, abs=1e-3)
     assert jar.size[2] == pytest.approx(0.1, abs=2e-3) or jar.size[2] == pytest.approx(0.07, abs=2e-3)
@@ -91,7 +91,7 @@ def test_bad_catalogue_files_and_ycb_roots_say_what_is_wrong(user_items: Path, t
     with pytest.raises(YCBFormatError, match="holds none of the catalogue's YCB folders"):
         ItemLibrary(ycb_root=user_items / "ycb" / "099_tea_box")  # not a YCB root: said, not ignored
     with pytest.raises(CatalogueFileError, match="needs its YCB folder 099_tea_box"):
-        ItemLibrary.from_files(user_items / "catalogue.yaml").mesh("tea_box")  # no --ycb-root
+        ItemLibrary.from_files(user_items / "catalogue.yaml").mesh("herbal_tea")  # no --ycb-root
 
 
 def test_a_sim_builds_and_drops_the_users_items(user_items: Path) -> None:
@@ -99,7 +99,7 @@ def test_a_sim_builds_and_drops_the_users_items(user_items: Path) -> None:
 
     with pytest.warns(UserWarning):
         sim = PackingSim(n_points=2000, ycb_root=user_items / "ycb", catalogue=user_items / "catalogue.yaml")
-        sim.reset(0, ["tea_box", "melon"], require_fit=True)
+        sim.reset(0, ["herbal_tea", "melon"], require_fit=True)
         outcome = sim.place("honey_jar", 0.1, 0.1)
     assert len(sim.item_states()) == 3 and outcome.inside_box
 
@@ -114,7 +114,7 @@ def test_pack_cell_packs_an_order_of_the_users_items(user_items: Path, tmp_path:
     res = subprocess.run(
         [sys.executable, "-m", "pack_cell.bringup", "--quiet", "--timeout", "300"]
         + ["--catalogue", str(user_items / "catalogue.yaml"), "--ycb-root", str(user_items / "ycb")]
-        + ["--order", "tea_box,honey_jar,melon", "--order-id", "mine", "--report-dir", str(tmp_path)],
+        + ["--order", "herbal_tea,honey_jar,melon", "--order-id", "mine", "--report-dir", str(tmp_path)],
         env=env,
         capture_output=True,
         text=True,
@@ -122,7 +122,7 @@ def test_pack_cell_packs_an_order_of_the_users_items(user_items: Path, tmp_path:
     )
     assert res.returncode in (0, 2), res.stdout[-3000:] + res.stderr[-3000:]
     report = json.loads((tmp_path / "mine" / "results.json").read_text())
-    assert [i["item"] for i in report["items"]] == ["tea_box", "honey_jar", "melon"]
+    assert [i["item"] for i in report["items"]] == ["herbal_tea", "honey_jar", "melon"]
     assert sum(i["placed"] for i in report["items"]) >= 2, report["items"]
 
 
@@ -132,7 +132,8 @@ def test_generate_data_takes_the_users_items(user_items: Path, tmp_path: Path) -
     res = subprocess.run(
         [str(exe), "--labels", "semantic", "--scenes", "4", "--trials", "2", "--shard-size", "2"]
         + ["--points", "1000", "--item-points", "500", "--no-progress", "--seed", "3"]
-        + ["--catalogue", str(user_items / "catalogue.yaml"), "--out", str(tmp_path / "data")],
+        + ["--catalogue", str(user_items / "catalogue.yaml"), "--ycb-root", str(user_items / "ycb")]
+        + ["--out", str(tmp_path / "data")],
         capture_output=True,
         text=True,
         timeout=300,
@@ -141,5 +142,6 @@ def test_generate_data_takes_the_users_items(user_items: Path, tmp_path: Path) -
     assert res.returncode == 0, res.stderr[-2000:]
     manifest = json.loads((tmp_path / "data" / "manifest.json").read_text())
     config = manifest["config"]
-    assert {"honey_jar", "melon"} <= set(config["pool"]) and config["catalogue"].endswith("catalogue.yaml")
+    assert {"herbal_tea", "honey_jar", "melon"} <= set(config["pool"])
+    assert config["catalogue"].endswith("catalogue.yaml") and config["ycb_root"].endswith("ycb")
     assert len(list((tmp_path / "data").glob("shard_*.npz"))) == 2

@@ -93,6 +93,12 @@ def main(argv: list[str] | None = None) -> int:
         help="share of empty-box scenes (first item of an order)",
     )
     parser.add_argument(
+        "--ycb-root",
+        default="",
+        help="folder with real YCB models (NNN_name/google_16k/textured.obj), also where a catalogue's "
+        "ycb: items are; every worker must see it at the same path (default: generated meshes)",
+    )
+    parser.add_argument(
         "--variety",
         action="store_true",
         help="items as variants of every training family (sizes, colours and textures drawn "
@@ -147,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             empty_fraction=args.empty_fraction,
             order_fraction=args.order_fraction,
             proposal_fraction=args.proposal_fraction,
+            ycb_root=str(Path(args.ycb_root).resolve()) if args.ycb_root else "",
             order_packer=packer_tag(args.order_packer),
             order_model_share=args.order_model_share,
             **catalogue_pool(args.catalogue, args.variety),

@@ -53,6 +53,7 @@ class DatasetConfig:
     variety: bool = False  # every item a variant of its pool family (pack_sim.assets.variants)
     order_fraction: float = 0.0  # share of scenes that are the first 1-9 items of an order
     proposal_fraction: float = 0.0  # share of trials aimed at places the rule can accept
+    ycb_root: str = ""  # real YCB models (and a catalogue's YCB-folder items); "" = generated meshes
     order_packer: str = ""  # "path#sha": this checkpoint packs a share of the order prefixes
     order_model_share: float = 0.5  # with order_packer: the share of order scenes the model packs
 
@@ -90,6 +91,7 @@ class DatasetConfig:
         d["pool"] = list(self.pool)
         for name, off in (
             ("catalogue", ""),
+            ("ycb_root", ""),
             ("variety", False),
             ("order_fraction", 0.0),
             ("proposal_fraction", 0.0),

@@ -289,7 +289,9 @@ class ShardGenerator:
 
     def __init__(self, config: DatasetConfig) -> None:
         self.config = config
-        self.sim = PackingSim(n_points=config.n_points, catalogue=config.catalogue or None)
+        self.sim = PackingSim(
+            n_points=config.n_points, catalogue=config.catalogue or None, ycb_root=config.ycb_root or None
+        )
         self._item_clouds: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     def item_cloud(self, name: str) -> tuple[np.ndarray, np.ndarray]:
