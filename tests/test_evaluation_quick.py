@@ -111,9 +111,9 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
     for name, by_placer in rates["placements"].items():
         assert set(by_placer) == {"developed", "baseline", "random_stable", "oracle"}
         for placer, placements in by_placer.items():
-            assert len(placements) == 12 and {p["set"] for p in placements} == {name}
+            assert len(placements) == 8 and {p["set"] for p in placements} == {name}
             stable = rates["rates"][name][placer]["stable"]
-            assert stable["k"] == sum(p["stable"] for p in placements) and stable["n"] == 12
+            assert stable["k"] == sum(p["stable"] for p in placements) and stable["n"] == 8
             assert stable["low"] <= stable["rate"] <= stable["high"]
             both = rates["rates"][name][placer]["stable_and_plausible"]["k"]
             assert both == sum(p["stable"] and p["plausible"] for p in placements)

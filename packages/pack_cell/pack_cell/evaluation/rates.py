@@ -78,7 +78,7 @@ RunScenes = Callable[[str, int], list[dict[str, dict]]]
 
 
 def success_rates(ev: Evaluation, placers: dict[str, Placer], run_scenes: RunScenes | None = None) -> Section:
-    n_scenes = 12 if ev.quick else 200
+    n_scenes = 8 if ev.quick else 200
     run_scenes = run_scenes or (lambda name, n: [rate_scene(ev, placers, name, i) for i in range(n)])
     section = Section(
         "rates",
