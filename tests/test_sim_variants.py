@@ -53,7 +53,9 @@ def test_families_labels_follow_physics_and_a_family_per_label_group_is_held_out
     assert labels_from_properties(rigid=True, flat_top=True, bears_load=True) == "hard stackable"
     assert labels_from_properties(rigid=False, flat_top=False, bears_load=False) == "soft nonstackable"
     assert all(CATALOGUE[n].novel for n in HELD_OUT_FAMILIES)
-    assert HELD_OUT_VARIANTS and set(TRAINING_VARIANTS) | set(HELD_OUT_VARIANTS) == set(range(VARIANTS_PER_FAMILY))
+    assert HELD_OUT_VARIANTS and set(TRAINING_VARIANTS) | set(HELD_OUT_VARIANTS) == set(
+        range(VARIANTS_PER_FAMILY)
+    )
     assert all(get_item(variant_name("apple", k)).novel for k in HELD_OUT_VARIANTS)
     assert not any(get_item(variant_name("apple", k)).novel for k in TRAINING_VARIANTS)
 
