@@ -80,8 +80,8 @@ def save_rates_png(
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("rate (95 % Wilson interval)")
     ax.axhline(0.9, color="0.5", lw=0.8, ls="--")
-    ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.06), ncol=len(placers), frameon=False)
-    ax.set_title(title, fontsize=10, pad=26)
+    ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=len(placers), frameon=False)
+    ax.set_title(title, fontsize=10, pad=24)
     fig.tight_layout()
     return save_figure(fig, path)
 
