@@ -17,24 +17,15 @@ import pytest
 # Keep every Ray address on loopback: Ray otherwise swaps 127.0.0.1 for the machine's routable IP.
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
-from pack_sim.datagen.dataset import DatasetConfig, shard_name
+from pack_sim.datagen.dataset import shard_name
 from pack_sim.datagen.generator import generate_dataset
 
 ray = pytest.importorskip("ray")
 from ray.cluster_utils import Cluster  # noqa: E402
+from test_sim_datagen import TINY  # noqa: E402  the same tiny dataset as the local path's tests
 
 from pack_sim.datagen.ray_engine import TASK_NAME, generate_dataset_ray  # noqa: E402
 
-TINY = DatasetConfig(
-    labels="semantic",
-    scenes=4,
-    trials_per_scene=4,
-    shard_size=1,
-    n_points=1500,
-    m_points=400,
-    seed=7,
-    empty_fraction=0.25,
-)
 NODE = {"num_cpus": 1, "node_ip_address": "127.0.0.1", "object_store_memory": 80 * 1024**2}
 BIN = Path(sys.executable).parent
 

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pack_cell.evaluation.experiment_figures import save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
 from pack_cell.evaluation.placers import Placer
-from pack_cell.evaluation.scene_sets import SCENE_SETS, SceneSet
+from pack_cell.evaluation.scene_sets import EMPTY_SHARE, ORDER_SHARE, SCENE_SETS, SceneSet
 from pack_cell.evaluation.statistics import difference_interval, wilson_interval
 
 RATE_METRICS = ("stable", "ms_lt_md", "plausible", "stable_and_plausible")
@@ -87,8 +87,8 @@ def success_rates(ev: Evaluation, placers: dict[str, Placer], run_scenes: RunSce
         "and the baseline (thesis algorithm 1: the best point, no retries), random_stable (random positions "
         "until a simulated drop is stable) and oracle (the plausibility rule with full state over every "
         "corner, a 1 cm floor grid and every stackable top, simulated best first). "
-        f"{100 * 0.1:.0f} % of the scenes are empty boxes and 30 % the first 1-9 items of an order, as in "
-        "training. Sets: "
+        f"{100 * EMPTY_SHARE:.0f} % of the scenes are empty boxes and {100 * ORDER_SHARE:.0f} % the "
+        "first 1-9 items of an order, as in training. Sets: "
         + "; ".join(f"**{s.name}**: {s.title}" for s in SCENE_SETS)
         + ". Stable: came to rest in the box; MS < MD: where both classes are present (special case "
         "applied); plausible: the data's rule where the item came to rest (never when unstable). "
