@@ -9,6 +9,7 @@ from pack_msgs_py.box import PositionOutsideBoxError
 from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.scene_generation import drop_item
 from pack_sim.trial import run_trial
+from pack_sim.world import PackingWorld
 
 
 def test_item_dropped_at_centre_rests_inside_on_the_floor(world):
@@ -65,3 +66,41 @@ def test_bad_trial_input_gets_clear_errors(world):
     with pytest.raises(UnknownItemError, match="durian"):
         run_trial(world, "durian", 0.0, 0.0)
     assert not world.items
+
+
+def test_a_drop_that_lands_at_once_stops_soon_after_it_has_rested_for_hold_time(world):
+    """Rest is checked on a sliding window (every few steps), not on windows aligned to the drop:
+    an item that lands within a few steps is done a few steps after hold_time (0.15 s), not at the
+    end of a second aligned window (0.30 s)."""
+    out = run_trial(world, "sugar_box", 0.0, 0.0)
+    assert out.at_rest and out.stable
+    assert 0.15 < out.sim_time < 0.22
+
+
+def test_footprint_height_is_the_highest_ray_under_the_footprint(world):
+    drop_item(world, "cracker_box", -0.1, 0.0, 0.0)
+    drop_item(world, "apple", 0.1, 0.1, 0.0)
+    rng = np.random.default_rng(0)
+    size = world.library.spec("sugar_box").size
+    for _ in range(20):
+        x, y = rng.uniform(-0.08, 0.08, 2)  # the footprint stays inside the walls
+        yaw = float(rng.uniform(0, np.pi))
+        hx, hy = size[0] / 2, size[1] / 2
+        u, v = np.meshgrid(
+            np.linspace(-hx, hx, max(3, int(np.ceil(2 * hx / 0.01)) + 1)),
+            np.linspace(-hy, hy, max(3, int(np.ceil(2 * hy / 0.01)) + 1)),
+        )
+        px, py = x + np.cos(yaw) * u - np.sin(yaw) * v, y + np.sin(yaw) * u + np.cos(yaw) * v
+        rays = [world.surface_height(float(a), float(b)) for a, b in zip(px.ravel(), py.ravel())]
+        assert world.footprint_height(size, x, y, yaw) == max(rays, key=lambda h: h[0])
+
+
+def test_a_physics_only_world_simulates_exactly_what_a_visual_one_does():
+    """PackingSim's physics world has no render system and no visual meshes; PhysX never sees them."""
+    outcomes = []
+    for visual in (True, False):
+        w = PackingWorld(visual=visual)
+        drop_item(w, "cracker_box", -0.1, -0.08, 0.0)
+        drop_item(w, "apple", 0.1, 0.1, 0.0)
+        outcomes.append([run_trial(w, "bleach_cleanser", -0.02, -0.08), run_trial(w, "pear", 0.05, -0.05)])
+    assert outcomes[0] == outcomes[1]

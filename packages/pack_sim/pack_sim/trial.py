@@ -121,8 +121,7 @@ def run_trial(
     q0 = placed.quaternion_wxyz.copy()
     try:
         world.step()
-        first = world.contacts_with(placed)
-        start_penetration = any(rec["min_separation"] < -cfg.penetration_tol for rec in first.values())
+        start_penetration = world.min_separation(placed) < -cfg.penetration_tol
         at_rest, elapsed = world.settle(
             cfg.max_time, cfg.hold_time, cfg.rest_move, cfg.rest_turn_deg, [placed]
         )

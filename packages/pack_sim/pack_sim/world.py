@@ -8,15 +8,22 @@ the world are directly the placement positions the model predicts.
 from __future__ import annotations
 
 import itertools
+import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 import sapien
 
 from pack_msgs_py.box import BoxSpec
-from pack_msgs_py.poses import quaternion_angle_deg, xyzw_to_wxyz, yaw_to_quaternion
+from pack_msgs_py.poses import xyzw_to_wxyz, yaw_to_quaternion
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.assets.item_library import ItemLibrary
+
+REST_SAMPLE_STEPS = 4
+"""settle() reads the watched poses every this many steps (1/60 s at the default timestep): a
+trial then stops within a few steps of coming to rest, and reading poses stays cheap next to the
+physics steps in between."""
 
 
 @dataclass(frozen=True)
@@ -60,10 +67,14 @@ class PackingWorld:
         library: ItemLibrary | None = None,
         box: BoxSpec | None = None,
         physics: PhysicsConfig | None = None,
+        visual: bool = True,
     ) -> None:
+        """``visual=False``: a physics-only world (no render system, no visual meshes), for a world
+        that is never rendered itself, such as PackingSim's, whose camera looks at a mirror."""
         self.library = library or ItemLibrary()
         self.box = box or BoxSpec()
         self.physics = physics or PhysicsConfig()
+        self.visual = visual
         scene_config = sapien.physx.PhysxSceneConfig()
         scene_config.enable_enhanced_determinism = True
         sapien.physx.set_scene_config(scene_config)
@@ -71,10 +82,11 @@ class PackingWorld:
         body_config.solver_position_iterations = self.physics.position_iterations
         body_config.solver_velocity_iterations = self.physics.velocity_iterations
         sapien.physx.set_body_config(body_config)
-        self.scene = sapien.Scene()
+        self.scene = sapien.Scene() if visual else sapien.Scene([sapien.physx.PhysxCpuSystem()])
         self.scene.set_timestep(self.physics.timestep)
-        self.scene.set_ambient_light([0.45, 0.45, 0.45])
-        self.scene.add_directional_light([0.2, 0.3, -1.0], [0.75, 0.75, 0.72])
+        if visual:
+            self.scene.set_ambient_light([0.45, 0.45, 0.45])
+            self.scene.add_directional_light([0.2, 0.3, -1.0], [0.75, 0.75, 0.72])
         self.items: dict[str, PlacedItem] = {}
         self._counter = itertools.count()
         self._materials: dict[float, sapien.physx.PhysxMaterial] = {}
@@ -106,12 +118,14 @@ class PackingWorld:
         for name, (center, half) in pieces.items():
             builder = self.scene.create_actor_builder()
             builder.add_box_collision(half_size=half, material=mat)
-            builder.add_box_visual(half_size=half, material=color)
+            if self.visual:
+                builder.add_box_visual(half_size=half, material=color)
             entity = builder.build_static(name=f"box_{name}")
             entity.set_pose(sapien.Pose(center))
             self.static_names[entity.per_scene_id] = "floor" if name == "floor" else "wall"
         ground = self.scene.add_ground(
             altitude=-b.floor,
+            render=self.visual,
             render_half_size=[2, 2],
             render_material=sapien.render.RenderMaterial(base_color=[0.35, 0.35, 0.38, 1]),
         )
@@ -135,7 +149,8 @@ class PackingWorld:
         mat = self.material(spec.friction)
         for path in asset.collision_paths:
             builder.add_convex_collision_from_file(str(path), material=mat, density=density)
-        builder.add_visual_from_file(str(asset.visual_path))
+        if self.visual:
+            builder.add_visual_from_file(str(asset.visual_path))
         entity = builder.build(name=instance)
         entity.set_pose(sapien.Pose(np.asarray(position, dtype=float), xyzw_to_wxyz(yaw_to_quaternion(yaw))))
         body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
@@ -145,6 +160,8 @@ class PackingWorld:
 
     def add_visual_item(self, name: str, pose: sapien.Pose, instance: str) -> PlacedItem:
         """A visual-only (kinematic, collision-free) copy of an item, for a rendering mirror."""
+        if not self.visual:
+            raise ValueError("a physics-only world (visual=False) holds no visual items")
         spec = self.library.spec(name)
         builder = self.scene.create_actor_builder()
         builder.add_visual_from_file(str(self.library.asset(name).visual_path))
@@ -191,28 +208,35 @@ class PackingWorld:
         rot_tol_deg: float = 0.5,
         items: list[PlacedItem] | None = None,
     ) -> tuple[bool, float]:
-        """Step until no item moves more than pos_tol / rot_tol_deg over a hold_time window.
+        """Step until no item's pose differs by more than pos_tol / rot_tol_deg from its pose
+        hold_time earlier.
 
         Rest is judged on pose change over a window rather than on instantaneous velocity, because
-        PhysX contacts on flat convex bases can buzz at a few cm/s while the item stays put.
+        PhysX contacts on flat convex bases can buzz at a few cm/s while the item stays put. The
+        window slides: the test (pose now against pose hold_time ago) is made every
+        REST_SAMPLE_STEPS steps rather than once per window laid end to end from the drop, so a
+        trial stops within a few steps of the first moment it holds, not up to a window later;
+        whatever rested under windows end to end rests here too, at the same test.
         Returns (at rest, simulated time).
         """
         dt = self.physics.timestep
-        window = max(1, int(round(hold_time / dt)))
-        watched = list(items if items is not None else self.items.values())
-        before = [(p.position, p.quaternion_wxyz) for p in watched]
+        every = REST_SAMPLE_STEPS
+        span = max(1, math.ceil(max(1, round(hold_time / dt)) / every))  # readings back = hold_time
+        entities = [p.entity for p in (items if items is not None else self.items.values())]
+        tol2 = pos_tol * pos_tol
+        cos_half = math.cos(math.radians(rot_tol_deg) / 2)
+        history: deque[list[tuple[list[float], list[float]]]] = deque(maxlen=span + 1)
+        history.append(_poses(entities))
         steps = int(round(max_time / dt))
+        step = self.scene.step
         for k in range(1, steps + 1):
-            self.scene.step()
-            if k % window:
+            step()
+            if k % every:
                 continue
-            now = [(p.position, p.quaternion_wxyz) for p in watched]
-            if all(
-                np.linalg.norm(p1 - p0) < pos_tol and quaternion_angle_deg(q0, q1) < rot_tol_deg
-                for (p0, q0), (p1, q1) in zip(before, now)
-            ):
+            now = _poses(entities)
+            history.append(now)
+            if len(history) > span and _still(history[0], now, tol2, cos_half):
                 return True, k * dt
-            before = now
         return False, steps * dt
 
     def save_state(self) -> bytes:
@@ -258,7 +282,8 @@ class PackingWorld:
 
         Raycasts a grid no coarser than `spacing` (so a small item under a big one is not missed)
         and treats a footprint that reaches past the inner walls as resting on the rim: the walls
-        are thinner than any grid would reliably hit.
+        are thinner than any grid would reliably hit. The same rays as surface_height, cast in
+        one loop that names only the highest hit (a trial casts about 75).
         """
         hx, hy = spec_size[0] / 2, spec_size[1] / 2
         nu = max(3, int(np.ceil(2 * hx / spacing)) + 1)
@@ -268,11 +293,31 @@ class PackingWorld:
         px, py = x + c * u - s * v, y + s * u + c * v
         if np.abs(px).max() > self.box.half_x or np.abs(py).max() > self.box.half_y:
             return self.box.inner_z, "wall"
-        best = (-np.inf, "none")
-        for qx, qy in zip(px.ravel(), py.ravel()):
-            h = self.surface_height(float(qx), float(qy))
-            if h[0] > best[0]:
-                best = h
+        top = 2.0
+        origins = np.stack([px.ravel(), py.ravel(), np.full(px.size, top)], axis=1).astype(np.float32)
+        raycast = self.scene.physx_system.raycast
+        down = np.array([0, 0, -1], np.float32)
+        best_z, best_hit, missed = -np.inf, None, False
+        for origin in origins:
+            hit = raycast(origin, down, top + 1.0)
+            if hit is None:
+                missed = True
+                continue
+            z = float(hit.position[2])
+            if z > best_z:
+                best_z, best_hit = z, hit
+        if best_hit is None or (missed and -self.box.floor > best_z):
+            return -self.box.floor, "none"
+        return best_z, self.body_name(best_hit.component.entity)
+
+    def min_separation(self, placed: PlacedItem) -> float:
+        """The smallest separation of any contact point of the item (negative: penetration; inf:
+        no contact), what contacts_with reports per partner, without the impulse sums."""
+        best = np.inf
+        for contact in self.scene.get_contacts():
+            if placed.entity in [b.entity for b in contact.bodies]:
+                for point in contact.points:
+                    best = min(best, float(point.separation))
         return best
 
     def contacts_with(self, placed: PlacedItem) -> dict[str, dict[str, float]]:
@@ -298,3 +343,32 @@ class PackingWorld:
         for rec in out.values():
             rec["mean_z"] = rec["z_weighted"] / rec["impulse"] if rec["impulse"] > 0 else np.nan
         return out
+
+
+def _poses(entities: list[sapien.Entity]) -> list[tuple[list[float], list[float]]]:
+    """(position, quaternion) of each entity as plain floats: cheap to read every few steps."""
+    out = []
+    for entity in entities:
+        pose = entity.pose
+        out.append((pose.p.tolist(), pose.q.tolist()))
+    return out
+
+
+def _still(
+    then: list[tuple[list[float], list[float]]],
+    now: list[tuple[list[float], list[float]]],
+    tol2: float,
+    cos_half: float,
+) -> bool:
+    """Every entity moved less than sqrt(tol2) and turned less than 2 acos(cos_half) between two readings."""
+    for (p0, q0), (p1, q1) in zip(then, now):
+        if (p1[0] - p0[0]) ** 2 + (p1[1] - p0[1]) ** 2 + (p1[2] - p0[2]) ** 2 >= tol2:
+            return False
+        dot = abs(q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3])
+        norms = math.sqrt(
+            (q0[0] ** 2 + q0[1] ** 2 + q0[2] ** 2 + q0[3] ** 2)
+            * (q1[0] ** 2 + q1[1] ** 2 + q1[2] ** 2 + q1[3] ** 2)
+        )
+        if dot <= cos_half * norms:
+            return False
+    return True
