@@ -51,7 +51,7 @@ class SimCell:
 
     def predict(self, name: str, request_id: str, seed: int) -> Prediction:
         t = time.perf_counter()
-        cloud = self.sim.observe(seed=seed).cloud
+        cloud = self.sim.observe(seed=seed, instances=False).cloud  # xyz and rgb: no segmentation
         item = self.sim.item_cloud(name, self.item_points)
         present_s = time.perf_counter() - t
         t = time.perf_counter()

@@ -13,7 +13,14 @@ from pack_msgs_py.payloads import PlacementResult, SceneItemState, SceneState
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.assets.item_cloud import ItemCloud, item_cloud
 from pack_sim.assets.item_library import ItemLibrary
-from pack_sim.camera import CameraConfig, CameraFrame, SceneCloud, TopDownCamera, scene_cloud
+from pack_sim.camera import (
+    CameraConfig,
+    CameraFrame,
+    SceneCloud,
+    TopDownCamera,
+    box_window,
+    scene_cloud,
+)
 from pack_sim.geometry import outside_reason
 from pack_sim.scene_generation import GeneratedScene, SceneMode, generate_scene
 from pack_sim.trial import TrialConfig, TrialOutcome, run_trial
@@ -31,9 +38,9 @@ class PackingSim:
 
     Physics and rendering live in two SAPIEN scenes. Every reset builds a fresh physics world, so
     a scene's simulation depends on its seed alone, never on what this process simulated before
-    (PhysX results drift in the last bits with an actor's history); the camera stays in a
-    long-lived view world that mirrors the physics world's items before each render, because a
-    new camera costs seconds of renderer warm-up.
+    (PhysX results drift in the last bits with an actor's history); it is physics-only, as it is
+    never rendered. The camera stays in a long-lived view world that mirrors the physics world's
+    items before each render, because a new camera costs seconds of renderer warm-up.
     """
 
     def __init__(
@@ -48,7 +55,7 @@ class PackingSim:
     ) -> None:
         """``catalogue``: a YAML file of your own items (pack_sim.assets.mesh_items)."""
         self.library = library or ItemLibrary.from_files(catalogue, ycb_root)
-        self.world = PackingWorld(self.library, box)
+        self.world = PackingWorld(self.library, box, visual=False)
         self.view = PackingWorld(self.library, box)
         self.camera = TopDownCamera(self.view, camera)
         self.n_points = n_points
@@ -69,7 +76,7 @@ class PackingSim:
         ``pack_sim.geometry.outside_reason``) raises SceneDoesNotFitError and the previous scene
         stays, as a cell must refuse to start from a box it cannot hold."""
         previous = self.world, self.scene
-        self.world = PackingWorld(self.library, self.world.box, self.world.physics)
+        self.world = PackingWorld(self.library, self.world.box, self.world.physics, visual=False)
         self.scene = generate_scene(self.world, seed, mode, pool, items)
         if require_fit:
             outside = [
@@ -86,10 +93,17 @@ class PackingSim:
                 )
         return self.scene
 
-    def observe(self, seed: int = 0) -> Observation:
-        """Render the camera and return the frame and the downsampled scene cloud in the box frame."""
+    def observe(self, seed: int = 0, instances: bool = True, full_frame: bool = True) -> Observation:
+        """Render the camera and return the frame and the downsampled scene cloud in the box frame.
+
+        ``instances=False``: no segmentation picture, ``cloud.instance`` is None (a cloud of xyz
+        and rgb, as the cell publishes, does not need it). ``full_frame=False``: only the window of
+        the image that can see the box's inside is rendered (``camera.box_window``); the cloud is
+        the full frame's (the same pixels, rendered to within float rounding), the frame is the
+        window (its ``origin`` says where), and the render costs about half."""
         self.view.mirror(self.world)
-        frame = self.camera.capture()
+        window = None if full_frame else box_window(self.camera.config, self.view)
+        frame = self.camera.capture(segmentation=instances, window=window)
         return Observation(frame, scene_cloud(frame, self.view, self.n_points, seed))
 
     def item_cloud(self, name: str, m: int | None = None, seed: int = 0) -> ItemCloud:

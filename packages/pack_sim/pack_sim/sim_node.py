@@ -129,7 +129,7 @@ class SimNode(Node):
     def publish_scene(self, request_id: str = "", error: str = "") -> float:
         """Render, publish the scene cloud and the matching state with one stamp; return it (s)."""
         self.observations += 1
-        cloud = self.sim.observe(seed=self.params["seed"] + self.observations).cloud
+        cloud = self.sim.observe(seed=self.params["seed"] + self.observations, instances=False).cloud
         stamp = self.get_clock().now().to_msg()
         self.scene_pub.publish(cloud_to_msg(cloud.xyz, cloud.rgb, frame_id=BOX_FRAME, stamp=stamp))
         state = dataclasses.replace(

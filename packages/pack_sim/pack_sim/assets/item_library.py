@@ -72,6 +72,7 @@ class ItemLibrary:
         self.asset_dir = Path(asset_dir) if asset_dir else default_asset_dir()
         self._meshes: dict[str, ItemMesh] = {}
         self._assets: dict[str, ItemAsset] = {}
+        self._specs: dict[str, ItemSpec] = {}  # a variant's spec is derived anew on every lookup
 
     @classmethod
     def from_files(
@@ -98,12 +99,14 @@ class ItemLibrary:
 
     def spec(self, name: str) -> ItemSpec:
         """The catalogue entry; for a mesh (a YCB model or your own file) its size is what the mesh
-        measures in its resting pose."""
+        measures in its resting pose. Looked up once per name (a trial asks many times)."""
+        if name in self._specs:
+            return self._specs[name]
         spec = get_item(name, self.catalogue)
-        if self._ycb_folder(spec) is None and not spec.mesh_path:
-            return spec
-        extents = tuple(float(e) for e in self.mesh(name).extents)
-        return replace(spec, size=extents)
+        if self._ycb_folder(spec) is not None or spec.mesh_path:
+            spec = replace(spec, size=tuple(float(e) for e in self.mesh(name).extents))
+        self._specs[name] = spec
+        return spec
 
     def mesh(self, name: str) -> ItemMesh:
         if name not in self._meshes:
@@ -130,6 +133,10 @@ class ItemLibrary:
             else:
                 self._meshes[name] = procedural_meshes.generate_item_mesh(spec)
         return self._meshes[name]
+
+    def visual_bounds(self, name: str) -> np.ndarray:
+        """(2, 3) bounds of the item's visual mesh in its actor frame: what a camera can see of it."""
+        return np.asarray(self.mesh(name).visual.bounds, dtype=float)
 
     def _ycb_folder(self, spec: ItemSpec) -> Path | None:
         if self.ycb_root is None or not spec.ycb_id:
