@@ -158,8 +158,19 @@ def trial_drop(
     return "uniform", int(rng.integers(len(xyz))), trial_yaw(rng, spec.shape)
 
 
-def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: int) -> SceneSample:
-    """Build scene i, observe it, and run its K trials from the restored scene state."""
+@dataclass
+class BuiltScene:
+    """Scene i built in the sim's fresh physics world: its seed, kind, and the random streams that
+    its trials go on drawing from."""
+
+    scene_seed: int
+    kind: str
+    rng: np.random.Generator
+    looks: np.random.Generator
+
+
+def build_scene_for(sim: PackingSim, config: DatasetConfig, scene_index: int) -> BuiltScene:
+    """Build scene i in a fresh physics world: the state every one of its trials starts from."""
     rng = scene_rng(config, scene_index)
     looks = np.random.default_rng(np.random.SeedSequence([config.seed, 3, scene_index]))  # variants
     scene_seed = int(rng.integers(2**31))
@@ -171,12 +182,21 @@ def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: i
         order_packer(config.order_packer).pack(sim, items, scene_seed)
     else:
         sim.reset(scene_seed, items, "order" if kind == "order" else config.scene_mode)
-    obs = sim.observe(seed=scene_seed)
+    return BuiltScene(scene_seed, kind, rng, looks)
+
+
+def generate_scene_sample(sim: PackingSim, config: DatasetConfig, scene_index: int) -> SceneSample:
+    """Build scene i, observe it, and run its K trials from the restored scene state.
+
+    One render per scene, of only the pixels that can see the box's inside (the cloud is the full
+    frame's; ``PackingSim.observe``)."""
+    built = build_scene_for(sim, config, scene_index)
+    scene_seed, kind, rng, looks = built.scene_seed, built.kind, built.rng, built.looks
+    obs = sim.observe(seed=scene_seed, full_frame=False)
     states = sim.item_states()
     index_of = {s["instance"]: k for k, s in enumerate(states)}
-    instance = np.array(
-        [index_of.get(name, -1 if name == "floor" else -2) for name in obs.cloud.instance], dtype=np.int16
-    )
+    code = {name: index_of.get(name, -1 if name == "floor" else -2) for name in set(obs.cloud.instance)}
+    instance = np.fromiter(map(code.__getitem__, obs.cloud.instance), np.int16, len(obs.cloud))
     acting = with_variants(config, [acting_item_for(config, scene_index)], looks)[0]
     spec = sim.library.spec(acting)
     acting_item = ActingItem(spec.name, spec.hard, spec.stackable, spec.size)
@@ -300,13 +320,17 @@ class ShardGenerator:
             self._item_clouds[name] = (cloud.xyz, cloud.rgb)
         return self._item_clouds[name]
 
-    def generate(self, shard: int, on_scene=None) -> tuple[dict[str, np.ndarray], dict]:
+    def generate(self, shard: int, on_scene=None, on_sample=None) -> tuple[dict[str, np.ndarray], dict]:
+        """The shard's arrays and header; ``on_scene(trials, positives)`` after each scene (progress),
+        ``on_sample(SceneSample)`` too (the raw outcomes, e.g. for a benchmark)."""
         samples = []
         for i in self.config.shard_scenes(shard):
             sample = generate_scene_sample(self.sim, self.config, i)
             samples.append(sample)
             if on_scene is not None:
                 on_scene(len(sample.trials), sum(t["label"] for t in sample.trials))
+            if on_sample is not None:
+                on_sample(sample)
         clouds = {s.acting.name: self.item_cloud(s.acting.name) for s in samples}
         arrays = shard_arrays(samples, clouds)
         header = {
