@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 import uuid
 
@@ -81,6 +82,13 @@ PARAMETERS = (
     Param("camera_fy", 615.0, "Focal length y (px)."),
     Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue."),
     Param("catalogue", "", "YAML file of your own items from meshes; empty = the built-in catalogue."),
+    Param(
+        "render_threads",
+        0,
+        "Threads of the CPU renderer (lavapipe's LP_NUM_THREADS), set before the first render; "
+        "0 = its default, one per core.",
+        read_only=True,
+    ),
     *box_parameter_table(),
 )
 
@@ -92,6 +100,8 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("sim_node")
         self.params = p = declare_parameters(self, PARAMETERS)
+        if p["render_threads"] > 0:  # Mesa reads it when the renderer's device is created (below)
+            os.environ["LP_NUM_THREADS"] = str(p["render_threads"])
         camera = CameraConfig(
             width=p["image_width"],
             height=p["image_height"],
