@@ -33,10 +33,11 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
-import platform
 import statistics
 import tempfile
 import time
+
+from bench_foundation import machine
 
 from pack_sim.datagen.dataset import DatasetConfig
 from pack_sim.datagen.generator import (
@@ -51,15 +52,6 @@ RECIPES = {
     "default": {},
     "variety": {"variety": True, "order_fraction": 0.3, "proposal_fraction": 0.5},
 }
-
-
-def machine() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), "")
-    except OSError:
-        model = platform.processor()
-    return f"{model or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def bare_physics(gen: ShardGenerator, samples: list[SceneSample]) -> tuple[float, int]:
