@@ -161,9 +161,7 @@ class TopDownCamera:
         side = next((s for s in WINDOW_SIDES if s >= max(u1 - u0, v1 - v0)), None)
         if side is None or side >= max(c.width, c.height):
             return self.camera, (0, 0)
-        w, h = min(side, c.width), min(side, c.height)
-        if w * h >= c.width * c.height:
-            return self.camera, (0, 0)
+        w, h = min(side, c.width), min(side, c.height)  # smaller than the image: side < its longer edge
         ou = min(max(0, (u0 + u1 - w) // 2), c.width - w)
         ov = min(max(0, (v0 + v1 - h) // 2), c.height - h)
         camera = self._windows.get((w, h))

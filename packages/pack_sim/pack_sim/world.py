@@ -20,6 +20,8 @@ from pack_msgs_py.poses import xyzw_to_wxyz, yaw_to_quaternion
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.assets.item_library import ItemLibrary
 
+_DOWN = np.array([0, 0, -1], np.float32)
+
 REST_SAMPLE_STEPS = 4
 """settle() reads the watched poses every this many steps (1/60 s at the default timestep): a
 trial then stops within a few steps of coming to rest, and reading poses stays cheap next to the
@@ -268,12 +270,14 @@ class PackingWorld:
 
     def surface_height(self, x: float, y: float, top: float = 2.0) -> tuple[float, str]:
         """Height of the highest surface under (x, y) and the name of what it belongs to."""
-        hit = self.scene.physx_system.raycast(
-            np.array([x, y, top], np.float32), np.array([0, 0, -1], np.float32), top + 1.0
-        )
+        hit = self._ray_down(x, y, top)
         if hit is None:
             return -self.box.floor, "none"
         return float(hit.position[2]), self.body_name(hit.component.entity)
+
+    def _ray_down(self, x: float, y: float, top: float = 2.0) -> sapien.physx.PhysxRayHit | None:
+        """The first hit of a ray straight down from (x, y, top), or None."""
+        return self.scene.physx_system.raycast(np.array([x, y, top], np.float32), _DOWN, top + 1.0)
 
     def footprint_height(
         self, spec_size: tuple[float, float, float], x: float, y: float, yaw: float, spacing: float = 0.01
@@ -293,13 +297,9 @@ class PackingWorld:
         px, py = x + c * u - s * v, y + s * u + c * v
         if np.abs(px).max() > self.box.half_x or np.abs(py).max() > self.box.half_y:
             return self.box.inner_z, "wall"
-        top = 2.0
-        origins = np.stack([px.ravel(), py.ravel(), np.full(px.size, top)], axis=1).astype(np.float32)
-        raycast = self.scene.physx_system.raycast
-        down = np.array([0, 0, -1], np.float32)
         best_z, best_hit, missed = -np.inf, None, False
-        for origin in origins:
-            hit = raycast(origin, down, top + 1.0)
+        for qx, qy in zip(px.ravel().tolist(), py.ravel().tolist()):
+            hit = self._ray_down(qx, qy)
             if hit is None:
                 missed = True
                 continue
