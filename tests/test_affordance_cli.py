@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from affordance_helpers import SMALL
@@ -75,6 +76,46 @@ def test_training_resumes_exactly_where_it_stopped(trained, tiny_dataset, small_
     two.write_text(yaml.safe_dump(cfg))
     r = run("train_affordance", str(tiny_dataset), "--config", str(two), "--out", str(stopped), *resume)
     assert r.returncode == 2 and "another config" in r.stderr
+
+
+def test_training_on_several_datasets_holds_out_shards_of_each(tiny_dataset, small_config, tmp_path):
+    """Two datasets train as one: both datasets' trials, every 10th shard of each held out, and
+    the checkpoint names its data by one digest over both manifests, with each dataset listed."""
+    import shutil
+
+    second = tmp_path / "second"
+    shutil.copytree(tiny_dataset, second)
+    out = tmp_path / "run"
+    r = run(
+        "train_affordance",
+        *(str(tiny_dataset), str(second)),
+        *("--config", str(small_config), "--out", str(out), "--quiet"),
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["train_trials"] == 2 * 72 and summary["val_trials"] == 2 * 8
+    data = summary["data"]
+    assert [part["dataset"] for part in data["parts"]] == [str(tiny_dataset), str(second)]
+    digests = {part["manifest_sha256"] for part in data["parts"]}
+    assert len(data["manifest_sha256"]) == 64 and data["manifest_sha256"] not in digests
+    assert data["labels"] == "semantic" and not data["relabelled"]
+
+
+def test_concatenated_trial_sets_keep_every_scene_its_item(tiny_dataset):
+    from pack_affordance.training_data import concat_trial_sets, load_dataset
+
+    data, _ = load_dataset(tiny_dataset, progress=False)
+    halves = [data.subset(np.arange(5, 10)), data.subset(np.arange(0, 5))]
+    joined = concat_trial_sets(halves)
+    order = np.r_[5:10, 0:5]
+    assert np.array_equal(joined.scene_xyz, data.scene_xyz[order])
+    assert [joined.item_names[i] for i in joined.scene_item] == [
+        data.item_names[i] for i in data.scene_item[order]
+    ]
+    for new, old in enumerate(order):
+        a, b = joined.trials_of(new), data.trials_of(old)
+        assert np.array_equal(joined.label[a], data.label[b])
+        assert np.array_equal(joined.trial_xyz[a], data.trial_xyz[b])
 
 
 def test_training_reports_bad_input(tiny_dataset, tmp_path):

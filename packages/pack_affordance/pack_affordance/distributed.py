@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
+
+ShardKey = TypeVar("ShardKey", int, tuple[int, int])
 
 
 @dataclass(frozen=True)
@@ -83,8 +86,9 @@ def all_reduce_sum(value: float, device) -> float:
     return float(t.item())
 
 
-def rank_shards(train_shards: list[int], world: int, rank: int) -> list[int]:
-    """Rank r's share of the training shards: every world-th one, starting at r."""
+def rank_shards(train_shards: list[ShardKey], world: int, rank: int) -> list[ShardKey]:
+    """Rank r's share of the training shards (shard indices, or (dataset, shard) pairs): every
+    world-th one, starting at r."""
     return sorted(train_shards)[rank::world]
 
 

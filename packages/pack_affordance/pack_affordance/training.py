@@ -470,6 +470,7 @@ def train(
         "train_trials": info["train_trials"],
         "val_trials": info["val_trials"],
         "parameters": info["parameters"],
+        "data": data_info,
         "checkpoint": str(out / "best.pt"),
     }
     text = json.dumps(summary, indent=2)

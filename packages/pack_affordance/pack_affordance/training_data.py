@@ -10,6 +10,7 @@ trial yaw is applied to the kernel instead).
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,6 +125,56 @@ def load_dataset(
         ),
         np.concatenate([np.full(len(a["scene_index"]), i) for i, a in parts]),
     )
+
+
+def concat_trial_sets(parts: Sequence[TrialSet]) -> TrialSet:
+    """Several TrialSets as one: scenes and trials in order, items merged by name (the first
+    dataset's cloud of a name is kept, as load_dataset does across shards)."""
+    if not parts:
+        raise ValueError("no trial sets to concatenate")
+    names: list[str] = []
+    item_xyz, item_rgb = [], []
+    remap = []
+    for part in parts:
+        for k, name in enumerate(part.item_names):
+            if name not in names:
+                names.append(name)
+                item_xyz.append(part.item_xyz[k])
+                item_rgb.append(part.item_rgb[k])
+        remap.append(np.array([names.index(n) for n in part.item_names], dtype=np.int64))
+    offsets = np.cumsum([0] + [p.num_scenes for p in parts])
+    return TrialSet(
+        np.concatenate([p.scene_xyz for p in parts]),
+        np.concatenate([p.scene_rgb for p in parts]),
+        np.concatenate([r[p.scene_item] for p, r in zip(parts, remap)]),
+        names,
+        np.stack(item_xyz),
+        np.stack(item_rgb),
+        np.concatenate([p.trial_scene + off for p, off in zip(parts, offsets)]),
+        np.concatenate([p.trial_point for p in parts]),
+        np.concatenate([p.trial_xyz for p in parts]),
+        np.concatenate([p.trial_yaw for p in parts]),
+        np.concatenate([p.label for p in parts]),
+        np.concatenate([p.clause for p in parts]),
+    )
+
+
+def load_datasets(
+    folders: Sequence[str | Path],
+    shards: Sequence[list[int] | None] | None = None,
+    progress: bool = True,
+    labels: str | None = None,
+) -> tuple[TrialSet, np.ndarray]:
+    """Several datasets (yours next to the shipped recipe's, a second round of data) as one
+    TrialSet, with each scene's shard index in its own dataset, so split_scenes holds out every
+    VALIDATION_EVERY-th shard of each. ``shards``: per folder, the shards to load (None: all)."""
+    shards = [None] * len(folders) if shards is None else list(shards)
+    if len(shards) != len(folders):
+        raise ValueError(f"{len(folders)} datasets but {len(shards)} shard lists")
+    loaded = [load_dataset(f, s, progress, labels) for f, s in zip(folders, shards) if s is None or len(s)]
+    if not loaded:
+        raise ValueError("no shards to load")
+    return concat_trial_sets([d for d, _ in loaded]), np.concatenate([sh for _, sh in loaded])
 
 
 def split_scenes(scene_shard: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

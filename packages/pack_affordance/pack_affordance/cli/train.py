@@ -6,11 +6,13 @@ train_affordance data/variety --labels stability --config packages/pack_affordan
     --out out/train/baseline    # the baseline on the same scenes, relabelled by stability
 train_affordance data/variety --out /tmp/quick --epochs 1 --max-scenes 64    # a smoke run
 train_affordance data/variety --config ... --out out/train/developed --resume  # after an interruption
+train_affordance data/variety data/variety_r2 data/mine --out out/train/mine  # several datasets as one
 torchrun --nproc-per-node 2 -m pack_affordance.cli.train data/variety --out out/train/ddp  # 2 DDP ranks
 
 The config is YAML with a `model:` section (pack_affordance.model.ModelConfig fields) and a
 `train:` section (pack_affordance.training.TrainConfig fields, `augment:` nested); command-line
 options override it. Writes best.pt, last.pt, log.csv, curves.png and summary.json to --out.
+Several datasets train as one: every 10th shard of each is held out for validation.
 Under torchrun (any --nnodes, --nproc-per-node) each rank reads its share of the training shards and
 trains with DistributedDataParallel (gloo on CPU, NCCL with --device cuda); rank 0 writes --out.
 """
@@ -18,6 +20,7 @@ trains with DistributedDataParallel (gloo on CPU, NCCL with --device cuda); rank
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -29,7 +32,7 @@ from pack_affordance import distributed as dist_mod
 from pack_affordance.checkpoint import CheckpointError
 from pack_affordance.model import ModelConfig
 from pack_affordance.training import TrainConfig, train
-from pack_affordance.training_data import VALIDATION_EVERY, load_dataset, manifest_digest, split_scenes
+from pack_affordance.training_data import VALIDATION_EVERY, load_datasets, manifest_digest, split_scenes
 from pack_sim.datagen.dataset import DatasetError, Manifest
 
 
@@ -53,7 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="train_affordance", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("dataset", help="dataset folder (with manifest.json), from generate_data")
+    parser.add_argument(
+        "dataset", nargs="+", help="dataset folder(s) (with manifest.json), from generate_data"
+    )
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--config", default=None, help="YAML config (see packages/pack_affordance/config)")
     parser.add_argument("--features", choices=["xyzrgb", "xyz"], default=None)
@@ -86,21 +91,21 @@ def main(argv: list[str] | None = None) -> int:
             train_d.setdefault("augment", {})["enabled"] = False
         model_config = ModelConfig.from_dict(model_d)
         train_config = TrainConfig.from_dict(train_d)
-        manifest = Manifest.load(Path(args.dataset))
+        manifests = [Manifest.load(Path(d)) for d in args.dataset]
+        data_info = dataset_info(args.dataset, manifests, args.labels)
         dist = dist_mod.from_environment()
         if dist.active:
-            return train_distributed(args, dist, manifest, model_config, train_config)
-        data, scene_shard = load_dataset(args.dataset, progress=not args.quiet, labels=args.labels)
+            return train_distributed(args, dist, manifests, data_info, model_config, train_config)
+        data, scene_shard = load_datasets(args.dataset, progress=not args.quiet, labels=args.labels)
         train_idx, val_idx = split_scenes(scene_shard)
         if args.max_scenes is not None:
             train_idx = train_idx[: args.max_scenes]
             val_idx = val_idx[: max(args.max_scenes // 4, 8)]
         if len(train_idx) == 0 or len(val_idx) == 0:
             raise ValueError(
-                f"{args.dataset} is too small to hold out scenes: it needs at least 10 shards "
-                f"(has {len(set(scene_shard))})"
+                f"{' + '.join(args.dataset)} is too small to hold out scenes: it needs at least "
+                f"{VALIDATION_EVERY} shards (has {len(set(scene_shard))})"
             )
-        data_info = dataset_info(args.dataset, manifest, args.labels)
         summary = train(
             data.subset(train_idx),
             data.subset(val_idx),
@@ -119,40 +124,64 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def dataset_info(dataset: str, manifest: Manifest, labels: str | None = None) -> dict:
+def dataset_info(datasets: list[str], manifests: list[Manifest], labels: str | None = None) -> dict:
+    """What a checkpoint was trained on. Several datasets: their manifests' digests in `parts`, and
+    one manifest_sha256 over them all (in order), so a checkpoint still names its data by one hash."""
+    stored = sorted({m.config.labels for m in manifests})
+    if labels is None and len(stored) > 1:
+        raise ValueError(
+            f"the datasets store different labels ({', '.join(stored)}): pass --labels to relabel them alike"
+        )
+    parts = [
+        {
+            "dataset": str(d),
+            "manifest_sha256": manifest_digest(d),
+            "config_digest": m.config.digest(),
+            "code_version": m.code_version,
+        }
+        for d, m in zip(datasets, manifests)
+    ]
+    info = {"labels": labels or stored[0], "relabelled": labels is not None}
+    if len(parts) == 1:
+        return {**parts[0], **info}
+    joined = "".join(p["manifest_sha256"] for p in parts).encode()
     return {
-        "dataset": str(dataset),
-        "labels": labels or manifest.config.labels,
-        "relabelled": labels is not None,
-        "manifest_sha256": manifest_digest(dataset),
-        "config_digest": manifest.config.digest(),
-        "code_version": manifest.code_version,
+        "dataset": " + ".join(p["dataset"] for p in parts),
+        **info,
+        "manifest_sha256": hashlib.sha256(joined).hexdigest(),
+        "parts": parts,
     }
 
 
 def train_distributed(
     args: argparse.Namespace,
     dist: dist_mod.Dist,
-    manifest: Manifest,
+    manifests: list[Manifest],
+    data_info: dict,
     model_config: ModelConfig,
     train_config: TrainConfig,
 ) -> int:
     """One torchrun rank: join the group, load this rank's training shards (and the held-out ones on
-    rank 0), train with DDP; only rank 0 prints the summary."""
+    rank 0), train with DDP; only rank 0 prints the summary. With several datasets the ranks share
+    out their (dataset, shard) pairs."""
     device = dist_mod.init_process_group(dist, args.device)
     try:
-        shards = sorted(manifest.shards)
-        val_shards = [s for s in shards if s % VALIDATION_EVERY == VALIDATION_EVERY - 1]
-        train_shards = [s for s in shards if s not in set(val_shards)]
+        shards = [(d, s) for d, m in enumerate(manifests) for s in sorted(m.shards)]
+        val_shards = [(d, s) for d, s in shards if s % VALIDATION_EVERY == VALIDATION_EVERY - 1]
+        train_shards = [p for p in shards if p not in set(val_shards)]
         mine = dist_mod.rank_shards(train_shards, dist.world, dist.rank)
         if not mine or not val_shards:
             raise ValueError(
-                f"{args.dataset}: {len(train_shards)} training and {len(val_shards)} held-out shards "
-                f"cannot feed {dist.world} ranks"
+                f"{' + '.join(args.dataset)}: {len(train_shards)} training and {len(val_shards)} held-out "
+                f"shards cannot feed {dist.world} ranks"
             )
         quiet = args.quiet or not dist.is_main
-        train_set, _ = load_dataset(args.dataset, mine, progress=not quiet, labels=args.labels)
-        val_set, _ = load_dataset(args.dataset, val_shards, progress=not quiet, labels=args.labels)
+
+        def load(pairs: list[tuple[int, int]]):
+            per = [[s for d, s in pairs if d == k] for k in range(len(manifests))]
+            return load_datasets(args.dataset, per, progress=not quiet, labels=args.labels)[0]
+
+        train_set, val_set = load(mine), load(val_shards)
         if args.max_scenes is not None:
             train_set = train_set.subset(np.arange(min(train_set.num_scenes, args.max_scenes // dist.world)))
             val_set = val_set.subset(np.arange(min(val_set.num_scenes, max(args.max_scenes // 4, 8))))
@@ -162,7 +191,7 @@ def train_distributed(
             model_config,
             train_config,
             args.out,
-            dataset_info(args.dataset, manifest, args.labels),
+            data_info,
             resume=args.resume,
             progress=not quiet,
             device=device,
