@@ -15,6 +15,8 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from tqdm import tqdm
+
 from pack_cell.evaluation.experiments import Evaluation
 from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, Placer, RandomStablePlacer
 from pack_msgs_py.box import BoxSpec
@@ -102,11 +104,13 @@ class RayRunner:
     def run_scenes(self, set_name: str, n: int) -> list[dict[str, dict]]:
         chunks = [list(range(i, min(i + SCENES_PER_TASK, n))) for i in range(0, n, SCENES_PER_TASK)]
         refs = [self._rates.remote(self.setup, set_name, chunk) for chunk in chunks]
-        return [row for chunk in self.ray.get(refs) for row in chunk]
+        bar = tqdm(refs, desc=f"rates: {set_name} (ray)", unit="task", leave=False)
+        return [row for ref in bar for row in self.ray.get(ref)]
 
     def run_orders(self, placer: str, orders: list[list[str]]) -> list[dict]:
         refs = [self._order.remote(self.setup, placer, list(o), j) for j, o in enumerate(orders)]
-        return list(self.ray.get(refs))
+        bar = tqdm(refs, desc=f"orders: {placer} (ray)", unit="order", leave=False)
+        return [self.ray.get(ref) for ref in bar]
 
     def close(self) -> None:
         if self.owned:

@@ -15,6 +15,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from tqdm import tqdm
 
 from pack_cell.evaluation.experiment_figures import save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
@@ -92,7 +93,10 @@ def whole_orders(
     n_orders, length = (2, 4) if ev.quick else (30, 10)
     orders = random_orders(ev.seed, n_orders, length)
     run_orders = run_orders or (
-        lambda name, todo: [pack_order(ev, placers[name], o, j) for j, o in enumerate(todo)]
+        lambda name, todo: [
+            pack_order(ev, placers[name], o, j)
+            for j, o in enumerate(tqdm(todo, desc=f"orders: {name}", unit="order", leave=False))
+        ]
     )
     section = Section(
         "orders",

@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Sequence
 
+from tqdm import tqdm
+
 from pack_cell.evaluation.experiment_figures import save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
 from pack_cell.evaluation.placers import Placer
@@ -79,7 +81,12 @@ RunScenes = Callable[[str, int], list[dict[str, dict]]]
 
 def success_rates(ev: Evaluation, placers: dict[str, Placer], run_scenes: RunScenes | None = None) -> Section:
     n_scenes = 8 if ev.quick else 200
-    run_scenes = run_scenes or (lambda name, n: [rate_scene(ev, placers, name, i) for i in range(n)])
+    run_scenes = run_scenes or (
+        lambda name, n: [
+            rate_scene(ev, placers, name, i)
+            for i in tqdm(range(n), desc=f"rates: {name}", unit="scene", leave=False)
+        ]
+    )
     section = Section(
         "rates",
         "Success rates in distribution, held out and recoloured",
