@@ -168,8 +168,8 @@ def test_evaluation_placements_on_the_cluster_equal_the_local_ones(cluster, tmp_
     local_order = pack_order(ev, order_placers["developed+retries"], order, 0)
     runner = RayRunner(setup)  # joins the test cluster the fixture connected to
     try:
-        assert runner.run_scenes("held_out", 3) == local
-        assert runner.run_orders("developed+retries", [order]) == [local_order]
+        assert list(runner.run_scenes("held_out", [0, 1, 2])) == local
+        assert list(runner.run_orders("developed+retries", [(0, order)])) == [local_order]
     finally:
         runner.close()
     assert {row["item"] for row in local[0].values()} == {local[0]["developed"]["item"]}

@@ -82,6 +82,15 @@ def test_wilson_interval_matches_the_textbook_values() -> None:
         wilson_interval(3, 0)
 
 
+def test_wilson_interval_always_holds_the_rate() -> None:
+    """0 of 200 once came out with a lower bound a hair above 0 (rounding), and the rates figure's
+    error bars then failed on a negative length, at the end of a 45-minute evaluation."""
+    for n in range(1, 301):
+        for k in range(n + 1):
+            low, high = wilson_interval(k, n)
+            assert 0.0 <= low <= k / n <= high <= 1.0, (k, n)
+
+
 def test_difference_interval_matches_newcombe() -> None:
     d, low, high = difference_interval(56, 70, 48, 80)  # Newcombe (1998) method 10: 0.0524 to 0.3339
     assert (

@@ -138,3 +138,20 @@ def test_whole_orders_count_from_their_runs(report: Path) -> None:
             assert run["success"] == ok and run["before_failure"] == (ok + [False]).index(False)
             assert run["first_in_corner"] == (ok[0] and run["rows"][0]["clause"] == "corner")
     assert len(orders["thesis_order"]["developed"]["success"]) == 7
+
+
+def test_a_rerun_resumes_from_the_journal(report: Path, tmp_path: Path) -> None:
+    """Every rates scene and order is journalled as it lands: the same command into the same folder
+    after a kill (its last line cut off) recomputes only what is missing, with the same results."""
+    first = json.loads((report / "results.json").read_text())["experiments"]
+    lines = (report / "journal.jsonl").read_text().splitlines()
+    assert len(lines) == 3 * 8 * 1 + 5 * (2 + 1)  # 8 scenes a set (rows of every placer), orders
+    out = tmp_path / "again"
+    out.mkdir()
+    (out / "journal.jsonl").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
+    assert main(["rates", "orders", "--quick", "--out", str(out), "--threads", "2"]) == 0
+    again = json.loads((out / "results.json").read_text())
+    assert again["meta"]["journal_rows_reused"] == len(lines) - 1 and again["meta"]["pending"] == []
+    for name in ("rates", "orders"):
+        assert again["experiments"][name]["results"] == first[name]["results"], name
+    assert "earlier, interrupted run" in (out / "report.md").read_text()

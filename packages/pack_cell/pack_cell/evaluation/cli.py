@@ -80,6 +80,7 @@ def run(args: argparse.Namespace) -> Path:
     from pack_cell.evaluation import experiments as ex
     from pack_cell.evaluation.fanout import EvalSetup, RayRunner, build, setup_dict
     from pack_cell.evaluation.held_out import held_out_items
+    from pack_cell.evaluation.journal import JOURNAL, Journal, journal_key
     from pack_cell.evaluation.orders import whole_orders
     from pack_cell.evaluation.rates import success_rates
     from pack_cell.evaluation.report import write_report
@@ -113,38 +114,46 @@ def run(args: argparse.Namespace) -> Path:
     for _, item in recordings:
         ev.sim.library.spec(item)  # unknown item: fail before any work
     runner = RayRunner(setup, args.address, args.workers) if args.engine == "ray" else None
+    journal = Journal(out / JOURNAL, journal_key(setup_dict(setup), list(paths.values())))
     runners = {
         "single": lambda: ex.single_items(ev, novel=False),
         "novel": lambda: ex.single_items(ev, novel=True),
         "held_out": lambda: held_out_items(ev),
         "real": lambda: ex.real_data(ev, recordings),
         "list": lambda: ex.packing_lists(ev),
-        "rates": lambda: success_rates(ev, rate_placers, runner.run_scenes if runner else None),
+        "rates": lambda: success_rates(ev, rate_placers, runner.run_scenes if runner else None, journal),
         "orders": lambda: whole_orders(
-            ev, order_placers, cell_config.thesis_order, runner.run_orders if runner else None
+            ev, order_placers, cell_config.thesis_order, runner.run_orders if runner else None, journal
         ),
     }
-    sections = []
+
+    def meta(done: list[str]) -> dict:
+        return {
+            "command": "evaluate_affordance " + " ".join(_argv(args)),
+            "machine": _machine(),
+            "seconds": time.perf_counter() - t0,
+            "seed": args.seed,
+            "quick": args.quick,
+            "experiments": list(chosen),
+            "pending": [e for e in chosen if e not in done],
+            "journal_rows_reused": journal.reused,
+            "checkpoints": {k: p.name for k, p in paths.items()},
+            "engine": args.engine,
+            "setup": setup_dict(setup),
+        }
+
+    sections, done = [], []
     try:
         for name in chosen:
             t = time.perf_counter()
             sections.append(runners[name]())
+            done.append(name)
             print(f"{name}: {time.perf_counter() - t:.0f} s", file=sys.stderr)
+            report = write_report(out, sections, meta(done))  # what is done survives what follows
     finally:
         if runner is not None:
             runner.close()
-    meta = {
-        "command": "evaluate_affordance " + " ".join(_argv(args)),
-        "machine": _machine(),
-        "seconds": time.perf_counter() - t0,
-        "seed": args.seed,
-        "quick": args.quick,
-        "experiments": list(chosen),
-        "checkpoints": {k: p.name for k, p in paths.items()},
-        "engine": args.engine,
-        "setup": setup_dict(setup),
-    }
-    return write_report(out, sections, meta)
+    return report
 
 
 def _argv(args: argparse.Namespace) -> list[str]:

@@ -12,10 +12,9 @@ local run with the same --threads. Ray is imported only here.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-
-from tqdm import tqdm
 
 from pack_cell.evaluation.experiments import Evaluation
 from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, Placer, RandomStablePlacer
@@ -101,16 +100,17 @@ class RayRunner:
         self._rates = self.ray.remote(**options)(rates_task)
         self._order = self.ray.remote(**options)(order_task)
 
-    def run_scenes(self, set_name: str, n: int) -> list[dict[str, dict]]:
-        chunks = [list(range(i, min(i + SCENES_PER_TASK, n))) for i in range(0, n, SCENES_PER_TASK)]
+    def run_scenes(self, set_name: str, indices: list[int]) -> Iterator[dict[str, dict]]:
+        """All tasks submitted at once; rows come back in order, as each task lands."""
+        chunks = [indices[i : i + SCENES_PER_TASK] for i in range(0, len(indices), SCENES_PER_TASK)]
         refs = [self._rates.remote(self.setup, set_name, chunk) for chunk in chunks]
-        bar = tqdm(refs, desc=f"rates: {set_name} (ray)", unit="task", leave=False)
-        return [row for ref in bar for row in self.ray.get(ref)]
+        for ref in refs:
+            yield from self.ray.get(ref)
 
-    def run_orders(self, placer: str, orders: list[list[str]]) -> list[dict]:
-        refs = [self._order.remote(self.setup, placer, list(o), j) for j, o in enumerate(orders)]
-        bar = tqdm(refs, desc=f"orders: {placer} (ray)", unit="order", leave=False)
-        return [self.ray.get(ref) for ref in bar]
+    def run_orders(self, placer: str, todo: list[tuple[int, list[str]]]) -> Iterator[dict]:
+        refs = [self._order.remote(self.setup, placer, list(o), j) for j, o in todo]
+        for ref in refs:
+            yield self.ray.get(ref)
 
     def close(self) -> None:
         if self.owned:

@@ -12,13 +12,13 @@ indices, so a Ray cluster can run the orders (pack_cell.evaluation.fanout).
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
-from tqdm import tqdm
 
 from pack_cell.evaluation.experiment_figures import save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
+from pack_cell.evaluation.journal import Journal, unjournalled
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.rates import against, cell, rate_with_interval
 from pack_cell.evaluation.statistics import mean_interval
@@ -52,8 +52,8 @@ def pack_order(ev: Evaluation, placer: Placer, items: Sequence[str], index: int)
     }
 
 
-RunOrders = Callable[[str, list[list[str]]], list[dict]]
-"""(placer name, orders) -> one pack_order result per order, in order."""
+RunOrders = Callable[[str, list[tuple[int, list[str]]]], Iterable[dict]]
+"""(placer name, (index, order) pairs) -> one pack_order result per pair, in order, as each lands."""
 
 
 def mean_cell(m: dict) -> str:
@@ -89,15 +89,20 @@ def whole_orders(
     placers: dict[str, Placer],
     thesis_order: Sequence[str],
     run_orders: RunOrders | None = None,
+    journal: Journal | None = None,
 ) -> Section:
     n_orders, length = (2, 4) if ev.quick else (30, 10)
     orders = random_orders(ev.seed, n_orders, length)
-    run_orders = run_orders or (
-        lambda name, todo: [
-            pack_order(ev, placers[name], o, j)
-            for j, o in enumerate(tqdm(todo, desc=f"orders: {name}", unit="order", leave=False))
-        ]
-    )
+    run_orders = run_orders or (lambda name, todo: (pack_order(ev, placers[name], o, j) for j, o in todo))
+    collect = journal.collect if journal is not None else unjournalled
+
+    def packed(name: str, todo: list[tuple[int, list[str]]]) -> list[dict]:
+        return collect(
+            [f"orders/{name}/{j}:{'-'.join(o)}" for j, o in todo],
+            lambda positions: run_orders(name, [todo[k] for k in positions]),
+            f"orders: {name}",
+        )
+
     section = Section(
         "orders",
         "Whole orders from an empty box",
@@ -109,10 +114,10 @@ def whole_orders(
         "stably and plausibly. Feasible: the oracle completes the order; 'of feasible' counts the models' "
         "completed orders among those.",
     )
-    runs = {name: run_orders(name, orders) for name in placers}
+    runs = {name: packed(name, list(enumerate(orders))) for name in placers}
     feasible = [r["completed"] for r in runs["oracle"]] if "oracle" in runs else [True] * n_orders
     stats = {name: summary(r, feasible) for name, r in runs.items()}
-    thesis_runs = {name: run_orders(name, [list(thesis_order)])[0] for name in placers}
+    thesis_runs = {name: packed(name, [(0, list(thesis_order))])[0] for name in placers}
     section.results = {
         "orders": orders,
         "feasible": feasible,

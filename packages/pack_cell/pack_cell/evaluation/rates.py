@@ -10,12 +10,11 @@ placer, is ``rate_scene``: a plain function of its indices, so a Ray cluster can
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Sequence
-
-from tqdm import tqdm
+from collections.abc import Callable, Iterable, Sequence
 
 from pack_cell.evaluation.experiment_figures import save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
+from pack_cell.evaluation.journal import Journal, unjournalled
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.scene_sets import EMPTY_SHARE, ORDER_SHARE, SCENE_SETS, SceneSet
 from pack_cell.evaluation.statistics import difference_interval, wilson_interval
@@ -75,18 +74,19 @@ def cell(r: dict) -> str:
     return f"{100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}] (n={r['n']})"
 
 
-RunScenes = Callable[[str, int], list[dict[str, dict]]]
-"""(set name, number of scenes) -> one rate_scene result per scene, in order."""
+RunScenes = Callable[[str, list[int]], Iterable[dict[str, dict]]]
+"""(set name, scene indices) -> one rate_scene result per index, in order, as each lands."""
 
 
-def success_rates(ev: Evaluation, placers: dict[str, Placer], run_scenes: RunScenes | None = None) -> Section:
+def success_rates(
+    ev: Evaluation,
+    placers: dict[str, Placer],
+    run_scenes: RunScenes | None = None,
+    journal: Journal | None = None,
+) -> Section:
     n_scenes = 8 if ev.quick else 200
-    run_scenes = run_scenes or (
-        lambda name, n: [
-            rate_scene(ev, placers, name, i)
-            for i in tqdm(range(n), desc=f"rates: {name}", unit="scene", leave=False)
-        ]
-    )
+    run_scenes = run_scenes or (lambda name, indices: (rate_scene(ev, placers, name, i) for i in indices))
+    collect = journal.collect if journal is not None else unjournalled
     section = Section(
         "rates",
         "Success rates in distribution, held out and recoloured",
@@ -103,7 +103,11 @@ def success_rates(ev: Evaluation, placers: dict[str, Placer], run_scenes: RunSce
     )
     rates: dict[str, dict[str, dict]] = {}
     for chosen in SCENE_SETS:
-        results = run_scenes(chosen.name, n_scenes)
+        results = collect(
+            [f"rates/{chosen.name}/{i}" for i in range(n_scenes)],
+            lambda indices, name=chosen.name: run_scenes(name, indices),
+            f"rates: {chosen.name}",
+        )
         by_placer = {name: [r[name] for r in results] for name in placers}
         rates[chosen.name] = {name: rates_of(rows) for name, rows in by_placer.items()}
         section.results.setdefault("placements", {})[chosen.name] = by_placer

@@ -25,9 +25,17 @@ def markdown(sections: Sequence[Section], meta: dict) -> str:
         f"Models: {', '.join(f'{k} ({v})' for k, v in meta['checkpoints'].items())}.",
         "",
         "Rows labelled 'thesis' quote the thesis's own reported figures (chapter 3) for comparison; "
-        "every other number was computed by this run.",
+        "every other number was computed by this run"
+        + (
+            f" (of it, {meta['journal_rows_reused']} rates scenes and orders by an earlier, interrupted run "
+            "of the same command, setup, checkpoints and code: journal.jsonl)."
+            if meta.get("journal_rows_reused")
+            else "."
+        ),
         "",
     ]
+    if meta.get("pending"):
+        lines += [f"**Incomplete**: still running or not run: {', '.join(meta['pending'])}.", ""]
     findings = [f for s in sections for f in s.findings]
     if findings:
         lines += ["## Findings", ""] + [f"- {f}" for f in findings] + [""]
