@@ -122,12 +122,15 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # a start-up failure: one clear line, exit status 1
-        if node is None:
+    except Exception as exc:
+        if node is None:  # a start-up failure: one clear line, exit status 1
             print(f"[FATAL] {exc}", file=sys.stderr)
             status = 1
-        else:
+        elif rclpy.ok():
             raise
+        # else: Ctrl-C shut the context down while the executor was building its wait set, where
+        # rclpy raises RCLError ('the given context is not valid') instead of
+        # ExternalShutdownException: the same clean stop (it exited 1 with a traceback once in CI).
     finally:
         if executor is not None:
             # First: an interrupted spin leaves the executor's wait set holding the node's handles,
