@@ -95,35 +95,32 @@ def load_dataset(
     and a changed rule needs no new simulation; None keeps the labels stored in the shards."""
     reader = DatasetReader(folder)
     indices = reader.shard_indices if shards is None else shards
-    parts, item_names, item_xyz, item_rgb = [], [], [], []
+    parts, scene_shard = [], []
     for i in tqdm(indices, desc=f"loading {Path(folder).name}", unit="shard", disable=not progress):
         a = reader.load_shard(i)
         if labels is not None:
             a = relabel_shard(a, labels)
-        for k, name in enumerate(a["item_names"]):
-            if name not in item_names:
-                item_names.append(str(name))
-                item_xyz.append(a["item_xyz"][k])
-                item_rgb.append(a["item_rgb"][k])
-        parts.append((i, a))
-    scene_offset = np.cumsum([0] + [len(a["scene_index"]) for _, a in parts])
-    names = [str(n) for n in item_names]
-    return (
-        TrialSet(
-            np.concatenate([a["scene_xyz"] for _, a in parts]),
-            np.concatenate([a["scene_rgb"] for _, a in parts]),
-            np.concatenate([[names.index(str(n)) for n in a["acting"]] for _, a in parts]).astype(np.int64),
-            names,
-            np.stack(item_xyz),
-            np.stack(item_rgb),
-            np.concatenate([a["trial_scene"] + off for (_, a), off in zip(parts, scene_offset)]),
-            np.concatenate([a["trial_point"] for _, a in parts]).astype(np.int64),
-            np.concatenate([a["trial_xyz"] for _, a in parts]),
-            np.concatenate([a["trial_yaw"] for _, a in parts]),
-            np.concatenate([a["label"] for _, a in parts]),
-            np.concatenate([a["clause"] for _, a in parts]),
-        ),
-        np.concatenate([np.full(len(a["scene_index"]), i) for i, a in parts]),
+        parts.append(shard_trial_set(a))
+        scene_shard.append(np.full(len(a["scene_index"]), i))
+    return concat_trial_sets(parts), np.concatenate(scene_shard)
+
+
+def shard_trial_set(a: dict[str, np.ndarray]) -> TrialSet:
+    """One shard's arrays as a TrialSet."""
+    names = [str(n) for n in a["item_names"]]
+    return TrialSet(
+        a["scene_xyz"],
+        a["scene_rgb"],
+        np.array([names.index(str(n)) for n in a["acting"]], dtype=np.int64),
+        names,
+        a["item_xyz"],
+        a["item_rgb"],
+        a["trial_scene"],
+        a["trial_point"].astype(np.int64),
+        a["trial_xyz"],
+        a["trial_yaw"],
+        a["label"],
+        a["clause"],
     )
 
 

@@ -168,7 +168,8 @@ def train_distributed(
     try:
         shards = [(d, s) for d, m in enumerate(manifests) for s in sorted(m.shards)]
         val_shards = [(d, s) for d, s in shards if s % VALIDATION_EVERY == VALIDATION_EVERY - 1]
-        train_shards = [p for p in shards if p not in set(val_shards)]
+        held_out = set(val_shards)
+        train_shards = [p for p in shards if p not in held_out]
         mine = dist_mod.rank_shards(train_shards, dist.world, dist.rank)
         if not mine or not val_shards:
             raise ValueError(

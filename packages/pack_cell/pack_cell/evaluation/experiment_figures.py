@@ -72,8 +72,8 @@ def save_rates_png(
     width = 0.8 / len(placers)
     for i, name in enumerate(placers):
         values = [rates[name][m]["rate"] for m in metrics]
-        low = [max(v - rates[name][m]["low"], 0.0) for v, m in zip(values, metrics)]
-        high = [max(rates[name][m]["high"] - v, 0.0) for v, m in zip(values, metrics)]
+        low = [v - rates[name][m]["low"] for v, m in zip(values, metrics)]
+        high = [rates[name][m]["high"] - v for v, m in zip(values, metrics)]
         x = np.arange(len(metrics)) + (i - (len(placers) - 1) / 2) * width
         ax.bar(x, values, width, yerr=[low, high], capsize=3, label=name)
     ax.set_xticks(np.arange(len(metrics)), [m.replace("_", " ") for m in metrics], fontsize=8)
