@@ -70,3 +70,31 @@ def test_unknown_scene_item_is_refused(world):
         generate_scene(world, seed=0, items=["apple", "durian"])
     with pytest.raises(ValueError, match="mode"):
         generate_scene(world, seed=0, mode="chaotic")
+
+
+def test_corner_edge_drops_straddle_the_rules_corner_tolerance(world):
+    """corner_edge proposals (empty boxes only) put each wall gap uniformly over [0, 2 x tolerance]:
+    drops on both sides of the rule's edge, so the data labels where the corner stops."""
+    from pack_sim.datagen.proposals import applicable_kinds, propose
+    from pack_sim.geometry import footprint_half_extents, in_corner
+    from pack_sim.plausibility import RuleConfig
+    from pack_sim.scene_generation import ScenePlanner
+
+    tol = RuleConfig().corner_tolerance
+    planner = ScenePlanner(world, np.random.default_rng(0))
+    spec = world.library.spec("cracker_box")
+    assert "corner_edge" in applicable_kinds(planner, spec)
+    rng = np.random.default_rng(1)
+    drops = [propose("corner_edge", planner, spec, rng) for _ in range(400)]
+    box = world.box
+    gaps = []
+    for x, y, yaw in drops:
+        hx, hy = footprint_half_extents(spec.size, yaw)
+        gaps.append((box.half_x - abs(x) - hx, box.half_y - abs(y) - hy))
+    gaps = np.array(gaps)
+    assert gaps.min() >= 0.0 and gaps.max() <= 2 * tol + 1e-9
+    inside = np.mean([in_corner((x, y), spec.size, yaw, box, tol) for x, y, yaw in drops])
+    assert 0.15 < inside < 0.35  # a quarter in the corner, the rest just off it
+    assert {np.sign(x) for x, _, _ in drops} == {-1.0, 1.0} and len({yaw for *_, yaw in drops}) == 2
+    generate_scene(world, seed=0, items=["sugar_box"])
+    assert "corner_edge" not in applicable_kinds(ScenePlanner(world, np.random.default_rng(0)), spec)

@@ -5,6 +5,11 @@ other class, stacking) tens of positives in a dataset, not thousands. A proposal
 place, drawn with the rule planner's own geometry (pack_sim.scene_generation.ScenePlanner), and is
 snapped to the nearest point of the scene cloud, because the network scores cloud points. Each
 trial stores its proposal kind, so dataset_stats can count positives per kind and per clause.
+
+Aiming only where the rule accepts teaches where a place is good, not where it stops being good:
+with corner drops alone, the model scored an empty box's corner the same from 0 to 6 cm off the
+walls (the rule's tolerance is 3 cm) and its first items missed the corner. ``corner_edge`` drops
+straddle that tolerance (each wall gap uniform over twice it), so both sides of the edge are labelled.
 """
 
 from __future__ import annotations
@@ -12,9 +17,11 @@ from __future__ import annotations
 import numpy as np
 
 from pack_sim.assets.catalogue import ItemSpec
+from pack_sim.geometry import footprint_half_extents
+from pack_sim.plausibility import RuleConfig
 from pack_sim.scene_generation import ScenePlanner
 
-PROPOSAL_KINDS = ("uniform", "corner", "beside_same", "far_from_other", "on_top")
+PROPOSAL_KINDS = ("uniform", "corner", "corner_edge", "beside_same", "far_from_other", "on_top")
 
 NEIGHBOURHOOD = 0.03
 """beside_same: footprint centres within r_a + r_b + this of a same-class item (m)."""
@@ -23,7 +30,7 @@ NEIGHBOURHOOD = 0.03
 def applicable_kinds(planner: ScenePlanner, spec: ItemSpec) -> tuple[str, ...]:
     """The proposal kinds that make sense in this box for this item (never 'uniform')."""
     placed = list(planner.world.items.values())
-    kinds = ["corner"]
+    kinds = ["corner"] if placed else ["corner", "corner_edge"]  # the corner clause: empty boxes only
     if any(p.spec.hard == spec.hard for p in placed):
         kinds.append("beside_same")
     if any(p.spec.hard != spec.hard for p in placed):
@@ -42,6 +49,8 @@ def propose(
         _rule, x, y, yaw = planner.corner(spec)
         jitter = rng.uniform(-0.01, 0.01, 2)
         return float(x + jitter[0]), float(y + jitter[1]), yaw
+    if kind == "corner_edge":
+        return corner_edge(planner, spec, rng)
     if kind == "on_top":
         tops = [p for p in placed if p.spec.stackable]
         if not tops:
@@ -74,6 +83,20 @@ def propose(
             x, y = pick[int(rng.integers(len(pick)))]
             return float(x), float(y), yaw
     return None
+
+
+def corner_edge(
+    planner: ScenePlanner, spec: ItemSpec, rng: np.random.Generator, tolerance: float | None = None
+) -> tuple[float, float, float]:
+    """(x, y, yaw) in a random corner with each wall gap of the footprint uniform over [0, 2 x the
+    rule's corner tolerance]: about a quarter of these drops are in the corner, the rest just miss."""
+    tol = RuleConfig().corner_tolerance if tolerance is None else tolerance
+    yaw = planner.yaw_choices(spec)[0]
+    hx, hy = footprint_half_extents(spec.size, yaw)
+    sx, sy = rng.choice([-1.0, 1.0], 2)
+    gx, gy = rng.uniform(0.0, 2 * tol, 2)
+    b = planner.world.box
+    return float(sx * (b.half_x - hx - gx)), float(sy * (b.half_y - hy - gy)), yaw
 
 
 def nearest_point(xyz: np.ndarray, x: float, y: float) -> int:
