@@ -118,6 +118,12 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
             both = rates["rates"][name][placer]["stable_and_plausible"]["k"]
             assert both == sum(p["stable"] and p["plausible"] for p in placements)
             assert not any(p["plausible"] and not p["stable"] for p in placements)  # the tightened rule
+        solved = [i for i, p in enumerate(by_placer["oracle"]) if p["stable"] and p["plausible"]]
+        for placer, placements in by_placer.items():  # the rate over the scenes the oracle solves
+            feasible = rates["rates"][name][placer]["feasible"]
+            assert feasible["n"] == len(solved)
+            assert feasible["k"] == sum(placements[i]["stable"] and placements[i]["plausible"] for i in solved)
+        assert rates["rates"][name]["oracle"]["feasible"]["k"] == len(solved)
     held = {p["item"] for p in rates["placements"]["held_out"]["developed"]}
     assert all("~" in item for item in held)  # variants only: families and looks training never saw
     recoloured = {p["item"] for p in rates["placements"]["recoloured"]["oracle"]}

@@ -63,6 +63,14 @@ def rates_of(rows: Sequence[dict]) -> dict[str, dict]:
     }
 
 
+def feasible_scenes(by_placer: dict[str, list[dict]]) -> list[int] | None:
+    """Indices of the scenes the oracle solved (stable and plausible), or None without an oracle:
+    where it found nothing, no placer could be right, as with the orders it cannot complete."""
+    if "oracle" not in by_placer:
+        return None
+    return [i for i, r in enumerate(by_placer["oracle"]) if r["stable"] and r["plausible"]]
+
+
 def against(value: float, target: float) -> str:
     """'met', or by how many points a rate misses its target."""
     return "met" if value >= target else f"missed by {100 * (target - value):.1f} points"
@@ -110,6 +118,12 @@ def success_rates(
         )
         by_placer = {name: [r[name] for r in results] for name in placers}
         rates[chosen.name] = {name: rates_of(rows) for name, rows in by_placer.items()}
+        feasible = feasible_scenes(by_placer)
+        if feasible is not None:
+            for name, rows in by_placer.items():
+                rates[chosen.name][name]["feasible"] = rate_with_interval(
+                    sum(rows[i]["stable"] and rows[i]["plausible"] for i in feasible), len(feasible)
+                )
         section.results.setdefault("placements", {})[chosen.name] = by_placer
         section.tables.append(
             Table(
@@ -125,8 +139,22 @@ def success_rates(
     side = [
         [name, *(cell(rates[s.name][name]["stable_and_plausible"]) for s in SCENE_SETS)] for name in placers
     ]
+    with_oracle = "oracle" in placers
+    if with_oracle:
+        side += [
+            [f"{name}, oracle-solved scenes", *(cell(rates[s.name][name]["feasible"]) for s in SCENE_SETS)]
+            for name in placers
+            if name != "oracle"
+        ]
     section.tables.insert(
-        0, Table("Stable and plausible, side by side", ["placer", *(s.name for s in SCENE_SETS)], side)
+        0,
+        Table(
+            "Stable and plausible, side by side",
+            ["placer", *(s.name for s in SCENE_SETS)],
+            side,
+            "oracle-solved scenes: only the scenes where the oracle found a stable and plausible place "
+            "(where it found none, no placer could be right)." if with_oracle else "",
+        ),
     )
     gaps = []
     for s in SCENE_SETS:
@@ -178,6 +206,9 @@ def success_rates(
         f"(target >= 95 %: {against(inside['rate'], 0.95)}), {100 * gap:+.1f} points against the baseline "
         f"(target >= +30: {against(gap, 0.3)})."
     )
+    solved = dev["in_distribution"].get("feasible")
+    if solved:
+        section.findings[-1] += f" On the {solved['n']} scenes of {inside['n']} the oracle solves: {cell(solved)}."
     held = dev["held_out"]["plausible"]
     section.findings.append(
         f"Held out it is plausible in {cell(held)} (target >= 90 %: {against(held['rate'], 0.9)}); "
