@@ -122,7 +122,8 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
         for placer, placements in by_placer.items():  # the rate over the scenes the oracle solves
             feasible = rates["rates"][name][placer]["feasible"]
             assert feasible["n"] == len(solved)
-            assert feasible["k"] == sum(placements[i]["stable"] and placements[i]["plausible"] for i in solved)
+            good = [p["stable"] and p["plausible"] for p in placements]
+            assert feasible["k"] == sum(good[i] for i in solved)
         assert rates["rates"][name]["oracle"]["feasible"]["k"] == len(solved)
     held = {p["item"] for p in rates["placements"]["held_out"]["developed"]}
     assert all("~" in item for item in held)  # variants only: families and looks training never saw

@@ -153,7 +153,9 @@ def success_rates(
             ["placer", *(s.name for s in SCENE_SETS)],
             side,
             "oracle-solved scenes: only the scenes where the oracle found a stable and plausible place "
-            "(where it found none, no placer could be right)." if with_oracle else "",
+            "(where it found none, no placer could be right)."
+            if with_oracle
+            else "",
         ),
     )
     gaps = []
@@ -208,7 +210,7 @@ def success_rates(
     )
     solved = dev["in_distribution"].get("feasible")
     if solved:
-        section.findings[-1] += f" On the {solved['n']} scenes of {inside['n']} the oracle solves: {cell(solved)}."
+        section.findings[-1] += f" On the {solved['n']} scenes the oracle solves: {cell(solved)}."
     held = dev["held_out"]["plausible"]
     section.findings.append(
         f"Held out it is plausible in {cell(held)} (target >= 90 %: {against(held['rate'], 0.9)}); "
