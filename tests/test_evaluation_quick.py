@@ -144,7 +144,14 @@ def test_whole_orders_count_from_their_runs(report: Path) -> None:
             ok = [row["stable"] and row["plausible"] for row in run["rows"]]
             assert run["success"] == ok and run["before_failure"] == (ok + [False]).index(False)
             assert run["first_in_corner"] == (ok[0] and run["rows"][0]["clause"] == "corner")
+            if run["first_in_corner"]:  # the rule's corner: both wall gaps within its tolerance
+                assert run["first_wall_gap"] <= 0.03
+        gaps = [r["first_wall_gap"] for r in runs if r["first_wall_gap"] is not None]
+        assert s["first_wall_gap"]["gaps"] == gaps and s["first_wall_gap"]["within"] == sum(
+            g <= 0.03 for g in gaps
+        )
     assert len(orders["thesis_order"]["developed"]["success"]) == 7
+    assert (report / "figures" / "first_item_wall_gap.png").stat().st_size > 0
 
 
 def test_a_rerun_resumes_from_the_journal(report: Path, tmp_path: Path) -> None:

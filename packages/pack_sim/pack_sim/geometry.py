@@ -46,12 +46,15 @@ def outside_reason(
     return None
 
 
+def wall_gaps(xy: Sequence[float], size: Sequence[float], yaw: float, box: BoxSpec) -> tuple[float, float]:
+    """The footprint's gaps (m) to the nearer x wall and the nearer y wall."""
+    hx, hy = footprint_half_extents(size, yaw)
+    return box.half_x - (abs(xy[0]) + hx), box.half_y - (abs(xy[1]) + hy)
+
+
 def in_corner(xy: Sequence[float], size: Sequence[float], yaw: float, box: BoxSpec, tolerance: float) -> bool:
     """The footprint touches (within tolerance) one x wall and one y wall."""
-    hx, hy = footprint_half_extents(size, yaw)
-    gap_x = box.half_x - (abs(xy[0]) + hx)
-    gap_y = box.half_y - (abs(xy[1]) + hy)
-    return gap_x <= tolerance and gap_y <= tolerance
+    return max(wall_gaps(xy, size, yaw, box)) <= tolerance
 
 
 def footprint_corners(xy: Sequence[float], size: Sequence[float], yaw: float) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""The evaluation's PNG figures: placements with MS/MD arrows, rates with error bars, clusters."""
+"""The evaluation's PNG figures: placements with MS/MD arrows, rates with error bars, first-item wall
+gaps, clusters."""
 
 from __future__ import annotations
 
@@ -82,6 +83,30 @@ def save_rates_png(
     ax.axhline(0.9, color="0.5", lw=0.8, ls="--")
     ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=len(placers), frameon=False)
     ax.set_title(title, fontsize=10, pad=24)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def save_gaps_png(path: str | Path, gaps: dict[str, list[float]], tolerance: float, title: str) -> Path:
+    """One row of dots per placer: each order's first-item farther wall gap (cm), the rule's corner
+    tolerance as a line, the median as a bar; the eye sees at once which side of the line they fall."""
+    names = list(gaps)
+    fig, ax = new_figure(figsize=(7.0, 1.0 + 0.55 * len(names)))
+    rng = np.random.default_rng(0)
+    for i, name in enumerate(names):
+        g = 100 * np.asarray(gaps[name], float)
+        if len(g):
+            ax.scatter(g, i + rng.uniform(-0.15, 0.15, len(g)), s=14, alpha=0.7)
+            ax.plot([np.median(g)] * 2, [i - 0.3, i + 0.3], color="k", lw=2)
+    ax.axvline(100 * tolerance, color="tab:red", lw=1, ls="--")
+    ax.set_xlim(left=min([0.0, *(100 * v for g in gaps.values() for v in g)]) - 0.2)
+    ax.set_yticks(np.arange(len(names)), names, fontsize=8)
+    ax.set_ylim(len(names) - 0.4, -0.9)  # the first placer on top, room for the line's label
+    ax.text(
+        100 * tolerance, -0.75, f" corner tolerance {100 * tolerance:.0f} cm", color="tab:red", fontsize=8
+    )
+    ax.set_xlabel("farther wall gap of the first item at rest (cm); black bar: median")
+    ax.set_title(title, fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -16,13 +16,15 @@ from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
-from pack_cell.evaluation.experiment_figures import save_rates_png
+from pack_cell.evaluation.experiment_figures import save_gaps_png, save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
 from pack_cell.evaluation.journal import Journal, unjournalled
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.rates import against, cell, rate_with_interval
 from pack_cell.evaluation.statistics import mean_interval
 from pack_sim.assets.catalogue import TRAINING_ITEMS
+from pack_sim.geometry import wall_gaps
+from pack_sim.plausibility import RuleConfig, SceneItem
 
 ORDER_SEED = 20_000
 
@@ -34,13 +36,24 @@ def random_orders(seed: int, n: int, length: int) -> list[list[str]]:
     ]
 
 
+def first_wall_gap(ev: Evaluation) -> float | None:
+    """The farther of the two wall gaps (m) of the only item in the box at rest (the rule's corner
+    wants both within its tolerance), or None when the item left the box."""
+    states = ev.sim.item_states()
+    if len(states) != 1:
+        return None
+    first = SceneItem.from_state(states[0])
+    return float(max(wall_gaps(first.position, first.size, first.yaw, ev.sim.world.box)))
+
+
 def pack_order(ev: Evaluation, placer: Placer, items: Sequence[str], index: int) -> dict:
     """Pack one order from an empty box; every item's result row."""
     ev.sim.reset(seed=ev.seed + ORDER_SEED + index, items=[])
-    rows = [
-        placer.place(ev.sim, item, ev.seed + ORDER_SEED + 100 * index + i).row()
-        for i, item in enumerate(items)
-    ]
+    rows, gap = [], None
+    for i, item in enumerate(items):
+        rows.append(placer.place(ev.sim, item, ev.seed + ORDER_SEED + 100 * index + i).row())
+        if i == 0:
+            gap = first_wall_gap(ev)
     ok = [r["stable"] and r["plausible"] for r in rows]
     return {
         "order": list(items),
@@ -48,6 +61,7 @@ def pack_order(ev: Evaluation, placer: Placer, items: Sequence[str], index: int)
         "before_failure": ok.index(False) if False in ok else len(ok),
         "completed": all(ok),
         "first_in_corner": bool(ok[0] and rows[0]["clause"] == "corner"),
+        "first_wall_gap": gap,
         "rows": rows,
     }
 
@@ -60,11 +74,32 @@ def mean_cell(m: dict) -> str:
     return f"{m['mean']:.2f} [{m['low']:.2f}, {m['high']:.2f}]"
 
 
+def gap_summary(runs: Sequence[dict]) -> dict:
+    """The first items' farther wall gaps (m): median, quartiles, and how many within the rule's
+    corner tolerance, over the orders whose first item stayed in the box."""
+    gaps = [r["first_wall_gap"] for r in runs if r.get("first_wall_gap") is not None]
+    if not gaps:
+        return {"n": 0, "gaps": []}
+    q1, median, q3 = (float(v) for v in np.percentile(gaps, [25, 50, 75]))
+    within = sum(g <= RuleConfig().corner_tolerance for g in gaps)
+    return {"n": len(gaps), "median": median, "q1": q1, "q3": q3, "within": within, "gaps": gaps}
+
+
+def gap_cell(g: dict) -> str:
+    if not g["n"]:
+        return "n.a."
+    return (
+        f"{100 * g['median']:.1f} cm [{100 * g['q1']:.1f}, {100 * g['q3']:.1f}], "
+        f"{g['within']}/{g['n']} within {100 * RuleConfig().corner_tolerance:.0f} cm"
+    )
+
+
 def summary(runs: Sequence[dict], feasible: Sequence[bool]) -> dict:
     counts = [r["before_failure"] for r in runs]
     m, low, high = mean_interval(counts)
     on_feasible = [r for r, f in zip(runs, feasible) if f]
     return {
+        "first_wall_gap": gap_summary(runs),
         "before_failure": {"mean": m, "low": low, "high": high, "counts": counts},
         "completed": rate_with_interval(sum(r["completed"] for r in runs), len(runs)),
         "completed_of_feasible": rate_with_interval(
@@ -134,6 +169,7 @@ def whole_orders(
                 "completed",
                 "completed of feasible",
                 "first item in a corner",
+                "first item's farther wall gap (median [quartiles])",
             ],
             [
                 [
@@ -142,9 +178,13 @@ def whole_orders(
                     cell(s["completed"]),
                     cell(s["completed_of_feasible"]),
                     cell(s["first_in_corner"]),
+                    gap_cell(s["first_wall_gap"]),
                 ]
                 for name, s in stats.items()
             ],
+            "The first item's farther wall gap: of the two gaps between its footprint at rest and the "
+            "nearer x and y walls, the larger; the rule's corner wants it within "
+            f"{100 * RuleConfig().corner_tolerance:.0f} cm.",
         )
     )
     section.tables.append(
@@ -182,13 +222,22 @@ def whole_orders(
         f"{n_orders} orders of {length} items from an empty box",
     )
     section.figures.append(ev.rel(figure))
+    figure = ev.figure("first_item_wall_gap.png")
+    save_gaps_png(
+        figure,
+        {name: s["first_wall_gap"]["gaps"] for name, s in stats.items()},
+        RuleConfig().corner_tolerance,
+        f"the first item of {n_orders} orders in an empty box: how far from the corner it came to rest",
+    )
+    section.figures.append(ev.rel(figure))
     if "developed" in stats:
         d = stats["developed"]
         share = d["completed_of_feasible"]
         section.findings.append(
             f"The developed model, no retries, completes {cell(share)} of the feasible orders "
             f"(target >= 90 %: {against(share['rate'], 0.9)}) and puts the first item into a corner in "
-            f"{cell(d['first_in_corner'])} (target >= 95 %: {against(d['first_in_corner']['rate'], 0.95)}); "
+            f"{cell(d['first_in_corner'])} (target >= 95 %: {against(d['first_in_corner']['rate'], 0.95)}; "
+            f"its farther wall gap {gap_cell(d['first_wall_gap'])}); "
             "the thesis order: "
             f"{sum(thesis_runs['developed']['success'])}/{len(thesis_order)} stable and plausible."
         )
