@@ -29,9 +29,9 @@ def apple(sim):
     return sim.item_cloud("apple", 2000)
 
 
-def small_model(features: str = "xyzrgb", seed: int = 0) -> AffordanceNet:
+def small_model(features: str = "xyzrgb", seed: int = 0, **changes) -> AffordanceNet:
     torch.manual_seed(seed)
-    return AffordanceNet(ModelConfig.from_dict({**SMALL.to_dict(), "features": features})).eval()
+    return AffordanceNet(ModelConfig.from_dict({**SMALL.to_dict(), "features": features, **changes})).eval()
 
 
 def test_heatmap_covers_every_scene_point_with_values_in_unit_range(scene, apple):
@@ -189,13 +189,20 @@ def test_mismatched_or_corrupt_checkpoints_are_rejected(tmp_path):
             load_checkpoint(path)
 
 
-def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple):
+@pytest.mark.parametrize("kernel_query", [False, True])
+def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple, kernel_query):
     """The dense path (batch norms folded, one embedding_bag per block, blocks of queries) gives
     the same logits as the trial-scoring path with the yaw repeated per query; so does its
-    unfused form (what runs while gradients are recorded)."""
+    unfused form (what runs while gradients are recorded); with and without the query position
+    in the kernel MLP."""
     from pack_affordance import model as model_module
 
-    model = small_model()
+    model = small_model(kernel_query=kernel_query)
+    if kernel_query:  # random batch-norm statistics, so the folding is exercised
+        for m in model.kernel_tail.modules():
+            if isinstance(m, torch.nn.BatchNorm1d):
+                m.running_mean.uniform_(-0.5, 0.5)
+                m.running_var.uniform_(0.5, 2.0)
     sx = torch.as_tensor(np.stack([scene.xyz[:1500], scene.xyz[1500:3000]]))  # a batch of two
     sf = torch.cat(
         [sx, torch.as_tensor(np.stack([scene.rgb[:1500], scene.rgb[1500:3000]])).float() / 255], -1

@@ -88,6 +88,10 @@ class ModelConfig:
     item_fp: tuple[tuple[int, ...], ...] = ((128, 128), (128, 64), (64, 64))
     kernel_widths: tuple[int, ...] = (64, 64, 64)
     critic_hidden: int = 64
+    # The kernel MLP also sees the query point's position, so each kernel point can compare the
+    # scene features it reads (which carry their centres' positions) with where it stands: how far
+    # the nearest surface or wall is (O2O-Afford's kernel sees only the offset within the item).
+    kernel_query: bool = False
     architecture: str = ARCHITECTURE
 
     def __post_init__(self) -> None:
@@ -254,6 +258,7 @@ class AffordanceNet(nn.Module):
         self.kernel_scene = nn.Linear(cfg.f1, h0, bias=False)
         self.kernel_item = nn.Linear(cfg.f2, h0, bias=False)
         self.kernel_offset = nn.Linear(3, h0, bias=False)
+        self.kernel_query = nn.Linear(3, h0, bias=False) if cfg.kernel_query else None
         self.kernel_tail = mlp_tail(list(cfg.kernel_widths))
         self.critic = nn.Sequential(
             nn.Linear(cfg.f1 + cfg.fg + cfg.f3, cfg.critic_hidden),
@@ -286,6 +291,8 @@ class AffordanceNet(nn.Module):
         idx, w = three_nn_weights(positions, enc.l1_xyz)
         h = interpolate(self.kernel_scene(support_feats), idx, w).reshape(b, q, k, -1)
         h = h + self.kernel_item(item.kernel_feats).unsqueeze(1) + self.kernel_offset(offsets)
+        if self.kernel_query is not None:
+            h = h + self.kernel_query(query_xyz).unsqueeze(2)
         f_so = self.kernel_tail(h).amax(2)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
         return self.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
@@ -310,6 +317,8 @@ class AffordanceNet(nn.Module):
         scene_term = self.kernel_scene(support_feats)  # (B, L, h0)
         item_term = self.kernel_item(item.kernel_feats).unsqueeze(1)  # (B, 1, K, h0)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
+        # (B, Q, 1, h0): the same for every kernel point and yaw
+        query_term = None if self.kernel_query is None else self.kernel_query(query_xyz).unsqueeze(2)
         fused = not (self.training or torch.is_grad_enabled())
         if fused:
             # Eval: the batch norms fold into the linear layers, and the first one (with the
@@ -317,6 +326,7 @@ class AffordanceNet(nn.Module):
             # scene neighbours (inverse-distance weights) plus its own constant row (weight 1).
             (scale0, shift0), layers = folded_tail(self.kernel_tail)
             scene_rows = (scene_term * scale0).reshape(-1, scene_term.shape[-1])
+            query_term = None if query_term is None else query_term * scale0
         out = []
         for yaw in yaws:
             offsets = yaw_rotate(item.kernel_xyz, torch.full((b, 1), float(yaw), device=query_xyz.device))
@@ -337,12 +347,14 @@ class AffordanceNet(nn.Module):
                         table,
                         per_sample_weights=weights[:, s:e].reshape(-1, 4),
                         mode="sum",
-                    )
-                    blocks.append(
-                        self.head_block(h.view(b, e - s, k, -1), layers, fs_query[:, s:e], f_g[:, s:e])
-                    )
+                    ).view(b, e - s, k, -1)
+                    if query_term is not None:
+                        h = h + query_term[:, s:e]
+                    blocks.append(self.head_block(h, layers, fs_query[:, s:e], f_g[:, s:e]))
                 else:
                     h = interpolate(scene_term, idx[:, s:e], w[:, s:e]) + kernel_term
+                    if query_term is not None:
+                        h = h + query_term[:, s:e]
                     f_so = run_tail(self.kernel_tail, h).amax(2)
                     blocks.append(
                         self.critic(torch.cat([fs_query[:, s:e], f_g[:, s:e], f_so], -1)).squeeze(-1)
