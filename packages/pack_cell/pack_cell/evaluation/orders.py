@@ -227,7 +227,7 @@ def whole_orders(
         figure,
         {name: s["first_wall_gap"]["gaps"] for name, s in stats.items()},
         RuleConfig().corner_tolerance,
-        f"the first item of {n_orders} orders in an empty box: how far from the corner it came to rest",
+        f"first item of {n_orders} orders, empty box: its distance from the corner at rest",
     )
     section.figures.append(ev.rel(figure))
     if "developed" in stats:
