@@ -98,3 +98,23 @@ def test_corner_edge_drops_straddle_the_rules_corner_tolerance(world):
     assert {np.sign(x) for x, _, _ in drops} == {-1.0, 1.0} and len({yaw for *_, yaw in drops}) == 2
     generate_scene(world, seed=0, items=["sugar_box"])
     assert "corner_edge" not in applicable_kinds(ScenePlanner(world, np.random.default_rng(0)), spec)
+
+
+def test_proposals_snap_to_points_that_keep_the_footprint_inside_the_walls():
+    """A corner aim snapped to the nearest cloud point must not put the footprint into a wall
+    (the item would flip over): among the points that keep it inside, the nearest."""
+    from pack_msgs_py.box import BoxSpec
+    from pack_sim.datagen.proposals import WALL_CLEARANCE, nearest_point
+
+    box = BoxSpec()
+    xs = np.linspace(-0.2, 0.2, 161)  # a 2.5 mm floor grid, as a camera cloud's
+    xyz = np.stack(np.meshgrid(xs, xs), -1).reshape(-1, 2)
+    xyz = np.concatenate([xyz, np.zeros((len(xyz), 1))], 1)
+    hx = hy = 0.0502
+    aim = (0.1497, -0.1497)  # 0.1 mm from both walls, 0.3 mm from the grid point (0.15, -0.15) outward
+    free = xyz[nearest_point(xyz, *aim)]
+    kept = xyz[nearest_point(xyz, *aim, keep_inside=(hx, hy, box))]
+    assert box.half_x - abs(free[0]) - hx < -1e-4  # the plain snap goes into the wall
+    assert box.half_x - abs(kept[0]) - hx >= WALL_CLEARANCE - 1e-9
+    assert box.half_y - abs(kept[1]) - hy >= WALL_CLEARANCE - 1e-9
+    assert np.hypot(*(kept[:2] - aim)) < 0.005

@@ -42,6 +42,7 @@ from pack_sim.datagen.dataset import (
     write_shard,
 )
 from pack_sim.datagen.proposals import applicable_kinds, nearest_point, propose
+from pack_sim.geometry import footprint_half_extents
 from pack_sim.labels import judge_trial, label_of
 from pack_sim.packing_sim import PackingSim
 from pack_sim.plausibility import ActingItem, SceneItem
@@ -154,7 +155,8 @@ def trial_drop(
         kind = kinds[int(rng.integers(len(kinds)))]
         aim = propose(kind, planner, spec, rng)
         if aim is not None:
-            return kind, nearest_point(xyz, aim[0], aim[1]), aim[2]
+            hx, hy = footprint_half_extents(spec.size, aim[2])
+            return kind, nearest_point(xyz, aim[0], aim[1], (hx, hy, planner.world.box)), aim[2]
     return "uniform", int(rng.integers(len(xyz))), trial_yaw(rng, spec.shape)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pack_msgs_py.box import BoxSpec
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.geometry import footprint_half_extents
 from pack_sim.plausibility import RuleConfig
@@ -47,8 +48,8 @@ def propose(
     placed = list(planner.world.items.values())
     if kind == "corner":
         _rule, x, y, yaw = planner.corner(spec)
-        jitter = rng.uniform(-0.01, 0.01, 2)
-        return float(x + jitter[0]), float(y + jitter[1]), yaw
+        inward = rng.uniform(0.0, 0.01, 2)  # never into the walls: corner_edge and uniform drops do that
+        return float(x - np.sign(x) * inward[0]), float(y - np.sign(y) * inward[1]), yaw
     if kind == "corner_edge":
         return corner_edge(planner, spec, rng)
     if kind == "on_top":
@@ -99,8 +100,27 @@ def corner_edge(
     return float(sx * (b.half_x - hx - gx)), float(sy * (b.half_y - hy - gy)), yaw
 
 
-def nearest_point(xyz: np.ndarray, x: float, y: float) -> int:
-    """The scene cloud point nearest in xy to (x, y); among equals the highest (what a drop meets)."""
+WALL_CLEARANCE = 0.002
+"""A proposal is snapped to a cloud point that keeps the footprint this far inside the walls (m)."""
+
+
+def nearest_point(
+    xyz: np.ndarray, x: float, y: float, keep_inside: tuple[float, float, BoxSpec] | None = None
+) -> int:
+    """The scene cloud point nearest in xy to (x, y); among equals the highest (what a drop meets).
+
+    ``keep_inside`` (footprint half extents and the box): only points where the footprint stays
+    WALL_CLEARANCE inside the walls, where there are any. With the old outward jitter and the
+    snap, 51 % of the variety data's corner drops had their footprint in a wall and three in four
+    of those flipped over; a network trained on them learned to keep off the walls and then missed
+    the 3 cm corner on the other side. Uniform drops still teach what a drop into a wall does."""
     d = np.hypot(xyz[:, 0] - x, xyz[:, 1] - y)
+    if keep_inside is not None:
+        hx, hy, box = keep_inside
+        ok = (np.abs(xyz[:, 0]) <= box.half_x - hx - WALL_CLEARANCE) & (
+            np.abs(xyz[:, 1]) <= box.half_y - hy - WALL_CLEARANCE
+        )
+        if ok.any():
+            d = np.where(ok, d, np.inf)
     close = np.flatnonzero(d <= d.min() + 1e-4)
     return int(close[np.argmax(xyz[close, 2])])
