@@ -112,8 +112,9 @@ def nearest_point(
     ``keep_inside`` (footprint half extents and the box): only points where the footprint stays
     WALL_CLEARANCE inside the walls, where there are any. With the old outward jitter and the
     snap, 51 % of the variety data's corner drops had their footprint in a wall and three in four
-    of those flipped over; a network trained on them learned to keep off the walls and then missed
-    the 3 cm corner on the other side. Uniform drops still teach what a drop into a wall does."""
+    of those tipped or flipped over; a network trained on them learned to keep off the walls and
+    then missed the 3 cm corner on the other side. Uniform drops still teach what a drop into a
+    wall does."""
     d = np.hypot(xyz[:, 0] - x, xyz[:, 1] - y)
     if keep_inside is not None:
         hx, hy, box = keep_inside
