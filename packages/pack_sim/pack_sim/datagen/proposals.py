@@ -3,8 +3,9 @@
 Uniform drops alone give the rare clauses of the rule (the corner of an empty box, far from the
 other class, stacking) tens of positives in a dataset, not thousands. A proposal aims at one such
 place, drawn with the rule planner's own geometry (pack_sim.scene_generation.ScenePlanner), and is
-snapped to the nearest point of the scene cloud, because the network scores cloud points. Each
-trial stores its proposal kind, so dataset_stats can count positives per kind and per clause.
+snapped to the nearest point of the scene cloud that keeps the footprint inside the walls, because
+the network scores cloud points. Each trial stores its proposal kind, so dataset_stats can count
+positives per kind and per clause.
 
 Aiming only where the rule accepts teaches where a place is good, not where it stops being good:
 with corner drops alone, the model scored an empty box's corner the same from 0 to 6 cm off the
