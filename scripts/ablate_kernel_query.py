@@ -49,7 +49,9 @@ def corner_check(model, sim: PackingSim, seed: int) -> dict:
         best = int(np.argmax(hm.scores))
         gaps.append(max(wall_gaps(cloud.xyz[best], spec.size, float(hm.yaws[hm.yaw_index[best]]), box)))
         queries = cloud.xyz[hm.query_index]
-        band_gap = np.array([[max(wall_gaps(p, spec.size, float(y), box)) for p in queries] for y in hm.yaws])
+        band_gap = np.array(
+            [np.maximum(*wall_gaps(queries[:, :2].T, spec.size, float(y), box)) for y in hm.yaws]
+        )
         profiles.append(
             [
                 float(hm.query_scores[m].max()) if (m := (band_gap >= a) & (band_gap < b)).any() else np.nan

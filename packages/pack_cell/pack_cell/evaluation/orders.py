@@ -27,6 +27,7 @@ from pack_sim.geometry import wall_gaps
 from pack_sim.plausibility import RuleConfig, SceneItem
 
 ORDER_SEED = 20_000
+CORNER_TOLERANCE = RuleConfig().corner_tolerance  # the rule's corner: both wall gaps within this (m)
 
 
 def random_orders(seed: int, n: int, length: int) -> list[list[str]]:
@@ -81,7 +82,7 @@ def gap_summary(runs: Sequence[dict]) -> dict:
     if not gaps:
         return {"n": 0, "gaps": []}
     q1, median, q3 = (float(v) for v in np.percentile(gaps, [25, 50, 75]))
-    within = sum(g <= RuleConfig().corner_tolerance for g in gaps)
+    within = sum(g <= CORNER_TOLERANCE for g in gaps)
     return {"n": len(gaps), "median": median, "q1": q1, "q3": q3, "within": within, "gaps": gaps}
 
 
@@ -90,7 +91,7 @@ def gap_cell(g: dict) -> str:
         return "n.a."
     return (
         f"{100 * g['median']:.1f} cm [{100 * g['q1']:.1f}, {100 * g['q3']:.1f}], "
-        f"{g['within']}/{g['n']} within {100 * RuleConfig().corner_tolerance:.0f} cm"
+        f"{g['within']}/{g['n']} within {100 * CORNER_TOLERANCE:.0f} cm"
     )
 
 
@@ -184,7 +185,7 @@ def whole_orders(
             ],
             "The first item's farther wall gap: of the two gaps between its footprint at rest and the "
             "nearer x and y walls, the larger; the rule's corner wants it within "
-            f"{100 * RuleConfig().corner_tolerance:.0f} cm.",
+            f"{100 * CORNER_TOLERANCE:.0f} cm.",
         )
     )
     section.tables.append(
@@ -226,7 +227,7 @@ def whole_orders(
     save_gaps_png(
         figure,
         {name: s["first_wall_gap"]["gaps"] for name, s in stats.items()},
-        RuleConfig().corner_tolerance,
+        CORNER_TOLERANCE,
         f"first item of {n_orders} orders, empty box: its distance from the corner at rest",
     )
     section.figures.append(ev.rel(figure))

@@ -121,9 +121,8 @@ def success_rates(
         feasible = feasible_scenes(by_placer)
         if feasible is not None:
             for name, rows in by_placer.items():
-                rates[chosen.name][name]["feasible"] = rate_with_interval(
-                    sum(rows[i]["stable"] and rows[i]["plausible"] for i in feasible), len(feasible)
-                )
+                solved_rows = [rows[i] for i in feasible]
+                rates[chosen.name][name]["feasible"] = rates_of(solved_rows)["stable_and_plausible"]
         section.results.setdefault("placements", {})[chosen.name] = by_placer
         section.tables.append(
             Table(
