@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from pack_msgs_py.box import BoxSpec
 from pack_sim.assets.catalogue import get_item
-from pack_sim.plausibility import ActingItem, SceneItem, is_plausible
+from pack_sim.plausibility import ActingItem, SceneItem, expected_rest, is_plausible, rule_at_rest
 
 
 def acting(name: str) -> ActingItem:
@@ -157,3 +158,36 @@ def test_a_hard_item_may_not_hang_over_a_soft_one():
     assert not over.plausible and over.clause == "overhang", over.reason
     beside = is_plausible(acting("sugar_box"), (-0.1, -0.1, 0.06), "cracker_box#0", scene)
     assert beside.plausible, beside.reason
+
+
+# --- the rule at an expected rest (dense training targets, no simulation) -------------------
+def test_expected_rest_rests_on_the_highest_item_under_the_footprint_or_the_floor():
+    box = BoxSpec()
+    scene = [item("cracker_box", 0, -0.1, -0.1), item("apple", 1, 0.12, 0.12)]
+    top = scene[0].size[2]
+    on_box = expected_rest(get_item("sugar_box").size, (-0.1, -0.1), 0.0, scene, box)
+    assert on_box.supports == ("cracker_box#0",) and on_box.z == pytest.approx(top)
+    assert expected_rest(get_item("sugar_box").size, (0.05, -0.1), 0.0, scene, box).supports == ("floor",)
+    # A footprint past the inner wall rests on the wall; one beside the apple touches it.
+    assert expected_rest(get_item("sugar_box").size, (0.19, 0.0), 0.0, scene, box).supports == ("wall",)
+    beside = expected_rest(
+        get_item("apple").size, (0.12 - get_item("apple").size[0] - 0.001, 0.12), 0.0, scene, box
+    )
+    assert beside.supports == ("floor",) and beside.touching == ("apple#1",)
+
+
+def test_rule_at_rest_agrees_with_the_rule_on_the_clauses_it_decides():
+    sugar = acting("sugar_box")
+    corner = (0.2 - 0.0445 - 0.005, -(0.2 - 0.0875 - 0.005))
+    assert rule_at_rest(sugar, corner, 0.0, []).clause == "corner"
+    assert rule_at_rest(sugar, corner, 0.0, []).plausible
+    assert not rule_at_rest(sugar, (0.0, 0.0), 0.0, []).plausible  # the centre of an empty box
+    # Aimed into the wall: judged where the wall pushes it, here into the corner.
+    assert rule_at_rest(sugar, (0.19, -0.19), 0.0, []).plausible
+    scene = [item("cracker_box", 0, -0.1, -0.1), item("apple", 1, 0.12, 0.12)]
+    assert rule_at_rest(sugar, (-0.1, -0.1), 0.0, scene).clause == "on_item"
+    assert rule_at_rest(sugar, (-0.1, -0.1), 0.0, scene).plausible  # hard stackable on its class
+    assert not rule_at_rest(acting("chips_can"), (-0.1, -0.1), 0.0, scene).plausible  # nonstackable on it
+    apple = get_item("apple").size
+    touching = rule_at_rest(sugar, (0.12 - apple[0] / 2 - 0.0445 - 0.001, 0.1), 0.0, scene)
+    assert not touching.plausible and touching.clause == "contact"

@@ -65,33 +65,28 @@ def footprint_corners(xy: Sequence[float], size: Sequence[float], yaw: float) ->
     return local @ np.array([[c, s], [-s, c]]) + np.asarray(xy[:2], dtype=float)
 
 
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    ab = b - a
-    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
-    return float(np.linalg.norm(p - (a + t * ab)))
+_NEXT = [1, 2, 3, 0]  # each footprint corner's successor: its edges run corner to successor
 
 
 def _separated(a: np.ndarray, b: np.ndarray) -> bool:
     """An edge normal of ``a`` or ``b`` separates the two convex polygons (separating axis theorem)."""
-    for poly in (a, b):
-        for k in range(len(poly)):
-            edge = poly[(k + 1) % len(poly)] - poly[k]
-            normal = np.array([-edge[1], edge[0]])
-            pa, pb = a @ normal, b @ normal
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return True
-    return False
+    edges = np.concatenate([a[_NEXT] - a, b[_NEXT] - b])
+    normals = np.stack([-edges[:, 1], edges[:, 0]], 1).T  # (2, 8)
+    pa, pb = a @ normals, b @ normals
+    return bool(((pa.max(0) < pb.min(0)) | (pb.max(0) < pa.min(0))).any())
 
 
 def footprint_gap(a: np.ndarray, b: np.ndarray) -> float:
     """The horizontal gap between two footprints (corners from ``footprint_corners``), 0 where they
     touch or overlap: apart, the shortest distance from a corner of one to an edge of the other.
-    Eight points each time, so plain numpy rather than a geometry library."""
+    Eight points against eight edges, so plain numpy (all 32 distances at once) rather than a
+    geometry library."""
     if not _separated(a, b):
         return 0.0
-    return min(
-        _point_segment_distance(p, q[k], q[(k + 1) % len(q)])
-        for ps, q in ((a, b), (b, a))
-        for p in ps
-        for k in range(len(q))
-    )
+    best = np.inf
+    for points, poly in ((a, b), (b, a)):
+        start, edge = poly, poly[_NEXT] - poly  # (4, 2) each
+        rel = points[:, None, :] - start[None]  # (4 points, 4 edges, 2)
+        t = np.clip((rel * edge).sum(-1) / np.maximum((edge * edge).sum(-1), 1e-18), 0.0, 1.0)
+        best = min(best, float(np.sqrt(((rel - t[..., None] * edge) ** 2).sum(-1)).min()))
+    return best

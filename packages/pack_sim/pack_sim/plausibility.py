@@ -39,7 +39,13 @@ import numpy as np
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.poses import wxyz_to_yaw
 from pack_sim.assets.catalogue import family_of
-from pack_sim.geometry import footprint_corners, footprint_gap, footprint_radius, in_corner
+from pack_sim.geometry import (
+    footprint_corners,
+    footprint_gap,
+    footprint_half_extents,
+    footprint_radius,
+    in_corner,
+)
 
 
 @dataclass(frozen=True)
@@ -277,4 +283,75 @@ def is_plausible(
         f"gap {gap:.3f})",
         ms,
         md,
+    )
+
+
+CONTACT_GAP = 0.003
+"""Footprints closer than this (m) count as touching where no simulation says what touches."""
+
+
+@dataclass(frozen=True)
+class ExpectedRest:
+    """Where an item put down at (x, y) would come to rest if it stayed put: on the highest item
+    under its footprint, or the floor. ``supports`` every partner carrying it, ``touching`` every
+    item its footprint meets."""
+
+    z: float
+    supports: tuple[str, ...]
+    touching: tuple[str, ...]
+
+
+def expected_rest(
+    size: Sequence[float], xy: Sequence[float], yaw: float, scene: Sequence[SceneItem], box: BoxSpec
+) -> ExpectedRest:
+    """The rest of an item of ``size`` at ``xy`` (box frame) turned by ``yaw``, from the item
+    states alone (footprint rectangles and heights; no simulation, no raycasts). A footprint that
+    reaches past the inner walls rests on the wall. Items within 1 cm of the highest top under the
+    footprint all carry it."""
+    here = footprint_corners(xy, size, yaw)
+    if np.abs(here[:, 0]).max() > box.half_x or np.abs(here[:, 1]).max() > box.half_y:
+        return ExpectedRest(box.inner_z, ("wall",), ())
+    gaps = [footprint_gap(here, s.corners) for s in scene]
+    tops = [float(s.position[2] + s.size[2]) for s in scene]
+    under = [k for k, g in enumerate(gaps) if g == 0.0]
+    if not under:
+        z, supports = 0.0, ("floor",)
+    else:
+        z = max(tops[k] for k in under)
+        supports = tuple(scene[k].instance for k in under if tops[k] >= z - 0.01)
+    touching = tuple(
+        s.instance for s, g, top in zip(scene, gaps, tops) if g < CONTACT_GAP and top > z + 0.005
+    )
+    return ExpectedRest(z, supports, tuple(dict.fromkeys(supports + touching)) if under else touching)
+
+
+def rule_at_rest(
+    acting: ActingItem,
+    xy: Sequence[float],
+    yaw: float,
+    scene: Sequence[SceneItem],
+    box: BoxSpec | None = None,
+    config: RuleConfig | None = None,
+) -> Verdict:
+    """The rule's verdict on the acting item resting at ``xy`` with ``yaw``, at its expected rest
+    (``expected_rest``), assuming it stays there: the plausibility half of a label, for any point
+    of a scene without simulating a drop (dense targets for training; stability is the
+    simulation's half). A footprint reaching into a wall is judged where the wall pushes it (an
+    item that stays put after such a drop slid in beside the wall; whether it stays put is the
+    stability half's question)."""
+    box = box or BoxSpec()
+    hx, hy = footprint_half_extents(acting.size, yaw)
+    x = float(np.clip(xy[0], -max(box.half_x - hx, 0.0), max(box.half_x - hx, 0.0)))
+    y = float(np.clip(xy[1], -max(box.half_y - hy, 0.0), max(box.half_y - hy, 0.0)))
+    rest = expected_rest(acting.size, (x, y), yaw, scene, box)
+    return is_plausible(
+        acting,
+        (x, y, rest.z),
+        rest.supports[0],
+        scene,
+        box,
+        yaw,
+        config,
+        supports=rest.supports,
+        touching=rest.touching,
     )
