@@ -146,6 +146,43 @@ def test_network_overfits_a_handful_of_trials(tiny_dataset):
     assert torch.equal((logits[batch.mask] > 0), batch.label[batch.mask] > 0.5)
 
 
+def test_a_factored_network_learns_trials_and_the_rule_at_dense_points(tiny_dataset):
+    """Rule points carry the rule's verdict at the item's expected rest there (computed from the
+    unaugmented cloud), are among the points the backbone sees, and a factored network fits both
+    its trials' scores and those points."""
+    from pack_affordance.rule_targets import rule_targets
+    from pack_affordance.training import training_loss_sum
+
+    data, _ = load_dataset(tiny_dataset, progress=False)
+    config = ModelConfig.from_dict({**SMALL.to_dict(), "factored": True})
+    batch = make_batch(data, np.arange(4), config, AugmentConfig(), np.random.default_rng(1), rule_points=16)
+    assert batch.rule_xyz.shape == (4, 16, 3) and batch.rule_label.shape == (4, 16)
+    for b in range(4):
+        d = (batch.rule_xyz[b][:, None] - batch.scene_xyz[b][None]).norm(dim=-1).min(1).values
+        assert (d < 1e-6).all()
+    plain = make_batch(data, np.arange(4), config, None, np.random.default_rng(0), rule_points=16)
+    for b in range(4):  # each target is the rule at its point with one of the scene's trial yaws
+        xy = plain.rule_xyz[b, :, :2].numpy().astype(np.float64)
+        yaws = np.unique(data.trial_yaw[data.trials_of(b)])
+        verdicts = np.stack([rule_targets(data.rule_scenes[b], xy, np.full(len(xy), y)) for y in yaws])
+        assert (verdicts == (plain.rule_label[b].numpy() > 0.5)).any(0).all()
+    torch.manual_seed(0)
+    model = AffordanceNet(config)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    first = None
+    for _ in range(150):
+        loss_sum, weight = training_loss_sum(model, plain, 1.0)
+        loss = loss_sum / weight
+        first = float(loss.detach()) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss.detach()) < 0.1 * first
+    with torch.no_grad():
+        logits = batch_loss(model, plain, 1.0)[1]
+    assert torch.equal((logits[plain.mask] > 0), plain.label[plain.mask] > 0.5)
+
+
 def test_checkpoint_round_trip(scene, apple, tmp_path):
     model = small_model(seed=3)
     path = save_checkpoint(tmp_path / "m.pt", model, {"note": "test"})
@@ -189,16 +226,16 @@ def test_mismatched_or_corrupt_checkpoints_are_rejected(tmp_path):
             load_checkpoint(path)
 
 
-@pytest.mark.parametrize("kernel_query", [False, True])
-def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple, kernel_query):
+@pytest.mark.parametrize(("kernel_query", "factored"), [(False, False), (True, False), (False, True)])
+def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple, kernel_query, factored):
     """The dense path (batch norms folded, one embedding_bag per block, blocks of queries) gives
     the same logits as the trial-scoring path with the yaw repeated per query; so does its
     unfused form (what runs while gradients are recorded); with and without the query position
-    in the kernel MLP."""
+    in the kernel MLP, and with the factored critic."""
     from pack_affordance import model as model_module
 
-    model = small_model(kernel_query=kernel_query)
-    if kernel_query:  # random batch-norm statistics, so the folding is exercised
+    model = small_model(kernel_query=kernel_query, factored=factored)
+    if kernel_query or factored:  # random batch-norm statistics, so the folding is exercised
         for m in model.kernel_tail.modules():
             if isinstance(m, torch.nn.BatchNorm1d):
                 m.running_mean.uniform_(-0.5, 0.5)
@@ -270,3 +307,15 @@ def test_compiled_predictor_gives_the_eager_heatmap(scene, apple, tmp_path):
     got = fast.predict(scene.xyz, scene.rgb, apple.xyz, apple.rgb, (0.0, np.pi / 2))
     np.testing.assert_allclose(got.scores, eager.scores, atol=1e-5)
     assert got.best_index == eager.best_index
+
+
+def test_a_factored_score_is_the_product_of_its_two_probabilities():
+    from pack_affordance.model import score_logit
+
+    parts = torch.tensor([[0.3, -1.2], [4.0, 2.5], [-30.0, 40.0], [60.0, 60.0]])
+    p = torch.sigmoid(score_logit(parts))
+    want = torch.sigmoid(parts[:, 0]) * torch.sigmoid(parts[:, 1])
+    assert torch.allclose(p, want, atol=1e-6) and torch.isfinite(score_logit(parts)).all()
+    assert torch.equal(score_logit(parts[:, :1]), parts[:, 0])  # one output: the logit itself
+    model = small_model(factored=True)
+    assert model.critic[-1].out_features == 2 and small_model().critic[-1].out_features == 1

@@ -92,6 +92,11 @@ class ModelConfig:
     # scene features it reads (which carry their centres' positions) with where it stands: how far
     # the nearest surface or wall is (O2O-Afford's kernel sees only the offset within the item).
     kernel_query: bool = False
+    # Two critic outputs instead of one: a stability logit and a plausibility logit (plausible if it
+    # stays put), the score being their product P(stable) * P(plausible | stable). Training gives
+    # the first every trial's simulated stability and the second the rule at many more points of
+    # each scene than were dropped on (pack_affordance.rule_targets); the score is still one logit.
+    factored: bool = False
     architecture: str = ARCHITECTURE
 
     def __post_init__(self) -> None:
@@ -263,7 +268,7 @@ class AffordanceNet(nn.Module):
         self.critic = nn.Sequential(
             nn.Linear(cfg.f1 + cfg.fg + cfg.f3, cfg.critic_hidden),
             nn.LeakyReLU(0.01),
-            nn.Linear(cfg.critic_hidden, 1),
+            nn.Linear(cfg.critic_hidden, 2 if cfg.factored else 1),
         )
 
     def encode_scene(self, xyz: torch.Tensor, feats: torch.Tensor) -> tuple[SceneEncoding, torch.Tensor]:
@@ -280,9 +285,11 @@ class AffordanceNet(nn.Module):
         query_xyz: torch.Tensor,
         query_feats: torch.Tensor,
         yaw: torch.Tensor,
+        parts: bool = False,
     ) -> torch.Tensor:
         """Logits (B, Q) for the item at query points (B, Q, 3) with input features (B, Q, C), turned
-        by yaw (B, Q)."""
+        by yaw (B, Q); ``parts``: the critic's raw outputs (B, Q, 1 or 2) instead (training of a
+        factored model)."""
         b, q = query_xyz.shape[:2]
         fs_query = self.scene.point_features(enc, query_xyz, query_feats)
         offsets = yaw_rotate(item.kernel_xyz, yaw)  # (B, Q, K, 3)
@@ -295,7 +302,8 @@ class AffordanceNet(nn.Module):
             h = h + self.kernel_query(query_xyz).unsqueeze(2)
         f_so = self.kernel_tail(h).amax(2)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
-        return self.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
+        out = self.critic(torch.cat([fs_query, f_g, f_so], -1))
+        return out if parts else score_logit(out)
 
     def score_yaws(
         self,
@@ -356,9 +364,8 @@ class AffordanceNet(nn.Module):
                     if query_term is not None:
                         h = h + query_term[:, s:e]
                     f_so = run_tail(self.kernel_tail, h).amax(2)
-                    blocks.append(
-                        self.critic(torch.cat([fs_query[:, s:e], f_g[:, s:e], f_so], -1)).squeeze(-1)
-                    )
+                    critic_in = torch.cat([fs_query[:, s:e], f_g[:, s:e], f_so], -1)
+                    blocks.append(score_logit(self.critic(critic_in)))
             out.append(torch.cat(blocks, 1))
         return torch.stack(out)
 
@@ -373,7 +380,7 @@ class AffordanceNet(nn.Module):
         (B, q, K, h0) and its folded layers: the dense tensor work of the kernel head (ReLU, MLP,
         max pool over the kernel, critic), and what `compile=True` hands to torch.compile."""
         f_so = run_folded(h.relu_(), layers).amax(2)
-        return self.critic(torch.cat([fs_query, f_g, f_so], -1)).squeeze(-1)
+        return score_logit(self.critic(torch.cat([fs_query, f_g, f_so], -1)))
 
     def forward(
         self,
@@ -384,10 +391,22 @@ class AffordanceNet(nn.Module):
         query_xyz: torch.Tensor,
         query_feats: torch.Tensor,
         yaw: torch.Tensor,
+        parts: bool = False,
     ) -> torch.Tensor:
         enc, support = self.encode_scene(scene_xyz, scene_feats)
         item = self.item(item_xyz, item_feats)
-        return self.score(enc, support, item, query_xyz, query_feats, yaw)
+        return self.score(enc, support, item, query_xyz, query_feats, yaw, parts)
+
+
+def score_logit(critic_out: torch.Tensor) -> torch.Tensor:
+    """The placement logit (...) from the critic's output (..., 1 or 2). Two outputs are a stability
+    and a plausibility logit; the score is the logit of the product of their probabilities,
+    log p - log(1 - p) with log p = log sigmoid(a) + log sigmoid(b), kept finite where both are
+    certain."""
+    if critic_out.shape[-1] == 1:
+        return critic_out.squeeze(-1)
+    log_p = (F.logsigmoid(critic_out[..., 0]) + F.logsigmoid(critic_out[..., 1])).clamp(max=-1e-7)
+    return log_p - torch.log(-torch.expm1(log_p))
 
 
 def kernel_bags(

@@ -32,7 +32,7 @@ from pack_affordance import distributed as dist_mod
 from pack_affordance.augment import AugmentConfig
 from pack_affordance.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from pack_affordance.metrics import binary_metrics
-from pack_affordance.model import AffordanceNet, ModelConfig, parameter_count
+from pack_affordance.model import AffordanceNet, ModelConfig, parameter_count, score_logit
 from pack_affordance.training_data import TrialSet, make_batch
 from pack_msgs_py.cloud_files import atomic_write
 
@@ -64,6 +64,9 @@ class TrainConfig:
     pos_weight: float | None = None  # a fixed positive weight instead of class_balance
     seed: int = 0
     threads: int | None = None  # torch threads (default: torch's choice)
+    # Factored models only: scene points per scene and batch whose plausibility target is the rule
+    # at the item's expected rest there (pack_affordance.rule_targets); 0: trials alone.
+    rule_points: int = 0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def to_dict(self) -> dict:
@@ -118,10 +121,56 @@ def batch_weight(batch, pos_weight: float) -> torch.Tensor:
 
 
 def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weighted BCE of the placement score on the batch's trials (what validation reports)."""
     logits = batch_logits(model, batch)
     weight = batch_weight(batch, pos_weight)
     loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
     return loss / weight.sum().clamp_min(1e-9), logits
+
+
+def factored_of(model: torch.nn.Module) -> bool:
+    return bool(getattr(model, "module", model).config.factored)
+
+
+def training_loss_sum(model: torch.nn.Module, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(sum of the training loss over the batch, the trials' total weight): the weighted BCE of the
+    placement score; for a factored model also the BCE of its stability logit on every trial, of
+    its plausibility logit on the trials that stayed put, and on the rule points (weighted to
+    count as much as the batch's trials together). Normalised by the trials' weight alone, so a
+    plain model's loss is exactly batch_loss's."""
+    weight = batch_weight(batch, pos_weight)
+    if not factored_of(model):
+        logits = batch_logits(model, batch)
+        loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
+        return loss, weight.sum()
+    if batch.stable is None or batch.plausible is None:
+        raise ValueError("a factored model trains on batches with each trial's stability and plausibility")
+    k = batch.query_xyz.shape[1]
+    query_xyz, query_feats, yaw = batch.query_xyz, batch.query_feats, batch.yaw
+    if batch.rule_xyz is not None:
+        query_xyz = torch.cat([query_xyz, batch.rule_xyz], 1)
+        query_feats = torch.cat([query_feats, batch.rule_feats], 1)
+        yaw = torch.cat([yaw, batch.rule_yaw], 1)
+    parts = model(
+        batch.scene_xyz,
+        batch.scene_feats,
+        batch.item_xyz,
+        batch.item_feats,
+        query_xyz,
+        query_feats,
+        yaw,
+        True,
+    )
+    trial = parts[:, :k]
+    mask = batch.mask.float()
+    bce = F.binary_cross_entropy_with_logits
+    loss = bce(score_logit(trial), batch.label, weight=weight, reduction="sum")
+    loss = loss + bce(trial[..., 0], batch.stable, weight=mask, reduction="sum")
+    loss = loss + bce(trial[..., 1], batch.plausible, weight=mask * batch.stable, reduction="sum")
+    if batch.rule_xyz is not None and batch.rule_label.numel():
+        per_point = mask.sum() / batch.rule_label.numel()
+        loss = loss + per_point * bce(parts[:, k:, 1], batch.rule_label, reduction="sum")
+    return loss, weight.sum()
 
 
 @torch.no_grad()
@@ -249,8 +298,9 @@ def train_epoch(
     t0, total, n_trials = time.perf_counter(), 0.0, 0
     bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress)
     for scenes in bar:
-        batch = make_batch(train_set, scenes, model_config, config.augment, rng).to(model_device(model))
-        loss, _ = batch_loss(model, batch, pos_weight)
+        batch = make_batch(train_set, scenes, model_config, config.augment, rng, config.rule_points)
+        loss_sum, weight_sum = training_loss_sum(model, batch.to(model_device(model)), pos_weight)
+        loss = loss_sum / weight_sum.clamp_min(1e-9)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -261,15 +311,6 @@ def train_epoch(
             loss=f"{total / n_trials:.3f}", trials_s=f"{n_trials / (time.perf_counter() - t0):.0f}"
         )
     return total / max(n_trials, 1), n_trials, time.perf_counter() - t0
-
-
-def weighted_loss_sum(model, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """(sum of the weighted BCE over the batch's trials, their total weight): batch_loss unnormalised,
-    so parts of one global batch can be normalised by the global weight."""
-    weight = batch_weight(batch, pos_weight)
-    logits = batch_logits(model, batch)
-    loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
-    return loss, weight.sum()
 
 
 def train_epoch_parts(
@@ -306,6 +347,7 @@ def train_epoch_parts(
                 model_config,
                 config.augment,
                 np.random.default_rng([config.seed, epoch, step, r]),
+                config.rule_points,
             ).to(device)
             for r, data in parts.items()
         }
@@ -313,7 +355,7 @@ def train_epoch_parts(
         global_w = max(dist_mod.all_reduce_sum(local_w, device) if ddp else local_w, 1e-9)
         optimizer.zero_grad(set_to_none=True)
         for b in batches.values():
-            loss_sum, _ = weighted_loss_sum(model, b, pos_weight)
+            loss_sum, _ = training_loss_sum(model, b, pos_weight)
             # DDP averages gradients over the ranks: scale by world so the sum over parts survives.
             (loss_sum * (world if ddp else 1) / global_w).backward()
             total += float(loss_sum.detach())
@@ -358,6 +400,8 @@ def train(
     (under torchrun, the process group joined), `train_set` is this rank's share of the training
     scenes; rank 0 validates and writes, the other ranks return an empty summary."""
     dist = dist or dist_mod.Dist()
+    if config.rule_points and not model_config.factored:
+        raise ValueError("rule_points trains the plausibility logit of a factored model: set model.factored")
     for name, trials in (("training", train_set), ("validation", val_set)):
         positives = int(np.count_nonzero(trials.label))
         if positives == 0 or positives == len(trials.label):

@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
 from pack_affordance.model import ModelConfig, input_features
+from pack_affordance.rule_targets import RuleScene, pick_rule_points, rule_scenes_of, rule_targets
 from pack_sim.datagen.dataset import MANIFEST, DatasetReader
 from pack_sim.labels import relabel_shard
 
@@ -42,6 +43,9 @@ class TrialSet:
     trial_yaw: np.ndarray  # (T,)
     label: np.ndarray  # (T,) bool
     clause: np.ndarray  # (T,) str: which clause of the plausibility rule judged the trial
+    stable: np.ndarray | None = None  # (T,) bool: the item stayed where it was put
+    plausible: np.ndarray | None = None  # (T,) bool: the rule accepts where it came to rest
+    rule_scenes: list[RuleScene] | None = None  # (S,): what the rule needs (dense targets)
 
     @property
     def num_scenes(self) -> int:
@@ -77,6 +81,9 @@ class TrialSet:
             self.trial_yaw[t],
             self.label[t],
             self.clause[t],
+            None if self.stable is None else self.stable[t],
+            None if self.plausible is None else self.plausible[t],
+            None if self.rule_scenes is None else [self.rule_scenes[k] for k in scenes],
         )
 
 
@@ -121,6 +128,9 @@ def shard_trial_set(a: dict[str, np.ndarray]) -> TrialSet:
         a["trial_yaw"],
         a["label"],
         a["clause"],
+        a["stable"],
+        a["plausible"],
+        rule_scenes_of(a),
     )
 
 
@@ -153,6 +163,13 @@ def concat_trial_sets(parts: Sequence[TrialSet]) -> TrialSet:
         np.concatenate([p.trial_yaw for p in parts]),
         np.concatenate([p.label for p in parts]),
         np.concatenate([p.clause for p in parts]),
+        *(
+            None
+            if any(getattr(p, name) is None for p in parts)
+            else np.concatenate([getattr(p, name) for p in parts])
+            for name in ("stable", "plausible")
+        ),
+        None if any(p.rule_scenes is None for p in parts) else [r for p in parts for r in p.rule_scenes],
     )
 
 
@@ -191,9 +208,22 @@ class Batch:
     yaw: torch.Tensor  # (B, K) kernel yaw relative to the item cloud given to the backbone
     label: torch.Tensor  # (B, K) float
     mask: torch.Tensor  # (B, K) bool: real trials (scenes with fewer trials are padded)
+    # For a factored model: each trial's stability and plausibility (float, (B, K)), and the rule
+    # points (B, R): scene points with the rule's verdict at the item's expected rest there.
+    stable: torch.Tensor | None = None
+    plausible: torch.Tensor | None = None
+    rule_xyz: torch.Tensor | None = None  # (B, R, 3)
+    rule_feats: torch.Tensor | None = None
+    rule_yaw: torch.Tensor | None = None
+    rule_label: torch.Tensor | None = None
 
     def to(self, device: torch.device) -> Batch:
-        return Batch(**{k: getattr(self, k).to(device) for k in self.__dataclass_fields__})
+        return Batch(
+            **{
+                k: None if getattr(self, k) is None else getattr(self, k).to(device)
+                for k in self.__dataclass_fields__
+            }
+        )
 
 
 def choose(rng: np.random.Generator, pool: np.ndarray, k: int) -> np.ndarray:
@@ -207,10 +237,16 @@ def make_batch(
     model: ModelConfig,
     augment: AugmentConfig | None,
     rng: np.random.Generator,
+    rule_points: int = 0,
 ) -> Batch:
-    """Assemble scenes (and all their trials) into tensors, augmenting when `augment` is enabled."""
+    """Assemble scenes (and all their trials) into tensors, augmenting when `augment` is enabled;
+    with ``rule_points``, also that many scene points per scene with the rule's verdict there
+    (``pack_affordance.rule_targets``; needs a TrialSet with stability and rule scenes)."""
     aug = augment if augment is not None and augment.enabled else None
     k = max(len(data.trials_of(s)) for s in scenes)
+    dense = rule_points > 0
+    if dense and (data.stable is None or data.plausible is None or data.rule_scenes is None):
+        raise ValueError("rule points need a TrialSet with stable, plausible and rule_scenes")
     out: dict[str, list] = {n: [] for n in Batch.__dataclass_fields__}
     for s in scenes:
         trials = data.trials_of(s)
@@ -222,9 +258,20 @@ def make_batch(
         else:
             keep = np.ones(len(xyz), bool)
         shift = xyz[data.trial_point[trials]] - data.scene_xyz[s][data.trial_point[trials]]
-        rest = np.setdiff1d(np.flatnonzero(keep), data.trial_point[trials])
-        fill = max(model.scene_points - len(trials), 0)
-        pick = np.concatenate([data.trial_point[trials], choose(rng, rest, fill)])[: model.scene_points]
+        ruled = np.zeros(0, np.int64)
+        if dense:
+            ruled = pick_rule_points(data.scene_xyz[s], data.trial_xyz[trials, :2], keep, rule_points, rng)
+            rule_yaw = data.trial_yaw[trials][rng.integers(len(trials), size=len(ruled))]
+            out["rule_xyz"].append(xyz[ruled])
+            out["rule_feats"].append(rgb[ruled])
+            out["rule_label"].append(
+                rule_targets(data.rule_scenes[s], data.scene_xyz[s][ruled, :2], rule_yaw)
+            )
+        # (without rule points the same subset as before they existed)
+        forced = np.concatenate([data.trial_point[trials], np.setdiff1d(ruled, data.trial_point[trials])])
+        rest = np.setdiff1d(np.flatnonzero(keep), forced)
+        fill = max(model.scene_points - len(forced), 0)
+        pick = np.concatenate([forced, choose(rng, rest, fill)])[: model.scene_points]
         rng.shuffle(pick)
         out["scene_xyz"].append(xyz[pick])
         out["scene_feats"].append(rgb[pick])
@@ -244,11 +291,17 @@ def make_batch(
         out["yaw"].append((data.trial_yaw[trials] - spin)[pad])
         out["label"].append(data.label[trials][pad])
         out["mask"].append(np.arange(k) < len(trials))
+        if data.stable is not None and data.plausible is not None:
+            out["stable"].append(data.stable[trials][pad])
+            out["plausible"].append(data.plausible[trials][pad])
+        if dense:
+            out["rule_yaw"].append(rule_yaw - spin)
 
     def t(name: str, dtype=torch.float32) -> torch.Tensor:
         return torch.from_numpy(np.stack(out[name])).to(dtype)
 
     sx, qx, ix = t("scene_xyz"), t("query_xyz"), t("item_xyz")
+    rx = t("rule_xyz") if dense else None
     return Batch(
         sx,
         input_features(sx, t("scene_feats"), model.features),
@@ -259,4 +312,10 @@ def make_batch(
         t("yaw"),
         t("label"),
         t("mask", torch.bool),
+        t("stable") if out["stable"] else None,
+        t("plausible") if out["plausible"] else None,
+        rx,
+        None if rx is None else input_features(rx, t("rule_feats"), model.features),
+        t("rule_yaw") if dense else None,
+        t("rule_label") if dense else None,
     )
