@@ -311,7 +311,15 @@ def expected_rest(
     here = footprint_corners(xy, size, yaw)
     if np.abs(here[:, 0]).max() > box.half_x or np.abs(here[:, 1]).max() > box.half_y:
         return ExpectedRest(box.inner_z, ("wall",), ())
-    gaps = [footprint_gap(here, s.corners) for s in scene]
+    # An item whose centre is farther than both footprint radii and the contact gap can neither
+    # carry nor touch it (each footprint lies within its radius): no need to measure its gap.
+    reach = footprint_radius(size) + CONTACT_GAP
+    gaps = [
+        footprint_gap(here, s.corners)
+        if math.dist(xy[:2], s.position[:2]) <= reach + s.footprint_radius
+        else math.inf
+        for s in scene
+    ]
     tops = [float(s.position[2] + s.size[2]) for s in scene]
     under = [k for k, g in enumerate(gaps) if g == 0.0]
     if not under:
