@@ -41,26 +41,34 @@ def section(name: str, train_out: Path, data: Path) -> str:
     model, info = load_checkpoint(path)
     cfg = model.config
     labels, config_file = RUNS[name]
+    if cfg.factored:
+        config_file = "factored.yaml"
     report = validate(str(data), name, progress=False)  # on the labels the checkpoint trained on
     o = report["overall"]
     log = train_out / name / "log.csv"
     rows = list(csv.DictReader(open(log))) if log.is_file() else []
     tc = info["train_config"]
+    epochs = f"{tc['epochs']} epochs"
+    if rows and len(rows) < tc["epochs"]:
+        epochs = f"{len(rows)} epochs (of {tc['epochs']}: stopped at the 60 min budget)"
     relabelled = ", relabelled by stability" if info["data"].get("relabelled") else ""
+    parts = info["data"].get("parts", [info["data"]])
+    folders = " ".join(p["dataset"] for p in parts)
+    code = ", ".join(sorted({p["code_version"] for p in parts}))
     lines = [
         f"## {name}.pt",
         "",
         f"- Inputs: **{cfg.features}**; labels: **{info['data']['labels']}** "
         f"({'stable and plausible' if labels == 'semantic' else 'stable'}).",
         f"- {parameter_count(model):,} parameters, {path.stat().st_size / 2**20:.1f} MB.",
-        f"- Data: `make data` (the variety dataset{relabelled}, manifest sha256 "
+        f"- Data: `make data` ({folders}{relabelled}, manifest sha256 "
         f"`{info['data']['manifest_sha256'][:16]}...`, "
-        f"generator code `{info['data']['code_version']}`); {info['train_scenes']} training scenes "
+        f"generator code `{code}`); {info['train_scenes']} training scenes "
         f"({info['train_trials']} trials, {100 * info['positive_rate']:.1f} % positive), "
         f"{info['val_scenes']} held-out scenes ({info['val_trials']} trials).",
-        f"- Training: `train_affordance {data}{' --labels stability' if labels == 'stability' else ''} "
+        f"- Training: `train_affordance {folders}{' --labels stability' if labels == 'stability' else ''} "
         f"--config packages/pack_affordance/config/{config_file} "
-        f"--out out/train/{name}`: {tc['epochs']} epochs of {tc['batch_scenes']} scenes per step, Adam "
+        f"--out out/train/{name}`: {epochs} of {tc['batch_scenes']} scenes per step, Adam "
         f"lr {tc['lr']} x {tc['lr_decay']} per epoch, positive weight {info['pos_weight']:.2f} "
         f"({tc['class_balance']} of the negative/positive ratio), augmentation "
         f"{'on' if tc['augment']['enabled'] else 'off'}; best epoch {info['epoch']}.",

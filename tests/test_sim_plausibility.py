@@ -182,8 +182,9 @@ def test_rule_at_rest_agrees_with_the_rule_on_the_clauses_it_decides():
     assert rule_at_rest(sugar, corner, 0.0, []).clause == "corner"
     assert rule_at_rest(sugar, corner, 0.0, []).plausible
     assert not rule_at_rest(sugar, (0.0, 0.0), 0.0, []).plausible  # the centre of an empty box
-    # Aimed into the wall: judged where the wall pushes it, here into the corner.
-    assert rule_at_rest(sugar, (0.19, -0.19), 0.0, []).plausible
+    # Reaching into a wall, even beside the corner: on the wall, implausible.
+    wall = rule_at_rest(sugar, (corner[0] + 0.006, corner[1]), 0.0, [])
+    assert not wall.plausible and wall.clause == "support"
     scene = [item("cracker_box", 0, -0.1, -0.1), item("apple", 1, 0.12, 0.12)]
     assert rule_at_rest(sugar, (-0.1, -0.1), 0.0, scene).clause == "on_item"
     assert rule_at_rest(sugar, (-0.1, -0.1), 0.0, scene).plausible  # hard stackable on its class

@@ -39,13 +39,7 @@ import numpy as np
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.poses import wxyz_to_yaw
 from pack_sim.assets.catalogue import family_of
-from pack_sim.geometry import (
-    footprint_corners,
-    footprint_gap,
-    footprint_half_extents,
-    footprint_radius,
-    in_corner,
-)
+from pack_sim.geometry import footprint_corners, footprint_gap, footprint_radius, in_corner
 
 
 @dataclass(frozen=True)
@@ -344,13 +338,12 @@ def rule_at_rest(
     """The rule's verdict on the acting item resting at ``xy`` with ``yaw``, at its expected rest
     (``expected_rest``), assuming it stays there: the plausibility half of a label, for any point
     of a scene without simulating a drop (dense targets for training; stability is the
-    simulation's half). A footprint reaching into a wall is judged where the wall pushes it (an
-    item that stays put after such a drop slid in beside the wall; whether it stays put is the
-    stability half's question)."""
+    simulation's half). A footprint reaching into a wall rests on the wall: implausible. (Judging
+    it where the wall would push it agrees with a few more simulated verdicts, the drops that slid
+    in, but a model trained so scored the walls as plausible as the corners they lead to and, its
+    stability estimate being the weaker half, put a fifth of its items into the walls.)"""
     box = box or BoxSpec()
-    hx, hy = footprint_half_extents(acting.size, yaw)
-    x = float(np.clip(xy[0], -max(box.half_x - hx, 0.0), max(box.half_x - hx, 0.0)))
-    y = float(np.clip(xy[1], -max(box.half_y - hy, 0.0), max(box.half_y - hy, 0.0)))
+    x, y = float(xy[0]), float(xy[1])
     rest = expected_rest(acting.size, (x, y), yaw, scene, box)
     return is_plausible(
         acting,
