@@ -4,7 +4,7 @@ the simulator dropped the item.
 A trial says at one point whether the item stayed put (stability, which needs the simulator) and
 whether the rule accepts where it came to rest. The second half needs no simulation where the item
 stays put: the rule at its expected rest (``pack_sim.plausibility.rule_at_rest``) agrees with the
-simulated verdict on 98 % of stable trials. So a factored model's plausibility logit learns from
+simulated verdict on 97 % of stable trials. So a factored model's plausibility logit learns from
 ``rule_points`` scene points per scene and batch (half anywhere in the cloud, half near the scene's
 drop aims, where the proposals put the places the rule can accept), and its stability logit from
 every trial: the sparse, expensive labels are spent on what only the simulator knows.
