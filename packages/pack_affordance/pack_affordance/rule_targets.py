@@ -12,12 +12,12 @@ every trial: the sparse, expensive labels are spent on what only the simulator k
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 
 import numpy as np
 
 from pack_msgs_py.box import BoxSpec
+from pack_sim.labels import shard_scenes
 from pack_sim.plausibility import ActingItem, SceneItem, rule_at_rest
 
 NEAR_AIM = 0.04
@@ -34,19 +34,8 @@ class RuleScene:
 
 def rule_scenes_of(arrays: dict[str, np.ndarray]) -> list[RuleScene]:
     """One RuleScene per scene of a shard's arrays."""
-    return [
-        RuleScene(
-            ActingItem(str(name), bool(hard), bool(stackable), tuple(float(v) for v in size)),
-            tuple(SceneItem.from_state(s) for s in json.loads(str(text))),
-        )
-        for name, hard, stackable, size, text in zip(
-            arrays["acting"],
-            arrays["acting_hard"],
-            arrays["acting_stackable"],
-            arrays["acting_size"],
-            arrays["scene_items"],
-        )
-    ]
+    acting, scenes = shard_scenes(arrays)
+    return [RuleScene(a, tuple(items)) for a, items in zip(acting, scenes)]
 
 
 def pick_rule_points(

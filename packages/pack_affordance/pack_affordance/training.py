@@ -120,12 +120,16 @@ def batch_weight(batch, pos_weight: float) -> torch.Tensor:
     return torch.where(batch.label > 0.5, pos_weight, 1.0) * batch.mask
 
 
+def score_loss_sum(logits: torch.Tensor, batch, weight: torch.Tensor) -> torch.Tensor:
+    """The weighted BCE of the placement score over the batch's trials, summed."""
+    return F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
+
+
 def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
     """The weighted BCE of the placement score on the batch's trials (what validation reports)."""
     logits = batch_logits(model, batch)
     weight = batch_weight(batch, pos_weight)
-    loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
-    return loss / weight.sum().clamp_min(1e-9), logits
+    return score_loss_sum(logits, batch, weight) / weight.sum().clamp_min(1e-9), logits
 
 
 def factored_of(model: torch.nn.Module) -> bool:
@@ -140,9 +144,7 @@ def training_loss_sum(model: torch.nn.Module, batch, pos_weight: float) -> tuple
     plain model's loss is exactly batch_loss's."""
     weight = batch_weight(batch, pos_weight)
     if not factored_of(model):
-        logits = batch_logits(model, batch)
-        loss = F.binary_cross_entropy_with_logits(logits, batch.label, weight=weight, reduction="sum")
-        return loss, weight.sum()
+        return score_loss_sum(batch_logits(model, batch), batch, weight), weight.sum()
     if batch.stable is None or batch.plausible is None:
         raise ValueError("a factored model trains on batches with each trial's stability and plausibility")
     k = batch.query_xyz.shape[1]
@@ -164,7 +166,7 @@ def training_loss_sum(model: torch.nn.Module, batch, pos_weight: float) -> tuple
     trial = parts[:, :k]
     mask = batch.mask.float()
     bce = F.binary_cross_entropy_with_logits
-    loss = bce(score_logit(trial), batch.label, weight=weight, reduction="sum")
+    loss = score_loss_sum(score_logit(trial), batch, weight)
     loss = loss + bce(trial[..., 0], batch.stable, weight=mask, reduction="sum")
     loss = loss + bce(trial[..., 1], batch.plausible, weight=mask * batch.stable, reduction="sum")
     if batch.rule_xyz is not None and batch.rule_label.numel():

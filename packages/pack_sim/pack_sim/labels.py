@@ -60,17 +60,23 @@ def label_of(labels: str, stable: bool, plausible: bool) -> bool:
     raise ValueError(f"labels must be 'semantic' or 'stability', got {labels!r}")
 
 
-def relabel_shard(
-    arrays: dict[str, np.ndarray], labels: str, rule: RuleConfig | None = None, box: BoxSpec | None = None
-) -> dict[str, np.ndarray]:
-    """A copy of the shard's arrays with plausible / clause / ms / md / label recomputed."""
-    scenes = [[SceneItem.from_state(s) for s in json.loads(text)] for text in arrays["scene_items"]]
+def shard_scenes(arrays: dict[str, np.ndarray]) -> tuple[list[ActingItem], list[list[SceneItem]]]:
+    """Each scene's acting item and the items in its box, as the rule sees them, from a shard's arrays."""
     acting = [
         ActingItem(str(n), bool(h), bool(s), tuple(float(v) for v in size))
         for n, h, s, size in zip(
             arrays["acting"], arrays["acting_hard"], arrays["acting_stackable"], arrays["acting_size"]
         )
     ]
+    scenes = [[SceneItem.from_state(s) for s in json.loads(str(text))] for text in arrays["scene_items"]]
+    return acting, scenes
+
+
+def relabel_shard(
+    arrays: dict[str, np.ndarray], labels: str, rule: RuleConfig | None = None, box: BoxSpec | None = None
+) -> dict[str, np.ndarray]:
+    """A copy of the shard's arrays with plausible / clause / ms / md / label recomputed."""
+    acting, scenes = shard_scenes(arrays)
     n = len(arrays["support"])
     supports = arrays.get("supports", arrays["support"])  # shards before the all-contacts rule
     touching = arrays.get("touching", np.full(n, ""))
