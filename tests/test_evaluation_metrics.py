@@ -1,11 +1,14 @@
-"""Evaluation metrics on hand-made configurations: MS/MD, the special case, n.a., centres, intervals."""
+"""Evaluation metrics on hand-made configurations: MS/MD, the special case, n.a., centres, intervals,
+the failure summary."""
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import pytest
 
+from pack_cell.evaluation.rates import failure_summary
 from pack_cell.evaluation.statistics import (
     after_all_ms_md,
     cluster_centres,
@@ -103,3 +106,12 @@ def test_difference_interval_matches_newcombe() -> None:
 def test_mean_interval() -> None:
     m, low, high = mean_interval([2, 4, 6, 8])
     assert m == 5 and low < 5 < high and high - m == pytest.approx(1.96 * math.sqrt(20 / 3) / 2, rel=1e-3)
+
+
+def test_failure_summary_splits_the_floor_clauses_by_why() -> None:
+    by_clause = Counter({"near_same": 5, "unstable": 7})
+    by_failure = Counter({("near_same", "closer_to_other"): 2, ("near_same", "away_from_class"): 3})
+    assert failure_summary(by_clause, by_failure) == (
+        "unstable 7, near_same 5 (away_from_class 3, closer_to_other 2)"
+    )
+    assert failure_summary(Counter(), Counter()) == "none"

@@ -10,11 +10,13 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections import Counter
 from pathlib import Path
 
 import pytest
 
 from pack_cell.evaluation.cli import main
+from pack_sim.plausibility import FLOOR_FAILURES
 
 
 @pytest.fixture(scope="module")
@@ -125,6 +127,12 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
             good = [p["stable"] and p["plausible"] for p in placements]
             assert feasible["k"] == sum(good[i] for i in solved)
         assert rates["rates"][name]["oracle"]["feasible"]["k"] == len(solved)
+    for name, by_model in rates["floor_failures"].items():  # why the floor clauses failed
+        for model, counts in by_model.items():
+            failed = [p for p in rates["placements"][name][model] if not (p["stable"] and p["plausible"])]
+            coded = Counter(f"{p['clause']}/{p['failure']}" for p in failed if p["failure"])
+            assert counts == dict(coded)
+            assert all(p["failure"] in FLOOR_FAILURES for p in failed if p["failure"])
     held = {p["item"] for p in rates["placements"]["held_out"]["developed"]}
     assert all("~" in item for item in held)  # variants only: families and looks training never saw
     recoloured = {p["item"] for p in rates["placements"]["recoloured"]["oracle"]}

@@ -63,6 +63,7 @@ def test_on_the_floor_near_its_own_class_and_away_from_the_other():
     assert near_hard.ms < near_hard.md
     near_soft = is_plausible(acting("bleach_cleanser"), (0.12, 0.03, 0.0), "floor", scene)
     assert not near_soft.plausible and near_soft.ms > near_soft.md
+    assert near_soft.failure == "closer_to_other" and near_hard.failure == ""
     # The soft item, symmetrically, belongs by the apple.
     assert is_plausible(acting("orange"), (0.04, 0.12, 0.0), "floor", scene).plausible
 
@@ -72,6 +73,7 @@ def test_same_class_but_too_far_is_not_near():
     # MS < MD, but across half the box from the plum: outside the size-scaled neighbourhood.
     verdict = is_plausible(acting("plum"), (0.05, -0.15, 0.0), "floor", scene)
     assert verdict.ms < verdict.md and not verdict.plausible
+    assert verdict.failure == "away_from_class"
     assert is_plausible(acting("plum"), (-0.09, -0.15, 0.0), "floor", scene).plausible
 
 
@@ -81,7 +83,9 @@ def test_with_only_the_other_class_it_belongs_far_away():
     far = is_plausible(acting("apple"), (0.16, 0.16, 0.0), "floor", scene)
     assert far.plausible and far.clause == "far_from_other"
     close = is_plausible(acting("apple"), (0.0, -0.05, 0.0), "floor", scene)
-    assert not close.plausible
+    assert not close.plausible and close.failure == "near_other"  # 2 cm of the box
+    middle = is_plausible(acting("apple"), (0.03, 0.0, 0.0), "floor", scene)
+    assert not middle.plausible and middle.failure == "not_far", middle.reason
     # Soft on top of the hard stackable box is the other plausible option.
     assert is_plausible(acting("apple"), (-0.12, -0.1, 0.06), "cracker_box#0", scene).plausible
 
@@ -117,6 +121,7 @@ def test_clearance_counts_every_other_class_item_not_only_the_nearest_centre():
     scene = [item("cracker_box", 0, -0.12, 0.0), item("peach", 1, 0.0, 0.16)]
     near = is_plausible(acting("chips_can"), (0.0, 0.0, 0.0), "floor", scene + [item("banana", 2, 0.15, 0.0)])
     assert near.ms < near.md and not near.plausible and "from the other class" in near.reason
+    assert near.failure == "near_other"
     clear = is_plausible(
         acting("chips_can"), (0.0, 0.0, 0.0), "floor", scene + [item("banana", 2, 0.17, 0.0)]
     )

@@ -26,6 +26,7 @@ class Judgement:
     plausible: bool  # the rule, on where the item came to rest
     clause: str  # which clause of the rule decided
     reason: str
+    failure: str = ""  # why a floor clause failed (pack_sim.plausibility.FLOOR_FAILURES)
 
 
 def judge_placement(
@@ -53,4 +54,4 @@ def judge_placement(
     outside = outcome.get("outside") or ("" if outcome.get("inside_box", True) else "outside the walls")
     if outside:  # the box is a hard limit: nothing outside it is a plausible placement
         return Judgement(distances, False, "outside_box", f"rests {outside}")
-    return Judgement(distances, bool(verdict.plausible), verdict.clause, verdict.reason)
+    return Judgement(distances, bool(verdict.plausible), verdict.clause, verdict.reason, verdict.failure)

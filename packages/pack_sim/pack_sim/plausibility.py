@@ -104,6 +104,14 @@ class RuleConfig:
 CLAUSES = ("unstable", "support", "on_item", "contact", "overhang", "corner", "near_same", "far_from_other")
 """The clauses a verdict can name, in the order the rule tries them."""
 
+FLOOR_FAILURES = {
+    "closer_to_other": "nearer the other class than its own (MS >= MD)",
+    "away_from_class": "beside nothing of its class (MS past the neighbourhood)",
+    "near_other": "within the clearance of an other-class item",
+    "not_far": "not far enough from the other class (MD under the fraction of the best)",
+}
+"""Why a near_same or far_from_other verdict failed (Verdict.failure), for the evaluation report."""
+
 
 @dataclass(frozen=True)
 class Verdict:
@@ -112,6 +120,9 @@ class Verdict:
     reason: str
     ms: float = float("nan")  # min xy distance to same-class centres
     md: float = float("nan")  # min xy distance to other-class centres
+    # why a floor clause failed, one of FLOOR_FAILURES ('' where it passed or another clause
+    # decided): "near_same 45" does not say whether the item went to the other class or nowhere
+    failure: str = ""
 
 
 @dataclass(frozen=True)
@@ -261,12 +272,18 @@ def is_plausible(
         reach = acting.footprint_radius + nearest.footprint_radius + cfg.neighbourhood_slack
         if ms >= md:
             return Verdict(
-                False, "near_same", f"closer to the other class (MS {ms:.3f} >= MD {md:.3f})", ms, md
+                False,
+                "near_same",
+                f"closer to the other class (MS {ms:.3f} >= MD {md:.3f})",
+                ms,
+                md,
+                "closer_to_other",
             )
         if ms > reach:
-            return Verdict(False, "near_same", f"too far from its class (MS {ms:.3f} > {reach:.3f})", ms, md)
+            reason = f"too far from its class (MS {ms:.3f} > {reach:.3f})"
+            return Verdict(False, "near_same", reason, ms, md, "away_from_class")
         if not clear:
-            return Verdict(False, "near_same", f"only {gap:.3f} m from the other class", ms, md)
+            return Verdict(False, "near_same", f"only {gap:.3f} m from the other class", ms, md, "near_other")
         return Verdict(True, "near_same", f"next to its class (MS {ms:.3f} < MD {md:.3f})", ms, md)
     best = best_far_distance(acting, centres, box, cfg.grid_step)
     ok = md >= cfg.far_fraction * best and clear
@@ -277,6 +294,7 @@ def is_plausible(
         f"gap {gap:.3f})",
         ms,
         md,
+        "" if ok else ("near_other" if not clear else "not_far"),
     )
 
 

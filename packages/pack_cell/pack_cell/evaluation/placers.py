@@ -39,6 +39,7 @@ class Placement:
     plausible: bool
     clause: str
     trials: int = 1  # simulated drops this placer needed to decide (the models need none)
+    failure: str = ""  # why a floor clause failed (pack_sim.plausibility.FLOOR_FAILURES)
     heatmap: Heatmap | None = field(default=None, repr=False)
     scene_rgb: np.ndarray | None = field(default=None, repr=False)
 
@@ -63,6 +64,7 @@ class Placement:
             "stable": self.stable,
             "plausible": self.plausible,
             "clause": self.clause,
+            "failure": self.failure,
             "ms": d.ms,
             "md": d.md,
             "ms_lt_md": d.ms_lt_md,
@@ -101,7 +103,18 @@ def _drop(
     spec = sim.library.spec(item)
     j = judge_placement(spec, (x, y), outcome.to_dict(), scene, sim.world.box)
     return Placement(
-        placer, item, spec.hard, (x, y), yaw, outcome, scene, j.distances, j.plausible, j.clause, **extra
+        placer,
+        item,
+        spec.hard,
+        (x, y),
+        yaw,
+        outcome,
+        scene,
+        j.distances,
+        j.plausible,
+        j.clause,
+        failure=j.failure,
+        **extra,
     )
 
 
@@ -135,6 +148,7 @@ class ModelPlacer:
                 j.plausible,
                 j.clause,
                 trials=0,
+                failure=j.failure,
             )
         j, a = step.judgement, step.aimed
         return Placement(
@@ -149,6 +163,7 @@ class ModelPlacer:
             j.plausible,
             j.clause,
             trials=0,
+            failure=j.failure,
             heatmap=step.prediction.heatmap,
             scene_rgb=step.prediction.scene_rgb,
         )

@@ -18,8 +18,19 @@ from pack_cell.evaluation.journal import Journal, unjournalled
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.scene_sets import EMPTY_SHARE, ORDER_SHARE, SCENE_SETS, SceneSet
 from pack_cell.evaluation.statistics import difference_interval, wilson_interval
+from pack_sim.plausibility import FLOOR_FAILURES
 
 RATE_METRICS = ("stable", "ms_lt_md", "plausible", "stable_and_plausible")
+
+
+def failure_summary(by_clause: Counter, by_failure: Counter) -> str:
+    """'near_same 45 (away_from_class 24, closer_to_other 19, near_other 2), unstable 29': the
+    failed placements by deciding clause, the floor clauses split by why they failed."""
+    parts = []
+    for clause, k in by_clause.most_common():
+        why = sorted(((f, n) for (c, f), n in by_failure.items() if c == clause), key=lambda t: -t[1])
+        parts.append(f"{clause} {k}" + (f" ({', '.join(f'{f} {n}' for f, n in why)})" if why else ""))
+    return ", ".join(parts) or "none"
 
 
 def scene_set(name: str) -> SceneSet:
@@ -173,13 +184,16 @@ def success_rates(
     why = []
     for s in SCENE_SETS:
         for name in ("developed", "baseline"):
-            failed = Counter(
-                r["clause"]
-                for r in section.results["placements"][s.name][name]
-                if not (r["stable"] and r["plausible"])
-            )
+            placed = section.results["placements"][s.name][name]
+            rows = [r for r in placed if not (r["stable"] and r["plausible"])]
+            failed = Counter(r["clause"] for r in rows)
             section.results.setdefault("failures", {}).setdefault(s.name, {})[name] = dict(failed)
-            why.append([s.name, name, ", ".join(f"{c} {k}" for c, k in failed.most_common()) or "none"])
+            # journals written before Verdict.failure existed have no "failure" field
+            detail = Counter((r["clause"], r.get("failure", "")) for r in rows if r.get("failure"))
+            section.results.setdefault("floor_failures", {}).setdefault(s.name, {})[name] = {
+                f"{c}/{f}": k for (c, f), k in detail.items()
+            }
+            why.append([s.name, name, failure_summary(failed, detail)])
     section.tables.insert(
         2,
         Table(
@@ -187,8 +201,9 @@ def success_rates(
             ["set", "model", "failed placements by clause"],
             why,
             "unstable: toppled, kept moving or left the box; contact / overhang: touches or hangs over the "
-            "other class; near_same / far_from_other / corner: on the floor in the wrong place; on_item: "
-            "on an item it may not rest on; outside_box: came to rest outside and was taken out.",
+            "other class; near_same / far_from_other / corner: on the floor in the wrong place (in brackets "
+            "why: " + "; ".join(f"{k}: {v}" for k, v in FLOOR_FAILURES.items()) + "); on_item: on an item "
+            "it may not rest on; outside_box: came to rest outside and was taken out.",
         ),
     )
     figure = ev.figure("rates_by_set.png")
