@@ -15,7 +15,7 @@ from pack_affordance.point_ops import (
     three_nn_interpolate,
     three_nn_weights,
 )
-from pack_affordance.pointnet2 import FeaturePropagation, SetAbstraction
+from pack_affordance.pointnet2 import FeaturePropagation, SetAbstraction, max_pool
 
 
 def reference_fps(xyz: np.ndarray, k: int, start: int = 0) -> list[int]:
@@ -214,3 +214,25 @@ def test_embedding_bag_interpolation_equals_the_gather(cloud):
     slow = point_ops.interpolate(values, idx, w)  # recorded: the gather, so gradients flow as before
     slow.sum().backward()
     assert torch.allclose(slow.detach(), naive, atol=1e-6) and values.grad is not None
+
+
+def test_max_pool_equals_amax_in_value_and_in_the_gradient_of_duplicated_members():
+    # A ball query pads a sparse ball with copies of one member: amax splits their gradient, max
+    # gives it to one copy; gathered back to the point they came from, both sum to the same.
+    torch.manual_seed(0)
+    points = torch.randn(2, 10, 4, requires_grad=True)
+    groups = torch.tensor([[0, 1, 2, 2, 2], [3, 3, 4, 5, 9]]).expand(2, 2, 5)
+
+    def pooled(pool):
+        points.grad = None
+        members = gather_points(points.relu(), groups)  # (2, 2, 5, 4)
+        out = pool(members, 2)
+        (out * torch.arange(1.0, 5.0)).sum().backward()
+        return out.detach(), points.grad.clone()
+
+    value, grad = pooled(max_pool)
+    ref_value, ref_grad = pooled(lambda x, dim: x.amax(dim))
+    assert torch.equal(value, ref_value)
+    torch.testing.assert_close(grad, ref_grad, rtol=1e-6, atol=1e-7)
+    with torch.no_grad():  # no graph: amax itself
+        assert torch.equal(max_pool(points, 1), points.amax(1))

@@ -38,6 +38,7 @@ from pack_affordance.pointnet2 import (
     GlobalSetAbstraction,
     SetAbstraction,
     folded_tail,
+    max_pool,
     mlp_tail,
     run_folded,
     run_tail,
@@ -300,7 +301,7 @@ class AffordanceNet(nn.Module):
         h = h + self.kernel_item(item.kernel_feats).unsqueeze(1) + self.kernel_offset(offsets)
         if self.kernel_query is not None:
             h = h + self.kernel_query(query_xyz).unsqueeze(2)
-        f_so = self.kernel_tail(h).amax(2)
+        f_so = max_pool(self.kernel_tail(h), 2)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
         out = self.critic(torch.cat([fs_query, f_g, f_so], -1))
         return out if parts else score_logit(out)
@@ -363,7 +364,7 @@ class AffordanceNet(nn.Module):
                     h = interpolate(scene_term, idx[:, s:e], w[:, s:e]) + kernel_term
                     if query_term is not None:
                         h = h + query_term[:, s:e]
-                    f_so = run_tail(self.kernel_tail, h).amax(2)
+                    f_so = max_pool(run_tail(self.kernel_tail, h), 2)
                     critic_in = torch.cat([fs_query[:, s:e], f_g[:, s:e], f_so], -1)
                     blocks.append(score_logit(self.critic(critic_in)))
             out.append(torch.cat(blocks, 1))

@@ -48,6 +48,21 @@ def run_tail(tail: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
+def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """The max over ``dim`` (PointNet's symmetric pooling), by the faster op for the case.
+
+    While a graph is recorded, torch.max: its indices make the backward one scatter, about 3x
+    faster than amax's (which compares every member with the maximum and counts ties); that is
+    the largest tensor of a training step (the scene's first grouping). Otherwise amax, twice as
+    fast without indices. The same values; the same gradients except where members tie exactly
+    (amax splits the gradient among them, max gives it to one): in practice a ball query's padded
+    duplicates, which are one input point, so its gradient sums to the same.
+    """
+    if torch.is_grad_enabled() and x.requires_grad:
+        return x.max(dim).values
+    return x.amax(dim)
+
+
 def batch_norm_affine(bn: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
     """(scale, shift) with bn(x) == x * scale + shift in eval mode (running statistics)."""
     scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
@@ -101,7 +116,7 @@ class SetAbstraction(nn.Module):
         group = ball_query(centres, xyz, self.radius, self.nsample)
         per_point = self.first_xyz(xyz) + self.first_feat(feats)
         h = gather_points(per_point, group) - self.first_xyz(centres).unsqueeze(2)
-        return centres, run_tail(self.tail, h).amax(2), centre_idx
+        return centres, max_pool(run_tail(self.tail, h), 2), centre_idx
 
 
 class GlobalSetAbstraction(nn.Module):
@@ -116,7 +131,7 @@ class GlobalSetAbstraction(nn.Module):
 
     def forward(self, xyz: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
         """(B, N, 3), (B, N, C) -> (B, C')."""
-        return run_tail(self.tail, self.first_xyz(xyz) + self.first_feat(feats)).amax(1)
+        return max_pool(run_tail(self.tail, self.first_xyz(xyz) + self.first_feat(feats)), 1)
 
 
 class FeaturePropagation(nn.Module):
