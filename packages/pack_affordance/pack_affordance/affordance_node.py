@@ -139,6 +139,11 @@ PARAMETERS = (
         "Scene clouds with a larger share of points outside the box (box_margin around it) are skipped.",
     ),
     Param("box_margin", 0.05, "Margin around the box (m) within which scene points count as in it."),
+    Param(
+        "keep_inside_walls",
+        True,
+        "Score 0 where the item's footprint (its cloud turned by the yaw) would cross the box's inner walls.",
+    ),
     *box_parameter_table(),
     Param(
         "autostart",
@@ -185,6 +190,7 @@ def scoring_config(p: dict[str, Any]) -> ScoringConfig:
         box=box_from_parameters(p),
         box_margin=p["box_margin"],
         max_outside_fraction=p["max_outside_fraction"],
+        keep_inside_walls=p["keep_inside_walls"],
     )
 
 

@@ -23,9 +23,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pack_affordance.box_fit import inside_walls
 from pack_affordance.checkpoint import load_checkpoint
 from pack_affordance.model import AffordanceNet, ItemEncoding, input_features
 from pack_affordance.point_ops import farthest_point_sample, gather_points, interpolate, three_nn_weights
+from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.payloads import PlacementCandidate
 
 
@@ -36,7 +38,7 @@ class CloudInputError(ValueError):
 @dataclass
 class Heatmap:
     xyz: np.ndarray  # (n, 3) the scene points, box frame
-    scores: np.ndarray  # (n,) affordance in [0, 1] (best over the yaws)
+    scores: np.ndarray  # (n,) affordance in [0, 1] (best over the yaws; 0 where none is allowed)
     yaw_index: np.ndarray  # (n,) which yaw gave each point its score
     yaws: np.ndarray  # (Y,) the yaws scored (rad)
     query_index: np.ndarray  # (k,) scene points that were scored directly
@@ -208,13 +210,15 @@ def dense_affordance(
     seed: int = 0,
     timings: dict[str, float] | None = None,
     item_encoding: ItemEncoding | None = None,
+    allowed: np.ndarray | None = None,
 ) -> Heatmap:
     """Score every scene point for placing the item there (bottom centre at the point).
 
     Both clouds in the box frame's axes; the item's origin at its bottom centre. Each yaw turns the
     item about z before it is placed. Deterministic for a given seed. `timings`, if given, receives
     the seconds spent in each stage (for benchmarks). `item_encoding` (from `encode_item` with the
-    same item cloud and seed) skips the item backbone.
+    same item cloud and seed) skips the item backbone. `allowed` (Y, n) bool, if given, scores 0
+    where a yaw's placement is ruled out (`box_fit.inside_walls`), before the best yaw is taken.
     """
     clock = Stopwatch(timings)
     cfg = model.config
@@ -247,6 +251,10 @@ def dense_affordance(
     idx, w = three_nn_weights(sx, qx)  # one search for every yaw
     dense = interpolate(logits[:, 0].T.unsqueeze(0).contiguous(), idx, w)[0]  # (n, Y)
     probs = torch.sigmoid(dense.T)  # (Y, n)
+    if allowed is not None:
+        if allowed.shape != tuple(probs.shape):
+            raise ValueError(f"allowed must be (yaws, points) {tuple(probs.shape)}, got {allowed.shape}")
+        probs = probs * torch.as_tensor(allowed, device=probs.device)
     best, which = probs.max(0)
     clock.lap("interpolation")
     return Heatmap(
@@ -367,9 +375,12 @@ class AffordancePredictor:
         seed: int = 0,
         item: ItemFeatures | None = None,
         timings: dict[str, float] | None = None,
+        box: BoxSpec | None = None,
     ) -> Heatmap:
         """The heatmap of dense_affordance; the item encoding comes from `item` (encode_item with
-        this item cloud and seed) or from the cache, and is computed only for an unseen item."""
+        this item cloud and seed) or from the cache, and is computed only for an unseen item.
+        With `box`, placements whose footprint would cross its inner walls score 0
+        (`box_fit.inside_walls`: the cloud never shows the walls, the packer knows them)."""
         need_rgb = self.features == "xyzrgb"
         check_cloud(item_xyz, item_rgb, "item", need_rgb)
         if item is None:
@@ -386,4 +397,5 @@ class AffordancePredictor:
             seed=seed,
             timings=timings,
             item_encoding=item.encoding,
+            allowed=None if box is None else inside_walls(scene_xyz, item_xyz, yaws, box),
         )

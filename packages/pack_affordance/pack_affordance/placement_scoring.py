@@ -39,6 +39,7 @@ class ScoringConfig:
     box_margin: float = 0.05  # m around the box (and above the rim, up to one box height)
     max_outside_fraction: float = 0.5  # scene clouds with more points outside are refused
     min_extent: float = 0.01  # m: a cloud spanning less than this in x and y is degenerate
+    keep_inside_walls: bool = True  # score 0 where the item's footprint would cross the box's walls
 
     def __post_init__(self) -> None:
         if not self.yaws_deg or not all(math.isfinite(y) for y in self.yaws_deg):
@@ -168,6 +169,7 @@ class PlacementScorer:
             i.rgb[ip] if (self.need_rgb and i.rgb is not None) else None,
             tuple(math.radians(y) for y in cfg.yaws_deg),
             seed=cfg.seed,
+            box=cfg.box if cfg.keep_inside_walls else None,
         )
         candidates = heatmap.candidates(cfg.top_k, cfg.min_distance)
         prediction = AffordancePrediction(

@@ -34,10 +34,12 @@ class SimCell:
         top_k: int = 5,
         min_distance: float = 0.03,
         item_points: int = 10000,
+        keep_inside_walls: bool = True,
     ) -> None:
         self.sim, self.predictor = sim, predictor
         self.yaws, self.top_k, self.min_distance = tuple(yaws), top_k, min_distance
         self.item_points = item_points
+        self.keep_inside_walls = keep_inside_walls  # as the affordance node's parameter of that name
 
     @property
     def box(self) -> BoxSpec:
@@ -55,7 +57,10 @@ class SimCell:
         item = self.sim.item_cloud(name, self.item_points)
         present_s = time.perf_counter() - t
         t = time.perf_counter()
-        heatmap = self.predictor.predict(cloud.xyz, cloud.rgb, item.xyz, item.rgb, self.yaws, seed=seed)
+        box = self.box if self.keep_inside_walls else None
+        heatmap = self.predictor.predict(
+            cloud.xyz, cloud.rgb, item.xyz, item.rgb, self.yaws, seed=seed, box=box
+        )
         candidates = heatmap.candidates(self.top_k, self.min_distance)
         return Prediction(
             candidates,
