@@ -9,7 +9,7 @@ import pytest
 
 from pack_affordance.box_fit import footprint_extent, inside_walls
 from pack_affordance.checkpoint import shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor
+from pack_affordance.inference import AffordancePredictor, dense_affordance
 from pack_msgs_py.box import BoxSpec
 
 BOX = BoxSpec()  # 0.4 x 0.4 m inside
@@ -61,6 +61,4 @@ def test_the_heatmap_scores_zero_where_no_yaw_fits_and_is_unchanged_elsewhere():
         x0, x1, y0, y1 = footprint_extent(item, c.yaw)
         assert -0.2 <= c.x + x0 and c.x + x1 <= 0.2 and -0.2 <= c.y + y0 and c.y + y1 <= 0.2
     with pytest.raises(ValueError, match="allowed must be"):
-        from pack_affordance.inference import dense_affordance
-
         dense_affordance(predictor.model, scene, scene_rgb, item, item_rgb, yaws, allowed=allowed[:1])
