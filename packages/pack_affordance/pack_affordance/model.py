@@ -43,6 +43,7 @@ from pack_affordance.pointnet2 import (
     run_folded,
     run_tail,
 )
+from pack_affordance.semantic_aux import SemanticOutputs, item_head, scene_head
 
 # Rows (query x kernel points) per block of the dense kernel MLP: 16384 x 64 channels is 4 MB, in
 # cache; MKL's sgemm runs these 64-wide products at full speed from about 8192 rows (2 threads).
@@ -98,6 +99,9 @@ class ModelConfig:
     # the first every trial's simulated stability and the second the rule at many more points of
     # each scene than were dropped on (pack_affordance.rule_targets); the score is still one logit.
     factored: bool = False
+    # Training-only heads that learn each scene point's class and distance to either class, and the
+    # acting item's labels (pack_affordance.semantic_aux); inference is the same network without them.
+    semantic_aux: bool = False
     architecture: str = ARCHITECTURE
 
     def __post_init__(self) -> None:
@@ -271,6 +275,8 @@ class AffordanceNet(nn.Module):
             nn.LeakyReLU(0.01),
             nn.Linear(cfg.critic_hidden, 2 if cfg.factored else 1),
         )
+        self.semantic_scene = scene_head(cfg.f1) if cfg.semantic_aux else None
+        self.semantic_item = item_head(cfg.fg) if cfg.semantic_aux else None
 
     def encode_scene(self, xyz: torch.Tensor, feats: torch.Tensor) -> tuple[SceneEncoding, torch.Tensor]:
         """Backbone pass; returns the encoding and F_S at the first-level centres (the kernel's support)."""
@@ -393,10 +399,21 @@ class AffordanceNet(nn.Module):
         query_feats: torch.Tensor,
         yaw: torch.Tensor,
         parts: bool = False,
-    ) -> torch.Tensor:
+        semantic: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, SemanticOutputs]:
+        """`score`'s logits (or parts); with ``semantic`` (a model with semantic_aux, training) also
+        the auxiliary heads' outputs."""
         enc, support = self.encode_scene(scene_xyz, scene_feats)
         item = self.item(item_xyz, item_feats)
-        return self.score(enc, support, item, query_xyz, query_feats, yaw, parts)
+        out = self.score(enc, support, item, query_xyz, query_feats, yaw, parts)
+        if not semantic:
+            return out
+        if self.semantic_scene is None or self.semantic_item is None:
+            raise ValueError("semantic outputs need a model with semantic_aux")
+        heads = SemanticOutputs(
+            self.semantic_scene(support), self.semantic_item(item.global_feat), enc.l1_idx, enc.l1_xyz
+        )
+        return out, heads
 
 
 def score_logit(critic_out: torch.Tensor) -> torch.Tensor:

@@ -33,6 +33,7 @@ from pack_affordance.augment import AugmentConfig
 from pack_affordance.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from pack_affordance.metrics import binary_metrics
 from pack_affordance.model import AffordanceNet, ModelConfig, parameter_count, score_logit
+from pack_affordance.semantic_aux import SemanticOutputs, semantic_loss
 from pack_affordance.training_data import TrialSet, make_batch
 from pack_msgs_py.cloud_files import atomic_write
 
@@ -67,6 +68,9 @@ class TrainConfig:
     # Factored models only: scene points per scene and batch whose plausibility target is the rule
     # at the item's expected rest there (pack_affordance.rule_targets); 0: trials alone.
     rule_points: int = 0
+    # Models with semantic_aux only: the weight of pack_affordance.semantic_aux's loss (a mean per
+    # scene point and item) against the placement loss (a mean per trial).
+    semantic_weight: float = 1.0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def to_dict(self) -> dict:
@@ -132,28 +136,32 @@ def batch_loss(model: AffordanceNet, batch, pos_weight: float) -> tuple[torch.Te
     return score_loss_sum(logits, batch, weight) / weight.sum().clamp_min(1e-9), logits
 
 
+def config_of(model: torch.nn.Module) -> ModelConfig:
+    """The model's config, also under DistributedDataParallel."""
+    return getattr(model, "module", model).config
+
+
 def factored_of(model: torch.nn.Module) -> bool:
-    return bool(getattr(model, "module", model).config.factored)
+    return bool(config_of(model).factored)
 
 
-def training_loss_sum(model: torch.nn.Module, batch, pos_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """(sum of the training loss over the batch, the trials' total weight): the weighted BCE of the
-    placement score; for a factored model also the BCE of its stability logit on every trial, of
-    its plausibility logit on the trials that stayed put, and on the rule points (weighted to
-    count as much as the batch's trials together). Normalised by the trials' weight alone, so a
-    plain model's loss is exactly batch_loss's."""
-    weight = batch_weight(batch, pos_weight)
-    if not factored_of(model):
-        return score_loss_sum(batch_logits(model, batch), batch, weight), weight.sum()
-    if batch.stable is None or batch.plausible is None:
+def model_outputs(model: torch.nn.Module, batch) -> tuple[torch.Tensor, SemanticOutputs | None]:
+    """One forward pass for training: the logits (B, K) of the batch's trials, or for a factored
+    model the critic's parts (B, K + R, 2) at its trials and rule points; and for a model with
+    semantic_aux its auxiliary heads' outputs (else None)."""
+    cfg = config_of(model)
+    if cfg.factored and (batch.stable is None or batch.plausible is None):
         raise ValueError("a factored model trains on batches with each trial's stability and plausibility")
-    k = batch.query_xyz.shape[1]
+    if cfg.semantic_aux and (batch.scene_class is None or batch.acting_labels is None):
+        raise ValueError(
+            "a model with semantic_aux trains on batches with scene classes (make_batch(semantic=True))"
+        )
     query_xyz, query_feats, yaw = batch.query_xyz, batch.query_feats, batch.yaw
-    if batch.rule_xyz is not None:
+    if cfg.factored and batch.rule_xyz is not None:
         query_xyz = torch.cat([query_xyz, batch.rule_xyz], 1)
         query_feats = torch.cat([query_feats, batch.rule_feats], 1)
         yaw = torch.cat([yaw, batch.rule_yaw], 1)
-    parts = model(
+    result = model(
         batch.scene_xyz,
         batch.scene_feats,
         batch.item_xyz,
@@ -161,9 +169,21 @@ def training_loss_sum(model: torch.nn.Module, batch, pos_weight: float) -> tuple
         query_xyz,
         query_feats,
         yaw,
-        True,
+        cfg.factored,
+        cfg.semantic_aux,
     )
-    trial = parts[:, :k]
+    return result if cfg.semantic_aux else (result, None)
+
+
+def placement_loss_sum(out: torch.Tensor, batch, weight: torch.Tensor, factored: bool) -> torch.Tensor:
+    """The placement loss summed over the batch (``out`` from model_outputs): the weighted BCE of
+    the placement score; for a factored model also the BCE of its stability logit on every trial, of
+    its plausibility logit on the trials that stayed put, and on the rule points (weighted to
+    count as much as the batch's trials together)."""
+    if not factored:
+        return score_loss_sum(out, batch, weight)
+    k = batch.query_xyz.shape[1]
+    trial = out[:, :k]
     mask = batch.mask.float()
     bce = F.binary_cross_entropy_with_logits
     loss = score_loss_sum(score_logit(trial), batch, weight)
@@ -171,7 +191,23 @@ def training_loss_sum(model: torch.nn.Module, batch, pos_weight: float) -> tuple
     loss = loss + bce(trial[..., 1], batch.plausible, weight=mask * batch.stable, reduction="sum")
     if batch.rule_xyz is not None and batch.rule_label.numel():
         per_point = mask.sum() / batch.rule_label.numel()
-        loss = loss + per_point * bce(parts[:, k:, 1], batch.rule_label, reduction="sum")
+        loss = loss + per_point * bce(out[:, k:, 1], batch.rule_label, reduction="sum")
+    return loss
+
+
+def training_loss_sum(
+    model: torch.nn.Module, batch, pos_weight: float, semantic_weight: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(sum of the training loss over the batch, the trials' total weight): `placement_loss_sum`,
+    plus for a model with semantic_aux its auxiliary loss (pack_affordance.semantic_aux, a mean)
+    times ``semantic_weight`` times the trials' weight, so that it counts against the trials' mean.
+    Normalised by the trials' weight alone, a plain model's loss is exactly batch_loss's."""
+    weight = batch_weight(batch, pos_weight)
+    out, heads = model_outputs(model, batch)
+    loss = placement_loss_sum(out, batch, weight, config_of(model).factored)
+    if heads is not None:
+        aux = semantic_loss(heads, batch.scene_xyz, batch.scene_class, batch.acting_labels)
+        loss = loss + semantic_weight * weight.sum() * aux
     return loss, weight.sum()
 
 
@@ -300,8 +336,11 @@ def train_epoch(
     t0, total, n_trials = time.perf_counter(), 0.0, 0
     bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress)
     for scenes in bar:
-        batch = make_batch(train_set, scenes, model_config, config.augment, rng, config.rule_points)
-        loss_sum, weight_sum = training_loss_sum(model, batch.to(model_device(model)), pos_weight)
+        semantic = model_config.semantic_aux
+        batch = make_batch(train_set, scenes, model_config, config.augment, rng, config.rule_points, semantic)
+        loss_sum, weight_sum = training_loss_sum(
+            model, batch.to(model_device(model)), pos_weight, config.semantic_weight
+        )
         loss = loss_sum / weight_sum.clamp_min(1e-9)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -350,6 +389,7 @@ def train_epoch_parts(
                 config.augment,
                 np.random.default_rng([config.seed, epoch, step, r]),
                 config.rule_points,
+                model_config.semantic_aux,
             ).to(device)
             for r, data in parts.items()
         }
@@ -357,7 +397,7 @@ def train_epoch_parts(
         global_w = max(dist_mod.all_reduce_sum(local_w, device) if ddp else local_w, 1e-9)
         optimizer.zero_grad(set_to_none=True)
         for b in batches.values():
-            loss_sum, _ = training_loss_sum(model, b, pos_weight)
+            loss_sum, _ = training_loss_sum(model, b, pos_weight, config.semantic_weight)
             # DDP averages gradients over the ranks: scale by world so the sum over parts survives.
             (loss_sum * (world if ddp else 1) / global_w).backward()
             total += float(loss_sum.detach())

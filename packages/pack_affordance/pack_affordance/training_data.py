@@ -21,6 +21,7 @@ from tqdm import tqdm
 from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
 from pack_affordance.model import ModelConfig, input_features
 from pack_affordance.rule_targets import RuleScene, pick_rule_points, rule_scenes_of, rule_targets
+from pack_affordance.semantic_aux import point_classes
 from pack_sim.datagen.dataset import MANIFEST, DatasetReader
 from pack_sim.labels import relabel_shard
 
@@ -46,6 +47,7 @@ class TrialSet:
     stable: np.ndarray | None = None  # (T,) bool: the item stayed where it was put
     plausible: np.ndarray | None = None  # (T,) bool: the rule accepts where it came to rest
     rule_scenes: list[RuleScene] | None = None  # (S,): what the rule needs (dense targets)
+    scene_class: np.ndarray | None = None  # (S, N) int8: each scene point's class (semantic_aux)
 
     @property
     def num_scenes(self) -> int:
@@ -84,6 +86,7 @@ class TrialSet:
             None if self.stable is None else self.stable[t],
             None if self.plausible is None else self.plausible[t],
             None if self.rule_scenes is None else [self.rule_scenes[k] for k in scenes],
+            None if self.scene_class is None else self.scene_class[scenes],
         )
 
 
@@ -115,6 +118,7 @@ def load_dataset(
 def shard_trial_set(a: dict[str, np.ndarray]) -> TrialSet:
     """One shard's arrays as a TrialSet."""
     names = [str(n) for n in a["item_names"]]
+    rules = rule_scenes_of(a)
     return TrialSet(
         a["scene_xyz"],
         a["scene_rgb"],
@@ -130,7 +134,8 @@ def shard_trial_set(a: dict[str, np.ndarray]) -> TrialSet:
         a["clause"],
         a["stable"],
         a["plausible"],
-        rule_scenes_of(a),
+        rules,
+        np.stack([point_classes(i, [it.hard for it in r.items]) for i, r in zip(a["scene_instance"], rules)]),
     )
 
 
@@ -170,6 +175,7 @@ def concat_trial_sets(parts: Sequence[TrialSet]) -> TrialSet:
             for name in ("stable", "plausible")
         ),
         None if any(p.rule_scenes is None for p in parts) else [r for p in parts for r in p.rule_scenes],
+        None if any(p.scene_class is None for p in parts) else np.concatenate([p.scene_class for p in parts]),
     )
 
 
@@ -216,6 +222,10 @@ class Batch:
     rule_feats: torch.Tensor | None = None
     rule_yaw: torch.Tensor | None = None
     rule_label: torch.Tensor | None = None
+    # For a model with semantic_aux: the class of each backbone input point (B, P) int64 and the
+    # acting item's labels (B, 2) float: hard, stackable.
+    scene_class: torch.Tensor | None = None
+    acting_labels: torch.Tensor | None = None
 
     def to(self, device: torch.device) -> Batch:
         return Batch(
@@ -238,15 +248,19 @@ def make_batch(
     augment: AugmentConfig | None,
     rng: np.random.Generator,
     rule_points: int = 0,
+    semantic: bool = False,
 ) -> Batch:
     """Assemble scenes (and all their trials) into tensors, augmenting when `augment` is enabled;
     with ``rule_points``, also that many scene points per scene with the rule's verdict there
-    (``pack_affordance.rule_targets``; needs a TrialSet with stability and rule scenes)."""
+    (``pack_affordance.rule_targets``; needs a TrialSet with stability and rule scenes); with
+    ``semantic``, the targets of pack_affordance.semantic_aux (needs classes and rule scenes)."""
     aug = augment if augment is not None and augment.enabled else None
     k = max(len(data.trials_of(s)) for s in scenes)
     dense = rule_points > 0
     if dense and (data.stable is None or data.plausible is None or data.rule_scenes is None):
         raise ValueError("rule points need a TrialSet with stable, plausible and rule_scenes")
+    if semantic and (data.scene_class is None or data.rule_scenes is None):
+        raise ValueError("semantic targets need a TrialSet with scene_class and rule_scenes")
     out: dict[str, list] = {n: [] for n in Batch.__dataclass_fields__}
     for s in scenes:
         trials = data.trials_of(s)
@@ -275,6 +289,10 @@ def make_batch(
         rng.shuffle(pick)
         out["scene_xyz"].append(xyz[pick])
         out["scene_feats"].append(rgb[pick])
+        if semantic:
+            out["scene_class"].append(data.scene_class[s][pick])
+            acting = data.rule_scenes[s].acting
+            out["acting_labels"].append(np.array([acting.hard, acting.stackable], np.float32))
         item = data.scene_item[s]
         ipick = choose(rng, np.arange(data.item_xyz.shape[1]), model.item_points)
         ixyz, irgb = data.item_xyz[item][ipick], data.item_rgb[item][ipick]
@@ -318,4 +336,6 @@ def make_batch(
         None if rx is None else input_features(rx, t("rule_feats"), model.features),
         t("rule_yaw") if dense else None,
         t("rule_label") if dense else None,
+        t("scene_class", torch.int64) if semantic else None,
+        t("acting_labels") if semantic else None,
     )

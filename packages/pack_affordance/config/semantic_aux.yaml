@@ -1,0 +1,19 @@
+# The developed model with auxiliary semantic heads (pack_affordance.semantic_aux): besides the
+# trials' placement loss, the scene features learn each sampled point's class (box, hard, soft) and
+# its distance to the nearest hard and soft item, and the item's global feature its labels (hard,
+# stackable): the quantities the rule decides by, learned from geometry on variety data. The
+# heads are for training only; the shipped network scores placements exactly as the plain one.
+# train_affordance data/variety_v2 data/variety_v2_r3 --config packages/pack_affordance/config/semantic_aux.yaml --out out/train/semantic_aux
+model:
+  features: xyzrgb
+  semantic_aux: true
+train:
+  epochs: 9
+  batch_scenes: 8
+  lr: 0.001
+  lr_decay: 0.85
+  class_balance: sqrt
+  seed: 0
+  semantic_weight: 1.0
+  augment:
+    enabled: true
