@@ -6,12 +6,14 @@ OUT ?= out/demo
 # DEMO_ITEMS=apple,lemon,... is given.
 DEMO_ITEMS ?=
 
-# Training data: one variety dataset (item variants whose look is independent of their class, order
-# prefixes, drops aimed where the rule can accept them), 16 trials a scene, 2 workers. Both models
-# train on it: the developed model on its semantic labels, the baseline relabelled by stability.
+# Training data: a variety dataset (item variants whose look is independent of their class, order
+# prefixes, drops aimed where the rule can accept them), 16 trials a scene, 2 workers, and a second
+# round with more empty boxes and corner-edge drops. Both models train on the two as one: the
+# developed model on their semantic labels, the baseline relabelled by stability.
 DATA_SCENES ?= 4000
 WORKERS ?= 2
 DATA ?= data/variety
+DATA_R3 ?= $(DATA)_r3
 
 # Trained models: out/train/<name>; `make ship` copies the best checkpoints into the package.
 TRAIN_OUT ?= out/train
@@ -38,11 +40,13 @@ bench: setup
 
 data: setup
 	$(VENV)/bin/generate_data --labels semantic --variety --order-fraction 0.3 --proposal-fraction 0.5 --scenes $(DATA_SCENES) --trials 16 --workers $(WORKERS) --out $(DATA)
+	$(VENV)/bin/generate_data --labels semantic --variety --empty-fraction 0.3 --order-fraction 0.3 --proposal-fraction 0.6 --scenes $$(( $(DATA_SCENES) / 2 )) --trials 16 --workers $(WORKERS) --seed 2 --out $(DATA_R3)
 	$(VENV)/bin/dataset_stats $(DATA)
+	$(VENV)/bin/dataset_stats $(DATA_R3)
 
 train: setup
-	$(VENV)/bin/train_affordance $(DATA) --config packages/pack_affordance/config/developed.yaml --out $(TRAIN_OUT)/developed --resume
-	$(VENV)/bin/train_affordance $(DATA) --labels stability --config packages/pack_affordance/config/baseline.yaml --out $(TRAIN_OUT)/baseline --resume
+	$(VENV)/bin/train_affordance $(DATA) $(DATA_R3) --config packages/pack_affordance/config/developed.yaml --out $(TRAIN_OUT)/developed --resume
+	$(VENV)/bin/train_affordance $(DATA) $(DATA_R3) --labels stability --config packages/pack_affordance/config/baseline.yaml --out $(TRAIN_OUT)/baseline --resume
 
 ship:
 	cp $(TRAIN_OUT)/developed/best.pt $(CHECKPOINTS)/developed.pt
