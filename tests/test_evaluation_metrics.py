@@ -115,3 +115,28 @@ def test_failure_summary_splits_the_floor_clauses_by_why() -> None:
         "unstable 7, near_same 5 (away_from_class 3, closer_to_other 2)"
     )
     assert failure_summary(Counter(), Counter()) == "none"
+
+
+def test_second_item_splits_orders_by_whether_the_first_two_items_share_a_class() -> None:
+    from pack_cell.evaluation.orders import second_item
+
+    def run(first_hard: bool, second_hard: bool, ok: list[bool], second_xy=(0.3, 0.4)) -> dict:
+        rows = [
+            {"hard": first_hard, "x": 0.0, "y": 0.0},
+            {"hard": second_hard, "x": second_xy[0], "y": second_xy[1]},
+        ]
+        return {"rows": rows, "success": ok}
+
+    runs = [
+        run(True, True, [True, True], (0.06, 0.08)),  # same class, beside: right, 10 cm
+        run(False, False, [True, False], (0.3, 0.4)),  # same class, far: wrong, 50 cm
+        run(True, False, [True, True]),  # other class, far: right
+        run(True, False, [False, True]),  # the first went wrong: not counted
+        {"rows": [{"hard": True, "x": 0.0, "y": 0.0}], "success": [True]},  # one item: not counted
+    ]
+    s = second_item(runs)
+    assert (s["same_class"]["right"]["k"], s["same_class"]["right"]["n"]) == (1, 2)
+    assert math.isclose(s["same_class"]["distance_median"], 0.3)
+    assert (s["other_class"]["right"]["k"], s["other_class"]["right"]["n"]) == (1, 1)
+    assert math.isclose(s["other_class"]["distance_median"], 0.5)
+    assert second_item([])["same_class"]["distance_median"] is None

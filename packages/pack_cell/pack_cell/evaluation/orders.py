@@ -95,6 +95,34 @@ def gap_cell(g: dict) -> str:
     )
 
 
+def second_item(runs: Sequence[dict]) -> dict:
+    """The second item of each order whose first went right, split by whether the two share a class
+    (hard or soft): how often it went right, and how far its aim was from the first item's (m,
+    centres; median). With one item in the box, the rule wants a same-class item beside it and an
+    other-class one far from it, so this shows whether a placer tells the two apart."""
+    split: dict[str, list[tuple[bool, float]]] = {"same_class": [], "other_class": []}
+    for r in runs:
+        if len(r["rows"]) < 2 or not r["success"][0]:
+            continue
+        first, second = r["rows"][:2]
+        key = "same_class" if first["hard"] == second["hard"] else "other_class"
+        split[key].append(
+            (bool(r["success"][1]), float(np.hypot(second["x"] - first["x"], second["y"] - first["y"])))
+        )
+    return {
+        key: {
+            "right": rate_with_interval(sum(ok for ok, _ in v), len(v)),
+            "distance_median": float(np.median([d for _, d in v])) if v else None,
+        }
+        for key, v in split.items()
+    }
+
+
+def second_item_cell(s: dict) -> str:
+    d = s["distance_median"]
+    return f"{cell(s['right'])}; aimed {'n.a.' if d is None else f'{100 * d:.0f} cm'} from the first"
+
+
 def summary(runs: Sequence[dict], feasible: Sequence[bool]) -> dict:
     counts = [r["before_failure"] for r in runs]
     m, low, high = mean_interval(counts)
@@ -107,6 +135,7 @@ def summary(runs: Sequence[dict], feasible: Sequence[bool]) -> dict:
             sum(r["completed"] for r in on_feasible), len(on_feasible)
         ),
         "first_in_corner": rate_with_interval(sum(r["first_in_corner"] for r in runs), len(runs)),
+        "second_item": second_item(runs),
         "items_placed": rate_with_interval(
             sum(sum(r["success"]) for r in runs), sum(len(r["success"]) for r in runs)
         ),
@@ -200,6 +229,18 @@ def whole_orders(
                 ]
                 for name, r in thesis_runs.items()
             ],
+        )
+    )
+    section.tables.append(
+        Table(
+            "The second item, with the first placed right: of its class or of the other",
+            ["placer", "same class as the first: right", "other class: right"],
+            [
+                [name, *(second_item_cell(s["second_item"][k]) for k in ("same_class", "other_class"))]
+                for name, s in stats.items()
+            ],
+            "With one item in the box the rule wants an item of its class beside it and one of the other "
+            "class far from it; the distance is between the two aims (centres), median.",
         )
     )
     section.tables.append(
