@@ -11,7 +11,7 @@ from affordance_helpers import SMALL
 from pack_affordance.checkpoint import load_checkpoint, save_checkpoint
 from pack_affordance.model import AffordanceNet, ModelConfig
 from pack_affordance.semantic_aux import BOX, FIELD_RANGE, HARD, SOFT, class_distances, point_classes
-from pack_affordance.training import batch_loss, training_loss_sum
+from pack_affordance.training import batch_loss, model_outputs, training_loss_sum
 from pack_affordance.training_data import load_dataset, make_batch
 
 
@@ -70,16 +70,7 @@ def test_a_network_learns_trials_and_semantic_targets_and_scores_like_a_plain_on
     model.eval()
     with torch.no_grad():
         placement, logits = batch_loss(model, batch, 1.0)
-        _, heads = model(
-            batch.scene_xyz,
-            batch.scene_feats,
-            batch.item_xyz,
-            batch.item_feats,
-            batch.query_xyz,
-            batch.query_feats,
-            batch.yaw,
-            semantic=True,
-        )
+        _, heads = model_outputs(model, batch)
     assert torch.equal((logits[batch.mask] > 0), batch.label[batch.mask] > 0.5)
     centre_class = torch.gather(batch.scene_class, 1, heads.centre_idx)
     assert (heads.scene[..., :3].argmax(-1) == centre_class).float().mean() > 0.9
