@@ -78,6 +78,34 @@ def test_training_resumes_exactly_where_it_stopped(trained, tiny_dataset, small_
     assert r.returncode == 2 and "another config" in r.stderr
 
 
+def test_a_run_started_before_a_config_field_existed_still_resumes(
+    trained, tiny_dataset, small_config, tmp_path
+):
+    """A field added to ModelConfig or TrainConfig since a run began counts as its default on
+    --resume (a budget-stopped run is resumed to fit its threshold), not as another config."""
+    import torch
+
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("best.pt", "log.csv"):
+        (old / name).write_bytes((trained / name).read_bytes())
+    last = torch.load(trained / "last.pt", weights_only=True)
+    del last["model_config"]["semantic_aux"], last["train_config"]["semantic_weight"]
+    torch.save(last, old / "last.pt")
+    r = run(
+        "train_affordance",
+        str(tiny_dataset),
+        "--config",
+        str(small_config),
+        "--out",
+        str(old),
+        "--resume",
+        "--quiet",
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["threshold"] > 0
+
+
 def test_training_on_several_datasets_holds_out_shards_of_each(tiny_dataset, small_config, tmp_path):
     """Two datasets train as one: both datasets' trials, every 10th shard of each held out, and
     the checkpoint names its data by one digest over both manifests, with each dataset listed."""

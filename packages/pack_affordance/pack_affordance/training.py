@@ -307,7 +307,8 @@ def resume_state(
     if not (out / "last.pt").is_file():
         return 0, -1.0, 0.0, []
     last = read_checkpoint(out / "last.pt")
-    if last["model_config"] != model_config.to_dict() or not same_except_epochs(last["train_config"], config):
+    saved_model = ModelConfig.from_dict(last["model_config"])  # fields added since count as their defaults
+    if saved_model != model_config or not same_except_epochs(last["train_config"], config):
         raise ValueError(f"{out / 'last.pt'} was trained with another config; use a fresh output folder")
     model.load_state_dict(last["state_dict"])
     optimizer.load_state_dict(last["optimizer"])
