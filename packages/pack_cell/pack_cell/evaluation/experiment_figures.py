@@ -111,6 +111,32 @@ def save_gaps_png(path: str | Path, gaps: dict[str, list[float]], tolerance: flo
     return save_figure(fig, path)
 
 
+SECOND_ITEM_KINDS = {"same_class": "same class", "other_class": "other class"}
+
+
+def save_second_item_png(
+    path: str | Path, aims: dict[str, dict[str, list[tuple[bool, float]]]], title: str
+) -> Path:
+    """Per placer, a row of dots for second items of the first item's class and one for the other
+    class: how far each was aimed from the first (cm), green where it went right, red where not;
+    a placer that tells the classes apart puts the two rows on opposite sides."""
+    rows = [
+        (f"{name}: {label}", aims[name][key]) for name in aims for key, label in SECOND_ITEM_KINDS.items()
+    ]
+    fig, ax = new_figure(figsize=(7.0, 1.0 + 0.4 * len(rows)))
+    rng = np.random.default_rng(0)
+    for i, (_, points) in enumerate(rows):
+        for ok, d in points:
+            ax.scatter(100 * d, i + rng.uniform(-0.15, 0.15), s=14, alpha=0.8, c=SOFT if ok else HARD)
+    ax.set_yticks(np.arange(len(rows)), [label for label, _ in rows], fontsize=8)
+    ax.set_ylim(len(rows) - 0.5, -0.5)
+    ax.set_xlim(left=0)
+    ax.set_xlabel("aimed from the first item (cm, centres); green: right, red: wrong")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
 def save_clusters_png(
     path: str | Path,
     finals: dict[str, tuple[list[SceneItem], ClusterCentres]],

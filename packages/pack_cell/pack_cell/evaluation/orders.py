@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
-from pack_cell.evaluation.experiment_figures import save_gaps_png, save_rates_png
+from pack_cell.evaluation.experiment_figures import save_gaps_png, save_rates_png, save_second_item_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
 from pack_cell.evaluation.journal import Journal, unjournalled
 from pack_cell.evaluation.placers import Placer
@@ -113,6 +113,7 @@ def second_item(runs: Sequence[dict]) -> dict:
         key: {
             "right": rate_with_interval(sum(ok for ok, _ in v), len(v)),
             "distance_median": float(np.median([d for _, d in v])) if v else None,
+            "aims": v,
         }
         for key, v in split.items()
     }
@@ -270,6 +271,13 @@ def whole_orders(
         {name: s["first_wall_gap"]["gaps"] for name, s in stats.items()},
         CORNER_TOLERANCE,
         f"first item of {n_orders} orders, empty box: its distance from the corner at rest",
+    )
+    section.figures.append(ev.rel(figure))
+    figure = ev.figure("second_item.png")
+    save_second_item_png(
+        figure,
+        {name: {k: v["aims"] for k, v in s["second_item"].items()} for name, s in stats.items()},
+        f"the second item of {n_orders} orders, the first placed right",
     )
     section.figures.append(ev.rel(figure))
     if "developed" in stats:
