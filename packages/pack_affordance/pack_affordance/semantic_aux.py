@@ -53,7 +53,7 @@ def class_distances(centres: torch.Tensor, points: torch.Tensor, classes: torch.
     d = torch.cdist(centres[..., :2], points[..., :2])  # (B, S, P)
     out = []
     for cls in (HARD, SOFT):
-        far = torch.where((classes == cls).unsqueeze(1), d, torch.full_like(d, FIELD_RANGE))
+        far = d.masked_fill((classes != cls).unsqueeze(1), FIELD_RANGE)
         out.append(far.amin(2).clamp(max=FIELD_RANGE) / FIELD_RANGE)
     return torch.stack(out, -1)
 

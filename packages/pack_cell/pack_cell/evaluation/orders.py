@@ -16,7 +16,12 @@ from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
-from pack_cell.evaluation.experiment_figures import save_gaps_png, save_rates_png, save_second_item_png
+from pack_cell.evaluation.experiment_figures import (
+    SECOND_ITEM_KINDS,
+    save_gaps_png,
+    save_rates_png,
+    save_second_item_png,
+)
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
 from pack_cell.evaluation.journal import Journal, unjournalled
 from pack_cell.evaluation.placers import Placer
@@ -100,7 +105,7 @@ def second_item(runs: Sequence[dict]) -> dict:
     (hard or soft): how often it went right, and how far its aim was from the first item's (m,
     centres; median). With one item in the box, the rule wants a same-class item beside it and an
     other-class one far from it, so this shows whether a placer tells the two apart."""
-    split: dict[str, list[tuple[bool, float]]] = {"same_class": [], "other_class": []}
+    split: dict[str, list[tuple[bool, float]]] = {key: [] for key in SECOND_ITEM_KINDS}
     for r in runs:
         if len(r["rows"]) < 2 or not r["success"][0]:
             continue
@@ -237,7 +242,7 @@ def whole_orders(
             "The second item, with the first placed right: of its class or of the other",
             ["placer", "same class as the first: right", "other class: right"],
             [
-                [name, *(second_item_cell(s["second_item"][k]) for k in ("same_class", "other_class"))]
+                [name, *(second_item_cell(s["second_item"][k]) for k in SECOND_ITEM_KINDS)]
                 for name, s in stats.items()
             ],
             "With one item in the box the rule wants an item of its class beside it and one of the other "
