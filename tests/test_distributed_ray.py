@@ -168,7 +168,7 @@ def test_evaluation_placements_on_the_cluster_equal_the_local_ones(cluster, tmp_
     local_order = pack_order(ev, order_placers["developed+retries"], order, 0)
     runner = RayRunner(setup)  # joins the test cluster the fixture connected to
     try:
-        assert list(runner.run_scenes("held_out", [0, 1, 2])) == local
+        assert list(runner.run_scenes("held_out", [0, 1, 2], list(placers))) == local
         assert list(runner.run_orders("developed+retries", [(0, order)])) == [local_order]
     finally:
         runner.close()

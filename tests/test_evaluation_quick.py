@@ -167,7 +167,7 @@ def test_a_rerun_resumes_from_the_journal(report: Path, tmp_path: Path) -> None:
     after a kill (its last line cut off) recomputes only what is missing, with the same results."""
     first = json.loads((report / "results.json").read_text())["experiments"]
     lines = (report / "journal.jsonl").read_text().splitlines()
-    assert len(lines) == 3 * 8 * 1 + 5 * (2 + 1)  # 8 scenes a set (rows of every placer), orders
+    assert len(lines) == 3 * 8 * 4 + 5 * (2 + 1)  # 8 scenes a set, a row per placer; orders per placer
     out = tmp_path / "again"
     out.mkdir()
     (out / "journal.jsonl").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
@@ -177,3 +177,40 @@ def test_a_rerun_resumes_from_the_journal(report: Path, tmp_path: Path) -> None:
     for name in ("rates", "orders"):
         assert again["experiments"][name]["results"] == first[name]["results"], name
     assert "earlier, interrupted run" in (out / "report.md").read_text()
+
+
+def test_a_new_developed_checkpoint_reruns_only_its_own_rows(report: Path, tmp_path: Path) -> None:
+    """Rows are journalled per placer, a model's tagged by its checkpoint's bytes: evaluating another
+    developed checkpoint (here the baseline's, copied) into the same folder reuses the baseline,
+    random and oracle rows and places only with the new model, whose rows are then the baseline's."""
+    import shutil
+
+    from pack_affordance.checkpoint import resolve_checkpoint
+
+    first = json.loads((report / "results.json").read_text())["experiments"]
+    lines = (report / "journal.jsonl").read_text().splitlines()
+    model = tmp_path / "another_developed.pt"
+    shutil.copy(resolve_checkpoint("baseline"), model)
+    out = tmp_path / "again"
+    out.mkdir()
+    (out / "journal.jsonl").write_text("\n".join(lines) + "\n")
+    assert (
+        main(["rates", "orders", "--quick", "--out", str(out), "--threads", "2", "--developed", str(model)])
+        == 0
+    )
+    again = json.loads((out / "results.json").read_text())
+    own = 3 * 8 + 2 * (2 + 1)  # its rates scenes; its orders and the thesis order, with and without retries
+    assert again["meta"]["journal_rows_reused"] == len(lines) - own
+
+    def unnamed(row: dict) -> dict:
+        return {k: v for k, v in row.items() if k != "placer"}
+
+    placed = again["experiments"]["rates"]["results"]["placements"]
+    for name, by_placer in first["rates"]["results"]["placements"].items():
+        for placer in ("baseline", "random_stable", "oracle"):
+            assert placed[name][placer] == by_placer[placer], (name, placer)
+        assert [unnamed(r) for r in placed[name]["developed"]] == [unnamed(r) for r in by_placer["baseline"]]
+    runs = again["experiments"]["orders"]["results"]["runs"]
+    assert runs["oracle"] == first["orders"]["results"]["runs"]["oracle"]
+    for a, b in zip(runs["developed+retries"], first["orders"]["results"]["runs"]["baseline+retries"]):
+        assert [unnamed(r) for r in a["rows"]] == [unnamed(r) for r in b["rows"]]

@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> Path:
     from pack_cell.evaluation import experiments as ex
     from pack_cell.evaluation.fanout import EvalSetup, RayRunner, build, setup_dict
     from pack_cell.evaluation.held_out import held_out_items
-    from pack_cell.evaluation.journal import JOURNAL, Journal, journal_key
+    from pack_cell.evaluation.journal import JOURNAL, Journal, checkpoint_tags, journal_key
     from pack_cell.evaluation.orders import whole_orders
     from pack_cell.evaluation.rates import success_rates
     from pack_cell.evaluation.report import write_report
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> Path:
     for _, item in recordings:
         ev.sim.library.spec(item)  # unknown item: fail before any work
     runner = RayRunner(setup, args.address, args.workers) if args.engine == "ray" else None
-    journal = Journal(out / JOURNAL, journal_key(setup_dict(setup), list(paths.values())))
+    journal = Journal(out / JOURNAL, journal_key(setup_dict(setup), paths), checkpoint_tags(paths))
     runners = {
         "single": lambda: ex.single_items(ev, novel=False),
         "novel": lambda: ex.single_items(ev, novel=True),

@@ -1,6 +1,6 @@
 """The evaluation's placements on a Ray cluster: the rates scenes and the whole orders fanned out.
 
-Why Ray, as for data generation (pack_sim.datagen.ray_engine): a rates scene (every placer on one
+Why Ray, as for data generation (pack_sim.datagen.ray_engine): a rates scene (some placers on one
 seeded scene) and a whole order (one placer, one order from an empty box) are independent, seeded
 units of work, so a cluster scheduler does the fan-out and this module only says what a task is.
 A task builds, once per Ray worker process, the same Evaluation the local run builds (the same
@@ -12,7 +12,7 @@ local run with the same --threads. Ray is imported only here.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -71,12 +71,15 @@ def _built(setup: EvalSetup) -> tuple[Evaluation, dict[str, Placer], dict[str, P
     return _BUILT[1]
 
 
-def rates_task(setup: EvalSetup, set_name: str, indices: list[int]) -> list[dict[str, dict]]:
-    """Body of one Ray task: some scenes of a rates set, every placer on each."""
+def rates_task(
+    setup: EvalSetup, set_name: str, indices: list[int], names: list[str]
+) -> list[dict[str, dict]]:
+    """Body of one Ray task: some scenes of a rates set, the named placers on each."""
     from pack_cell.evaluation.rates import rate_scene
 
     ev, placers, _ = _built(setup)
-    return [rate_scene(ev, placers, set_name, i) for i in indices]
+    chosen = {n: placers[n] for n in names}
+    return [rate_scene(ev, chosen, set_name, i) for i in indices]
 
 
 def order_task(setup: EvalSetup, placer: str, order: list[str], index: int) -> dict:
@@ -100,10 +103,12 @@ class RayRunner:
         self._rates = self.ray.remote(**options)(rates_task)
         self._order = self.ray.remote(**options)(order_task)
 
-    def run_scenes(self, set_name: str, indices: list[int]) -> Iterator[dict[str, dict]]:
+    def run_scenes(
+        self, set_name: str, indices: list[int], names: Sequence[str]
+    ) -> Iterator[dict[str, dict]]:
         """All tasks submitted at once; rows come back in order, as each task lands."""
         chunks = [indices[i : i + SCENES_PER_TASK] for i in range(0, len(indices), SCENES_PER_TASK)]
-        refs = [self._rates.remote(self.setup, set_name, chunk) for chunk in chunks]
+        refs = [self._rates.remote(self.setup, set_name, chunk, list(names)) for chunk in chunks]
         for ref in refs:
             yield from self.ray.get(ref)
 

@@ -1,12 +1,14 @@
 """The evaluation's journal: every rates scene and whole order written down as it lands.
 
 The rates and orders sections run for most of an hour on two cores. Each result row goes to
-`<out>/journal.jsonl` (one JSON line, flushed and synced) under a key that names everything that
-decides the numbers: the setup (checkpoint paths, box, seed, retries, threads...), the checkpoints'
-bytes and the evaluation, model and simulator source code. Rerunning the same command into the same
---out then runs only the rows that are missing, so a crash or a kill costs what was in flight, not
-the run. Lines under another key (a new checkpoint, changed code) are ignored and recomputed; a line
-cut off by a kill does not parse and is ignored too.
+`<out>/journal.jsonl` (one JSON line, flushed and synced). A row is one placer's: its unit names
+the placer and, for a model, its checkpoint's bytes ('rates/held_out/17/developed@3f9c...'), and
+the line's key names what every row shares: the setup (box, seed, retries, threads...) and the
+evaluation, model and simulator source code. Rerunning the same command into the same --out then
+runs only the rows that are missing, so a crash or a kill costs what was in flight, not the run;
+and evaluating a new developed checkpoint into the same --out reruns only its own rows (the
+baseline, random and oracle placements are the same placements). Lines under another key (changed
+code) are ignored and recomputed; a line cut off by a kill does not parse and is ignored too.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
 from tqdm import tqdm
@@ -37,20 +39,29 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
-def journal_key(setup: dict, checkpoints: Sequence[str | Path]) -> str:
-    """Digest of the setup, the checkpoints' bytes and the code."""
-    h = hashlib.sha256(json.dumps(setup, sort_keys=True).encode())
-    for path in checkpoints:
-        h.update(hashlib.sha256(Path(path).read_bytes()).digest())
+def journal_key(setup: dict, checkpoints: Mapping[str, str | Path]) -> str:
+    """Digest of the setup but its checkpoints (their bytes tag their placers' rows) and the code."""
+    shared = {k: v for k, v in setup.items() if k not in checkpoints}
+    h = hashlib.sha256(json.dumps(shared, sort_keys=True).encode())
     h.update(source_digest().encode())
     return h.hexdigest()[:32]
 
 
-class Journal:
-    """Result rows by unit name ('rates/held_out/17', 'orders/developed/3:apple-lemon-...')."""
+def checkpoint_tags(checkpoints: Mapping[str, str | Path]) -> dict[str, str]:
+    """Each model's tag for its rows: the first 16 hex digits of its checkpoint's sha256."""
+    return {
+        name: hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16] for name, path in checkpoints.items()
+    }
 
-    def __init__(self, path: str | Path, key: str) -> None:
-        self.path, self.key = Path(path), key
+
+class Journal:
+    """Result rows by unit name ('rates/held_out/17/oracle', 'orders/developed@3f9c.../3:apple-...').
+
+    ``tags``: the models' checkpoint tags (checkpoint_tags), by model name; a placer built on a
+    model ('developed+retries') carries its model's tag."""
+
+    def __init__(self, path: str | Path, key: str, tags: Mapping[str, str] | None = None) -> None:
+        self.path, self.key, self.tags = Path(path), key, dict(tags or {})
         self.rows: dict[str, dict] = {}
         self.reused = 0
         if self.path.is_file():
@@ -61,6 +72,11 @@ class Journal:
                     continue  # the line a kill cut off
                 if isinstance(entry, dict) and entry.get("key") == key:
                     self.rows[str(entry["unit"])] = entry["row"]
+
+    def placer(self, name: str) -> str:
+        """The placer's name in its units: 'oracle', 'developed+retries@3f9c...'."""
+        tag = self.tags.get(name.split("+")[0])
+        return f"{name}@{tag}" if tag else name
 
     def put(self, unit: str, row: dict) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -166,10 +166,11 @@ def whole_orders(
     orders = random_orders(ev.seed, n_orders, length)
     run_orders = run_orders or (lambda name, todo: (pack_order(ev, placers[name], o, j) for j, o in todo))
     collect = journal.collect if journal is not None else unjournalled
+    tagged = journal.placer if journal is not None else str
 
     def packed(name: str, todo: list[tuple[int, list[str]]]) -> list[dict]:
         return collect(
-            [f"orders/{name}/{j}:{'-'.join(o)}" for j, o in todo],
+            [f"orders/{tagged(name)}/{j}:{'-'.join(o)}" for j, o in todo],
             lambda positions: run_orders(name, [todo[k] for k in positions]),
             f"orders: {name}",
         )

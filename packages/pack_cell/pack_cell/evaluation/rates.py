@@ -2,9 +2,10 @@
 
 Each scene of each set (pack_cell.evaluation.scene_sets) is built once per placer from the same
 seed and gets its acting item placed; rates come with 95 % Wilson intervals and the developed
-model's gap to the baseline with a Newcombe interval. The unit of work, one scene for every
-placer, is ``rate_scene``: a plain function of its indices, so a Ray cluster can run the scenes
-(pack_cell.evaluation.fanout) and give the same rows as this process.
+model's gap to the baseline with a Newcombe interval. The unit of work, one scene for some
+placers, is ``rate_scene``: a plain function of its indices, so a Ray cluster can run the scenes
+(pack_cell.evaluation.fanout) and give the same rows as this process. Each placer's row of a
+scene is journalled on its own, so a new developed checkpoint reruns only its own placements.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ def scene_set(name: str) -> SceneSet:
 
 
 def rate_scene(ev: Evaluation, placers: dict[str, Placer], set_name: str, index: int) -> dict[str, dict]:
-    """Scene ``index`` of a set, placed by every placer: one result row per placer."""
+    """Scene ``index`` of a set, placed by each of ``placers`` (each on the scene built afresh from
+    its seed, so which others ran does not matter): one result row per placer."""
     chosen = scene_set(set_name)
     scene = chosen.scene(ev.seed, index)
     seed = ev.seed + chosen.seed_offset + index
@@ -93,8 +95,9 @@ def cell(r: dict) -> str:
     return f"{100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}] (n={r['n']})"
 
 
-RunScenes = Callable[[str, list[int]], Iterable[dict[str, dict]]]
-"""(set name, scene indices) -> one rate_scene result per index, in order, as each lands."""
+RunScenes = Callable[[str, list[int], Sequence[str]], Iterable[dict[str, dict]]]
+"""(set name, scene indices, placer names) -> one rate_scene result of those placers per index, in
+order, as each lands."""
 
 
 def success_rates(
@@ -104,8 +107,13 @@ def success_rates(
     journal: Journal | None = None,
 ) -> Section:
     n_scenes = 8 if ev.quick else 200
-    run_scenes = run_scenes or (lambda name, indices: (rate_scene(ev, placers, name, i) for i in indices))
+    run_scenes = run_scenes or (
+        lambda name, indices, names: (
+            rate_scene(ev, {n: placers[n] for n in names}, name, i) for i in indices
+        )
+    )
     collect = journal.collect if journal is not None else unjournalled
+    tagged = journal.placer if journal is not None else str
     section = Section(
         "rates",
         "Success rates in distribution, held out and recoloured",
@@ -122,12 +130,16 @@ def success_rates(
     )
     rates: dict[str, dict[str, dict]] = {}
     for chosen in SCENE_SETS:
-        results = collect(
-            [f"rates/{chosen.name}/{i}" for i in range(n_scenes)],
-            lambda indices, name=chosen.name: run_scenes(name, indices),
-            f"rates: {chosen.name}",
-        )
-        by_placer = {name: [r[name] for r in results] for name in placers}
+        by_placer = {
+            placer: collect(
+                [f"rates/{chosen.name}/{i}/{tagged(placer)}" for i in range(n_scenes)],
+                lambda indices, name=chosen.name, placer=placer: (
+                    rows[placer] for rows in run_scenes(name, indices, (placer,))
+                ),
+                f"rates: {chosen.name}, {placer}",
+            )
+            for placer in placers
+        }
         rates[chosen.name] = {name: rates_of(rows) for name, rows in by_placer.items()}
         feasible = feasible_scenes(by_placer)
         if feasible is not None:
