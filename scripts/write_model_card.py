@@ -71,7 +71,13 @@ def section(name: str, train_out: Path, data: Path) -> str:
         f"--out out/train/{name}`: {epochs} of {tc['batch_scenes']} scenes per step, Adam "
         f"lr {tc['lr']} x {tc['lr_decay']} per epoch, positive weight {info['pos_weight']:.2f} "
         f"({tc['class_balance']} of the negative/positive ratio), augmentation "
-        f"{'on' if tc['augment']['enabled'] else 'off'}; best epoch {info['epoch']}.",
+        f"{'on' if tc['augment']['enabled'] else 'off'}"
+        + (
+            f", auxiliary semantic heads (weight {tc.get('semantic_weight', 1.0)}; training only)"
+            if cfg.semantic_aux
+            else ""
+        )
+        + f"; best epoch {info['epoch']}.",
         f"- Wall time: {info['wall_s'] / 60:.1f} min to the best epoch"
         + (f", {float(rows[-1]['wall_s']) / 60:.1f} min for all {len(rows)} epochs" if rows else "")
         + f" ({machine()})"
