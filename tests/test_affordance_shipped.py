@@ -32,18 +32,7 @@ def developed():
     [
         (101, "bleach_cleanser", "orange", "chips_can"),
         (102, "chips_can", "pudding_box", "bleach_cleanser"),
-        pytest.param(
-            103,
-            "sugar_box",
-            "peach",
-            "chips_can",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="issue 12: the shipped developed model puts chips_can by the peach here (0.11 m, "
-                "0.32 m from the sugar box); with two items in the box it does not yet tell the classes "
-                "apart reliably (the orders report's second-item table)",
-            ),
-        ),
+        (103, "sugar_box", "peach", "chips_can"),
     ],
 )
 def test_developed_model_puts_a_hard_item_by_the_hard_one(sim, developed, seed, hard, soft, acting):
