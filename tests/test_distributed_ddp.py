@@ -56,6 +56,7 @@ RANK_SCRIPT = textwrap.dedent(
         train_epoch_parts(net, opt, parts, counts, model_config, config, epoch, 2.0, False, ddp=True)
     if dist.is_main:
         torch.save(model.state_dict(), out)
+    dm.barrier()  # leave together: a rank tearing gloo down while the other still saves can abort
     dm.destroy_process_group()
     """
 )
