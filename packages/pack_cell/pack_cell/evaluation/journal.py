@@ -105,7 +105,14 @@ class Journal:
         return [self.rows[unit] for unit in units]
 
 
-def unjournalled(units: Sequence[str], run: Callable[[list[int]], Iterable[dict]], desc: str) -> list[dict]:
-    """Journal.collect without a journal (a section run on its own, a test)."""
-    bar = tqdm(run(list(range(len(units)))), total=len(units), desc=desc, leave=False)
-    return list(bar)
+class NoJournal:
+    """A Journal that keeps nothing (a section run on its own, a test): every unit runs."""
+
+    def placer(self, name: str) -> str:
+        return name
+
+    def collect(
+        self, units: Sequence[str], run: Callable[[list[int]], Iterable[dict]], desc: str
+    ) -> list[dict]:
+        bar = tqdm(run(list(range(len(units)))), total=len(units), desc=desc, leave=False)
+        return list(bar)

@@ -23,7 +23,7 @@ from pack_cell.evaluation.experiment_figures import (
     save_second_item_png,
 )
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
-from pack_cell.evaluation.journal import Journal, unjournalled
+from pack_cell.evaluation.journal import Journal, NoJournal
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.rates import against, cell, rate_with_interval
 from pack_cell.evaluation.statistics import mean_interval
@@ -160,17 +160,16 @@ def whole_orders(
     placers: dict[str, Placer],
     thesis_order: Sequence[str],
     run_orders: RunOrders | None = None,
-    journal: Journal | None = None,
+    journal: Journal | NoJournal | None = None,
 ) -> Section:
     n_orders, length = (2, 4) if ev.quick else (30, 10)
     orders = random_orders(ev.seed, n_orders, length)
     run_orders = run_orders or (lambda name, todo: (pack_order(ev, placers[name], o, j) for j, o in todo))
-    collect = journal.collect if journal is not None else unjournalled
-    tagged = journal.placer if journal is not None else str
+    journal = journal or NoJournal()
 
     def packed(name: str, todo: list[tuple[int, list[str]]]) -> list[dict]:
-        return collect(
-            [f"orders/{tagged(name)}/{j}:{'-'.join(o)}" for j, o in todo],
+        return journal.collect(
+            [f"orders/{journal.placer(name)}/{j}:{'-'.join(o)}" for j, o in todo],
             lambda positions: run_orders(name, [todo[k] for k in positions]),
             f"orders: {name}",
         )

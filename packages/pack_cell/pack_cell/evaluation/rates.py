@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Sequence
 
 from pack_cell.evaluation.experiment_figures import save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
-from pack_cell.evaluation.journal import Journal, unjournalled
+from pack_cell.evaluation.journal import Journal, NoJournal
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.scene_sets import EMPTY_SHARE, ORDER_SHARE, SCENE_SETS, SceneSet
 from pack_cell.evaluation.statistics import difference_interval, wilson_interval
@@ -104,7 +104,7 @@ def success_rates(
     ev: Evaluation,
     placers: dict[str, Placer],
     run_scenes: RunScenes | None = None,
-    journal: Journal | None = None,
+    journal: Journal | NoJournal | None = None,
 ) -> Section:
     n_scenes = 8 if ev.quick else 200
     run_scenes = run_scenes or (
@@ -112,8 +112,7 @@ def success_rates(
             rate_scene(ev, {n: placers[n] for n in names}, name, i) for i in indices
         )
     )
-    collect = journal.collect if journal is not None else unjournalled
-    tagged = journal.placer if journal is not None else str
+    journal = journal or NoJournal()
     section = Section(
         "rates",
         "Success rates in distribution, held out and recoloured",
@@ -131,8 +130,8 @@ def success_rates(
     rates: dict[str, dict[str, dict]] = {}
     for chosen in SCENE_SETS:
         by_placer = {
-            placer: collect(
-                [f"rates/{chosen.name}/{i}/{tagged(placer)}" for i in range(n_scenes)],
+            placer: journal.collect(
+                [f"rates/{chosen.name}/{i}/{journal.placer(placer)}" for i in range(n_scenes)],
                 lambda indices, name=chosen.name, placer=placer: (
                     rows[placer] for rows in run_scenes(name, indices, (placer,))
                 ),
