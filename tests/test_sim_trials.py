@@ -7,6 +7,7 @@ import pytest
 
 from pack_msgs_py.box import PositionOutsideBoxError
 from pack_sim.assets.catalogue import UnknownItemError
+from pack_sim.assets.variants import VARIANTS_PER_FAMILY, variant_name
 from pack_sim.scene_generation import drop_item
 from pack_sim.trial import run_trial
 from pack_sim.world import PackingWorld
@@ -30,6 +31,18 @@ def test_item_dropped_over_a_stackable_box_rests_on_it(world):
 def test_sphere_on_flat_floor_is_stable(world):
     out = run_trial(world, "orange", 0.08, -0.05)
     assert out.stable and out.support == "floor" and out.rotation_change_deg < 5
+
+
+@pytest.mark.parametrize("family", ["lemon", "kiwi"])
+def test_fruit_lying_on_its_side_rests_where_it_is_dropped_in_every_variant(world, family):
+    """Lemons and kiwis used to roll onto a facet of their hull (up to 38 degrees) anywhere on an
+    empty floor, so half the lemon variants could not be placed stably at all."""
+    names = [family, *(variant_name(family, k) for k in range(VARIANTS_PER_FAMILY))]
+    for k, name in enumerate(names):
+        spec = world.library.spec(name)
+        assert spec.size[1] == spec.size[2]  # the cross-section stays round
+        out = run_trial(world, name, 0.02 * (k % 3 - 1), -0.03, yaw=(k % 2) * np.pi / 2)
+        assert out.stable and out.rotation_change_deg < 5 and out.drift_xy < 5e-3, (name, out)
 
 
 def test_tall_bottle_on_the_edge_of_an_item_tips_and_is_unstable(world):

@@ -191,8 +191,17 @@ def fruit_mesh(spec: ItemSpec) -> ItemMesh:
     raise ValueError(f"{spec.name}: no fruit generator for shape {spec.shape!r}")
 
 
+LYING_FLAT = 0.04
+"""Share of a lying fruit's height cut off underneath: the flat patch it rests on. Without it the
+lemon and kiwi rolled about their long axis onto the nearest facet of their hull (7 degrees for
+the catalogue lemon, up to 38 for a kiwi variant taller than wide), so half of the lemon variants
+were unstable anywhere on an empty floor. The patch is 0.39 of the radius across, like the
+spheres' flattened base."""
+
+
 def lemon_mesh(spec: ItemSpec, rng: np.random.Generator) -> ItemMesh:
-    """A lemon lying on its side: an ellipsoid with pointed tips, long axis along x."""
+    """A lemon lying on its side: an ellipsoid with pointed tips, long axis along x, resting on a
+    small flat patch (LYING_FLAT)."""
     phi = np.linspace(0, np.pi, 25)
     knots = list(zip((1 - np.cos(phi)) / 2, np.sin(phi) ** 0.8))
     r, z = smooth_profile(knots)
@@ -201,6 +210,7 @@ def lemon_mesh(spec: ItemSpec, rng: np.random.Generator) -> ItemMesh:
     # Rotate the revolution axis (z) onto x (a proper rotation), then rest the lemon on the floor.
     pts = grid[..., [2, 1, 0]] * np.array([1, 1, -1])
     pts = pts - np.array([length / 2, 0, pts[..., 2].min()])
+    pts[..., 2] = np.maximum(pts[..., 2], LYING_FLAT * height) - LYING_FLAT * height
     v, f, uv = grid_mesh(pts)
     mesh = textured(v, f, uv, textures.fruit_skin(spec.colors, rng))
     return ItemMesh(spec.name, mesh, [pts.reshape(-1, 3)])

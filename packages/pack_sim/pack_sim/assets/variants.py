@@ -76,7 +76,9 @@ def variant_spec(base: ItemSpec, k: int) -> ItemSpec:
     rng = _variant_rng(base.name, k)
     overall = rng.uniform(*SIZE_RANGE)
     axes = overall * rng.uniform(0.95, 1.05, 3)
-    if base.shape in ROUND or base.shape in ("cylinder", "bottle"):
+    if base.shape == "ellipsoid":
+        axes[2] = axes[1]  # lying on its side: the cross-section stays round (taller than wide rolls)
+    elif base.shape in ROUND or base.shape in ("cylinder", "bottle"):
         axes[1] = axes[0]  # round in plan view stays round
     size = tuple(float(v * a) for v, a in zip(base.size, axes))
     held_out = is_held_out_variant(k)
