@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pack_affordance.box_fit import footprint_extent, inside_walls
+from pack_affordance.box_fit import WALL_MARGIN, footprint_extent, inside_walls
 from pack_affordance.checkpoint import shipped_checkpoint
 from pack_affordance.inference import AffordancePredictor, dense_affordance
 from pack_msgs_py.box import BoxSpec
@@ -49,7 +49,7 @@ def test_the_heatmap_scores_zero_where_no_yaw_fits_and_is_unchanged_elsewhere():
     predictor = AffordancePredictor(shipped_checkpoint("developed"), threads=2)
     free = predictor.predict(scene, scene_rgb, item, item_rgb, yaws, seed=1)
     boxed = predictor.predict(scene, scene_rgb, item, item_rgb, yaws, seed=1, box=BOX)
-    allowed = inside_walls(scene, item, yaws, BOX)
+    allowed = inside_walls(scene, item, yaws, BOX, WALL_MARGIN)
     per_yaw = np.where(allowed, 1.0, 0.0) * np.where(np.arange(2)[:, None] == free.yaw_index, free.scores, -1)
     assert (boxed.scores[~allowed.any(0)] == 0).all()
     both = allowed.all(0)  # where every yaw fits, nothing changes
@@ -59,6 +59,9 @@ def test_the_heatmap_scores_zero_where_no_yaw_fits_and_is_unchanged_elsewhere():
     assert allowed[boxed.yaw_index[best], best]
     for c in boxed.candidates(5):
         x0, x1, y0, y1 = footprint_extent(item, c.yaw)
-        assert -0.2 <= c.x + x0 and c.x + x1 <= 0.2 and -0.2 <= c.y + y0 and c.y + y1 <= 0.2
+        inner = 0.2 - WALL_MARGIN  # the footprint keeps the margin from every wall
+        assert -inner <= c.x + x0 and c.x + x1 <= inner and -inner <= c.y + y0 and c.y + y1 <= inner
+    flush = predictor.predict(scene, scene_rgb, item, item_rgb, yaws, seed=1, box=BOX, wall_margin=0.0)
+    np.testing.assert_array_equal(flush.scores > 0, inside_walls(scene, item, yaws, BOX).any(0))
     with pytest.raises(ValueError, match="allowed must be"):
         dense_affordance(predictor.model, scene, scene_rgb, item, item_rgb, yaws, allowed=allowed[:1])

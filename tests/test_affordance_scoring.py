@@ -61,6 +61,9 @@ def test_config_rejects_nonsense() -> None:
         ScoringConfig(yaws_deg=())
     with pytest.raises(ValueError, match="top_k"):
         ScoringConfig(top_k=0)
+    for bad in (-0.01, float("nan"), 0.3):  # 0.3 m: past the middle of the 0.4 m box
+        with pytest.raises(ValueError, match="wall_margin"):
+            ScoringConfig(wall_margin=bad)
 
 
 @pytest.fixture(scope="module")

@@ -52,6 +52,7 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
+from pack_affordance.box_fit import WALL_MARGIN
 from pack_affordance.checkpoint import resolve_checkpoint
 from pack_affordance.inference import AffordancePredictor
 from pack_affordance.placement_scoring import (
@@ -144,6 +145,11 @@ PARAMETERS = (
         True,
         "Score 0 where the item's footprint (its cloud turned by the yaw) would cross the box's inner walls.",
     ),
+    Param(
+        "wall_margin",
+        WALL_MARGIN,
+        "Clearance (m) the footprint keeps from the inner walls where keep_inside_walls rules placements out.",
+    ),
     *box_parameter_table(),
     Param(
         "autostart",
@@ -191,6 +197,7 @@ def scoring_config(p: dict[str, Any]) -> ScoringConfig:
         box_margin=p["box_margin"],
         max_outside_fraction=p["max_outside_fraction"],
         keep_inside_walls=p["keep_inside_walls"],
+        wall_margin=p["wall_margin"],
     )
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pack_affordance.box_fit import inside_walls
+from pack_affordance.box_fit import WALL_MARGIN, inside_walls
 from pack_affordance.checkpoint import load_checkpoint
 from pack_affordance.model import AffordanceNet, ItemEncoding, input_features
 from pack_affordance.point_ops import farthest_point_sample, gather_points, interpolate, three_nn_weights
@@ -376,11 +376,13 @@ class AffordancePredictor:
         item: ItemFeatures | None = None,
         timings: dict[str, float] | None = None,
         box: BoxSpec | None = None,
+        wall_margin: float = WALL_MARGIN,
     ) -> Heatmap:
         """The heatmap of dense_affordance; the item encoding comes from `item` (encode_item with
         this item cloud and seed) or from the cache, and is computed only for an unseen item.
-        With `box`, placements whose footprint would cross its inner walls score 0
-        (`box_fit.inside_walls`: the cloud never shows the walls, the packer knows them)."""
+        With `box`, placements whose footprint would come closer than `wall_margin` to its inner
+        walls score 0 (`box_fit.inside_walls`: the cloud never shows the walls, the packer knows
+        them)."""
         need_rgb = self.features == "xyzrgb"
         check_cloud(item_xyz, item_rgb, "item", need_rgb)
         if item is None:
@@ -397,5 +399,5 @@ class AffordancePredictor:
             seed=seed,
             timings=timings,
             item_encoding=item.encoding,
-            allowed=None if box is None else inside_walls(scene_xyz, item_xyz, yaws, box),
+            allowed=None if box is None else inside_walls(scene_xyz, item_xyz, yaws, box, wall_margin),
         )

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pack_affordance.box_fit import WALL_MARGIN
 from pack_affordance.inference import AffordancePredictor, Heatmap, subsample
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.names import BOX_FRAME, ITEM_FRAME
@@ -40,6 +41,7 @@ class ScoringConfig:
     max_outside_fraction: float = 0.5  # scene clouds with more points outside are refused
     min_extent: float = 0.01  # m: a cloud spanning less than this in x and y is degenerate
     keep_inside_walls: bool = True  # score 0 where the item's footprint would cross the box's walls
+    wall_margin: float = WALL_MARGIN  # m the footprint keeps from the walls (keep_inside_walls)
 
     def __post_init__(self) -> None:
         if not self.yaws_deg or not all(math.isfinite(y) for y in self.yaws_deg):
@@ -54,6 +56,8 @@ class ScoringConfig:
             raise ValueError(f"max_outside_fraction must be in [0, 1], got {self.max_outside_fraction}")
         if not (math.isfinite(self.box_margin) and self.box_margin >= 0 and self.min_extent >= 0):
             raise ValueError("box_margin and min_extent must be finite distances >= 0 m")
+        if not (math.isfinite(self.wall_margin) and 0 <= self.wall_margin < min(self.box.half_x, self.box.half_y)):
+            raise ValueError(f"wall_margin must be a finite distance >= 0 m inside the box, got {self.wall_margin}")
 
 
 @dataclass(frozen=True)
@@ -170,6 +174,7 @@ class PlacementScorer:
             tuple(math.radians(y) for y in cfg.yaws_deg),
             seed=cfg.seed,
             box=cfg.box if cfg.keep_inside_walls else None,
+            wall_margin=cfg.wall_margin,
         )
         candidates = heatmap.candidates(cfg.top_k, cfg.min_distance)
         prediction = AffordancePrediction(

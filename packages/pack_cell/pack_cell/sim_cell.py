@@ -11,6 +11,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import replace
 
+from pack_affordance.box_fit import WALL_MARGIN
 from pack_affordance.inference import AffordancePredictor
 from pack_cell.placement_loop import Prediction
 from pack_msgs_py.box import BoxSpec
@@ -35,11 +36,13 @@ class SimCell:
         min_distance: float = 0.03,
         item_points: int = 10000,
         keep_inside_walls: bool = True,
+        wall_margin: float = WALL_MARGIN,
     ) -> None:
         self.sim, self.predictor = sim, predictor
         self.yaws, self.top_k, self.min_distance = tuple(yaws), top_k, min_distance
         self.item_points = item_points
-        self.keep_inside_walls = keep_inside_walls  # as the affordance node's parameter of that name
+        self.keep_inside_walls = keep_inside_walls  # as the affordance node's parameters of these names
+        self.wall_margin = wall_margin
 
     @property
     def box(self) -> BoxSpec:
@@ -59,7 +62,7 @@ class SimCell:
         t = time.perf_counter()
         box = self.box if self.keep_inside_walls else None
         heatmap = self.predictor.predict(
-            cloud.xyz, cloud.rgb, item.xyz, item.rgb, self.yaws, seed=seed, box=box
+            cloud.xyz, cloud.rgb, item.xyz, item.rgb, self.yaws, seed=seed, box=box, wall_margin=self.wall_margin
         )
         candidates = heatmap.candidates(self.top_k, self.min_distance)
         return Prediction(
