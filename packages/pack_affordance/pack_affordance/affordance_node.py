@@ -148,7 +148,7 @@ PARAMETERS = (
     Param(
         "wall_margin",
         WALL_MARGIN,
-        "Clearance (m) the footprint keeps from the inner walls where keep_inside_walls rules placements out.",
+        "Clearance (m) the footprint keeps from the inner walls (where keep_inside_walls applies).",
     ),
     *box_parameter_table(),
     Param(

@@ -56,8 +56,9 @@ class ScoringConfig:
             raise ValueError(f"max_outside_fraction must be in [0, 1], got {self.max_outside_fraction}")
         if not (math.isfinite(self.box_margin) and self.box_margin >= 0 and self.min_extent >= 0):
             raise ValueError("box_margin and min_extent must be finite distances >= 0 m")
-        if not (math.isfinite(self.wall_margin) and 0 <= self.wall_margin < min(self.box.half_x, self.box.half_y)):
-            raise ValueError(f"wall_margin must be a finite distance >= 0 m inside the box, got {self.wall_margin}")
+        half = min(self.box.half_x, self.box.half_y)
+        if not (math.isfinite(self.wall_margin) and 0 <= self.wall_margin < half):
+            raise ValueError(f"wall_margin must be a distance in [0, {half}) m, got {self.wall_margin}")
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,14 @@ class SimCell:
         t = time.perf_counter()
         box = self.box if self.keep_inside_walls else None
         heatmap = self.predictor.predict(
-            cloud.xyz, cloud.rgb, item.xyz, item.rgb, self.yaws, seed=seed, box=box, wall_margin=self.wall_margin
+            cloud.xyz,
+            cloud.rgb,
+            item.xyz,
+            item.rgb,
+            self.yaws,
+            seed=seed,
+            box=box,
+            wall_margin=self.wall_margin,
         )
         candidates = heatmap.candidates(self.top_k, self.min_distance)
         return Prediction(
