@@ -49,7 +49,9 @@ def section(name: str, train_out: Path, data: Path) -> str:
     rows = list(csv.DictReader(open(log))) if log.is_file() else []
     tc = info["train_config"]
     epochs = f"{tc['epochs']} epochs"
-    if rows and len(rows) < tc["epochs"]:
+    if not rows:  # the run's folder is not here: say what the checkpoint alone tells
+        epochs = f"up to {tc['epochs']} epochs (the run's log.csv is not in {train_out / name})"
+    elif len(rows) < tc["epochs"]:
         epochs = f"{len(rows)} epochs (of {tc['epochs']}: stopped at the 60 min budget)"
     relabelled = ", relabelled by stability" if info["data"].get("relabelled") else ""
     parts = info["data"].get("parts", [info["data"]])
@@ -83,7 +85,8 @@ def section(name: str, train_out: Path, data: Path) -> str:
         + f" ({machine()})"
         + (f"; median epoch {median_epoch_s(rows):.0f} s." if rows else "."),
         "",
-        f"Held-out scenes (threshold 0.5): accuracy {o['accuracy']:.3f}, precision {o['precision']:.3f}, "
+        f"Held-out scenes of `{data}` (threshold 0.5): accuracy {o['accuracy']:.3f}, "
+        f"precision {o['precision']:.3f}, "
         f"recall {o['recall']:.3f}, **F1 {o['f1']:.3f}, AP {o['ap']:.3f}** "
         f"(best F1 over thresholds {o['best_f1']:.3f} at {o['best_threshold']:.2f}).",
     ]
