@@ -195,8 +195,8 @@ LYING_FLAT = 0.04
 """Share of a lying fruit's height cut off underneath: the flat patch it rests on. Without it the
 lemon and kiwi rolled about their long axis onto the nearest facet of their hull (7 degrees for
 the catalogue lemon, up to 38 for a kiwi variant taller than wide), so half of the lemon variants
-were unstable anywhere on an empty floor. The patch is 0.39 of the radius across, like the
-spheres' flattened base."""
+were unstable anywhere on an empty floor. The patch reaches 0.39 of the radius to either side
+of the bottom line, like the spheres' flattened base (0.35)."""
 
 
 def lemon_mesh(spec: ItemSpec, rng: np.random.Generator) -> ItemMesh:
