@@ -165,7 +165,7 @@ def whole_orders(
     n_orders, length = (2, 4) if ev.quick else (30, 10)
     orders = random_orders(ev.seed, n_orders, length)
     run_orders = run_orders or (lambda name, todo: (pack_order(ev, placers[name], o, j) for j, o in todo))
-    journal = journal or NoJournal()
+    journal = NoJournal() if journal is None else journal
 
     def packed(name: str, todo: list[tuple[int, list[str]]]) -> list[dict]:
         return journal.collect(

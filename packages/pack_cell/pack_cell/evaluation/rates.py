@@ -112,7 +112,7 @@ def success_rates(
             rate_scene(ev, {n: placers[n] for n in names}, name, i) for i in indices
         )
     )
-    journal = journal or NoJournal()
+    journal = NoJournal() if journal is None else journal
     section = Section(
         "rates",
         "Success rates in distribution, held out and recoloured",
