@@ -176,7 +176,7 @@ def test_failed_configure_is_logged_and_leaves_the_node_unconfigured(cell: Cell,
     assert node.proc is not None and node.proc.poll() is None  # still serving lifecycle requests
     assert lc.transition(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
     assert lc.state() == "finalized"
-    assert node.stop() == 0 and "Traceback" not in cell.log(node)
+    assert node.stop() == 0 and "Traceback" not in cell.log(node), cell.log(node)[-4000:]
 
 
 def test_autostart_failure_exits_with_one_line_and_status_1(cell_env: dict[str, str]) -> None:

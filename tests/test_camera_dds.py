@@ -101,7 +101,8 @@ def test_sdk_recordings_of_a_box_drive_camera_node_to_a_heatmap(
     heatmap_after(sdk_node, now_ns, floor_tol=0.005)  # the box frame as detected
     log = cell.log(sdk_node)
     assert "RealSense SDK 2.59" in log and "box found: rim 0.4" in log, log  # the wall tops, 0.41 m
-    assert sdk_node.stop() == 0 and "Traceback" not in cell.log(sdk_node)  # Ctrl-C: a clean exit
+    # Ctrl-C: a clean exit
+    assert sdk_node.stop() == 0 and "Traceback" not in cell.log(sdk_node), cell.log(sdk_node)[-4000:]
 
     now_ns = listener.main.get_clock().now().nanoseconds
     python_node = cell.start(
@@ -113,7 +114,7 @@ def test_sdk_recordings_of_a_box_drive_camera_node_to_a_heatmap(
     )
     heatmap_after(python_node, now_ns, floor_tol=0.002)  # as configured
     assert "pure-Python reader" in cell.log(python_node)
-    assert python_node.stop() == 0 and "Traceback" not in cell.log(python_node)
+    assert python_node.stop() == 0 and "Traceback" not in cell.log(python_node), cell.log(python_node)[-4000:]
     assert "NaN" not in cell.log(affordance)
 
 
@@ -168,4 +169,4 @@ def test_camera_node_conditions_a_live_best_effort_driver_topic(cell: Cell, list
     good = _driver_cloud(now().to_msg())
     assert listener.spin_until(lambda: bool(scenes), 30.0, each=lambda: driver.publish(good)), cell.log(node)
     _check_scene_cloud(scenes[-1], n=5000)
-    assert node.stop() == 0 and "Traceback" not in cell.log(node)
+    assert node.stop() == 0 and "Traceback" not in cell.log(node), cell.log(node)[-4000:]

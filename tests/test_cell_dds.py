@@ -143,7 +143,7 @@ def test_affordance_node_survives_malformed_clouds(cell: Cell, listener: Listene
     prediction = from_string_msg(predictions[-1], AffordancePrediction)
     best = prediction.candidates[0]
     assert prediction.scene_points == len(xyz) and abs(best.x) < 0.2 and abs(best.y) < 0.2
-    assert node.stop() == 0 and "Traceback" not in cell.log(node)
+    assert node.stop() == 0 and "Traceback" not in cell.log(node), cell.log(node)[-4000:]
 
 
 def test_packer_continues_after_the_affordance_node_is_restarted(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -138,7 +139,36 @@ def test_affordance_node_answers_after_every_kind_of_bad_scene_cloud(cell: Cell,
     beats = [int(next(v.value for v in s.values if v.key == "heartbeat")) for s in ours]
     assert beats == sorted(beats) and beats[-1] >= 3
     assert any("pair skipped" in s.message for s in ours)
-    assert node.stop() == 0
+    assert node.stop() == 0, cell.log(node)[-4000:]  # the log holds a crash's stacks (faulthandler)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "sigterm"])
+def test_a_signal_while_the_node_scores_stops_it_cleanly(cell: Cell, listener: Listener, signum: int) -> None:
+    """Ctrl-C (a terminal, ``NodeProcess.stop``) or SIGTERM (a supervisor, systemd, docker stop) just
+    after a scene arrives, with the worker scoring and the heartbeat publishing: the node takes
+    itself down in order (run_node) and exits 0 without a traceback, and quickly."""
+    from pack_sim.assets.item_cloud import item_cloud
+
+    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
+    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
+    assert listener.spin_until(lambda: "ready" in cell.log(node), 90.0), cell.log(node)
+    assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
+    c = item_cloud("lemon", 2000)
+    now = listener.main.get_clock().now
+    item_pub.publish(cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=now()))
+    scene_pub.publish(cloud_to_msg(*_scene(seed=1), stamp=now()))
+    assert listener.spin_until(lambda: len(predictions) >= 1, 60.0), cell.log(node)  # it is serving
+    scene_pub.publish(cloud_to_msg(*_scene(n=10000, seed=2), stamp=now()))
+    time.sleep(0.05)  # delivered; the worker scores it for longer than this (a 10k-point scene)
+    assert node.proc is not None
+    t = time.monotonic()
+    node.proc.send_signal(signum)
+    status = node.proc.wait(timeout=20.0)
+    log = cell.log(node)
+    assert status == 0 and "Traceback" not in log and "Fatal Python error" not in log, log[-4000:]
+    assert time.monotonic() - t < 15.0, log[-2000:]
 
 
 def _small_box_config(tmp_path: Path) -> Path:

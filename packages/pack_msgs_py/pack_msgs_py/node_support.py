@@ -104,14 +104,44 @@ def preload(*modules: str) -> None:
             pass
 
 
+SPIN_POLL_S = 0.1
+"""How often the spin loop looks for a stop request between callbacks (Ctrl-C's latency)."""
+
+
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, threads: int = 1) -> int:
     """main() of a node executable. ``threads > 1`` spins a MultiThreadedExecutor (for nodes whose
     callbacks must keep running while another waits). The node's ``close()``, if it has one, runs
-    before the node is destroyed (worker threads, files)."""
+    before the node is destroyed (worker threads, files).
+
+    Ctrl-C and SIGTERM stop the spin loop, and the main thread then takes everything down in order:
+    executor, node (its worker threads first), context. rclpy's own handlers shut the context
+    down from a signal thread of their own while the node's threads may still be in the middle of
+    rcl calls; that race exited a node with status 1 (a traceback) once in CI and with a segfault
+    once. A second signal ends the process at once. A crash in native code still prints every
+    thread's Python stack to stderr, so the node's log says where (``faulthandler``)."""
+    import faulthandler
+    import signal
+    import threading
+
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=list(args) if args is not None else None)
+    if not faulthandler.is_enabled():
+        faulthandler.enable(all_threads=True)
+    ours = threading.current_thread() is threading.main_thread()  # signal.signal needs the main thread
+    options = SignalHandlerOptions.NO if ours else SignalHandlerOptions.ALL
+    rclpy.init(args=list(args) if args is not None else None, signal_handler_options=options)
+    stop = threading.Event()
+    spinning = False
+
+    def on_signal(signum: int, frame: Any) -> None:
+        if not spinning:  # still starting up: abandon the start
+            raise KeyboardInterrupt
+        stop.set()
+        signal.signal(signum, signal.SIG_DFL)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if ours else {}
     node = None
     executor = None
     status = 0
@@ -119,7 +149,9 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
         node = make_node()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spinning = True
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=SPIN_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
@@ -128,13 +160,13 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
             status = 1
         elif rclpy.ok():
             raise
-        # else: Ctrl-C shut the context down while the executor was building its wait set, where
-        # rclpy raises RCLError ('the given context is not valid') instead of
-        # ExternalShutdownException: the same clean stop (it exited 1 with a traceback once in CI).
+        # else: something shut the context down while the executor was building its wait set,
+        # where rclpy raises RCLError ('the given context is not valid') instead of
+        # ExternalShutdownException: the same clean stop.
     finally:
         if executor is not None:
-            # First: an interrupted spin leaves the executor's wait set holding the node's handles,
-            # and destroy_node would wait for them forever.
+            # First: the executor's wait set holds the node's handles, and destroy_node would
+            # wait for them forever.
             executor.shutdown(timeout_sec=5.0)
         if node is not None:
             close = getattr(node, "close", None)
@@ -142,6 +174,8 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return status
 
 
