@@ -373,28 +373,33 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def test_a_killed_generate_data_leaves_no_process_behind(tmp_path: Path) -> None:
+@pytest.mark.parametrize("when", ["starting", "working"])
+def test_a_killed_generate_data_leaves_no_process_behind(tmp_path: Path, when: str) -> None:
     """Finding 7: SIGKILL of generate_data --workers 2 mid-run: its workers, the manager and the
-    resource tracker all end within seconds instead of running on."""
+    resource tracker all end within seconds instead of running on. ``starting``: killed as soon as
+    its workers exist, while they still import torch and SAPIEN (they once stayed behind for good,
+    having taken init for their parent); ``working``: once the first shard is written."""
     import signal
 
     exe = Path(sys.executable).parent / "generate_data"
     argv = [str(exe), "--labels", "semantic", "--scenes", "40", "--trials", "4", "--workers", "2"]
     argv += ["--shard-size", "2", "--points", "2000", "--item-points", "1000", "--no-progress"]
-    proc = subprocess.Popen(
-        argv + ["--out", str(tmp_path / "data")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
-    )
+    data = tmp_path / "data"
+    proc = subprocess.Popen(argv + ["--out", str(data)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     children: set[int] = set()
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and len(children) < 3 and proc.poll() is None:
-            time.sleep(0.5)
+            time.sleep(0.2)
             children = _children(proc.pid)
         assert len(children) >= 3, ("workers did not start", proc.poll())
-        time.sleep(3.0)  # let the workers get into their shards
+        while when == "working" and time.monotonic() < deadline and not list(data.glob("shard_*.npz")):
+            time.sleep(0.2)
+        children = _children(proc.pid)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
-        deadline = time.monotonic() + 15
+        # A starting worker ends once its imports are done: allow for a loaded machine.
+        deadline = time.monotonic() + (60 if when == "starting" else 15)
         while time.monotonic() < deadline and any(_alive(c) for c in children):
             time.sleep(0.5)
         assert not [c for c in children if _alive(c)], "processes left behind"

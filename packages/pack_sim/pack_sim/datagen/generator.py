@@ -368,14 +368,16 @@ _WORKER: ShardGenerator | None = None
 _PROGRESS = None
 
 
-def die_with_parent() -> None:
-    """Make this worker process end when the process that started it ends, however it ends (a
-    SIGKILLed generate_data must not leave workers writing shards and holding memory).
+def die_with_parent(parent: int) -> None:
+    """Make this worker process end when the process that started it (pid ``parent``) ends,
+    however it ends (a SIGKILLed generate_data must not leave workers writing shards and holding
+    memory).
 
     Linux's parent-death signal covers the usual case; a watchdog thread that sees the parent pid
     change covers the rest (the signal fires when the parent's spawning thread ends, and it does
-    not exist elsewhere)."""
-    parent = os.getppid()
+    not exist elsewhere). The parent's pid is passed in: a spawned worker runs this only after
+    importing torch and SAPIEN, seconds after it started, and a parent killed meanwhile has already
+    been replaced by init as ``os.getppid()``: those workers once stayed behind for good."""
     try:
         import ctypes
 
@@ -399,16 +401,16 @@ def die_with_parent() -> None:
 def _started_manager(ctx):
     """A multiprocessing manager (for the progress queue) whose server dies with this process too."""
     manager = SyncManager(ctx=ctx)
-    manager.start(die_with_parent)
+    manager.start(die_with_parent, (os.getpid(),))
     try:
         yield manager
     finally:
         manager.shutdown()
 
 
-def _init_worker(config: DatasetConfig, progress) -> None:
+def _init_worker(config: DatasetConfig, progress, parent: int) -> None:
     global _WORKER, _PROGRESS
-    die_with_parent()
+    die_with_parent(parent)
     _WORKER = ShardGenerator(config)
     _PROGRESS = progress
 
@@ -544,7 +546,7 @@ def generate_dataset(
                     max_workers=min(workers, len(todo)),
                     mp_context=ctx,
                     initializer=_init_worker,
-                    initargs=(config, progress_q),
+                    initargs=(config, progress_q, os.getpid()),
                 ) as pool:
                     pending = {pool.submit(_worker_shard, str(out), s) for s in todo}
                     while pending:
