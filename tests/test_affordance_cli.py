@@ -106,6 +106,30 @@ def test_a_run_started_before_a_config_field_existed_still_resumes(
     assert json.loads(r.stdout)["threshold"] > 0
 
 
+def test_a_time_budget_stops_training_between_epochs_and_resumes_with_more(
+    tiny_dataset, small_config, tmp_path
+):
+    """budget_minutes (the README's 60 min per model): no epoch starts that would end past it, the
+    run still fits its threshold and writes its summary, and --resume with a larger budget goes on."""
+    cfg = yaml.safe_load(small_config.read_text())
+    cfg["train"]["epochs"] = 3
+    three = tmp_path / "three.yaml"
+    three.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "budget"
+    argv = ["train_affordance", str(tiny_dataset), "--config", str(three), "--out", str(out), "--quiet"]
+    r = run(*argv, "--budget-minutes", "0")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["epochs_run"] == 1 and summary["stopped_by_budget"] and summary["threshold"] > 0
+    assert len(list(csv.DictReader(open(out / "log.csv")))) == 1
+    r = run(*argv, "--budget-minutes", "600", "--resume")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["epochs_run"] == 3 and not summary["stopped_by_budget"]
+    r = run(*argv, "--budget-minutes", "-1")
+    assert r.returncode == 2 and "budget_minutes must be 0 or more" in r.stderr
+
+
 def test_training_on_several_datasets_holds_out_shards_of_each(tiny_dataset, small_config, tmp_path):
     """Two datasets train as one: both datasets' trials, every 10th shard of each held out, and
     the checkpoint names its data by one digest over both manifests, with each dataset listed."""

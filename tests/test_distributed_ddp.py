@@ -126,3 +126,8 @@ def test_train_affordance_under_torchrun_writes_from_rank_0_and_resumes(tiny_dat
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2"]
     info = torch.load(out / "last.pt", weights_only=False)
     assert info["epoch"] == 1
+    # A spent budget: every rank stops before epoch 3 together (rank 0's clock decides), no hang.
+    res = torchrun(*args, "--quiet", "--epochs", "4", "--resume", "--budget-minutes", "0")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert json.loads(res.stdout[res.stdout.index("{") :])["stopped_by_budget"]
+    assert len((out / "log.csv").read_text().strip().splitlines()) == 3

@@ -11,6 +11,7 @@ model:
   semantic_aux: true
 train:
   epochs: 9
+  budget_minutes: 60  # the training budget per model on the 2-core development machine
   batch_scenes: 8
   lr: 0.001
   lr_decay: 0.85

@@ -71,7 +71,17 @@ class TrainConfig:
     # Models with semantic_aux only: the weight of pack_affordance.semantic_aux's loss (a mean per
     # scene point and item) against the placement loss (a mean per trial).
     semantic_weight: float = 1.0
+    # Wall-clock budget of the epochs (training + validation, log.csv's wall_s): no epoch starts
+    # that would end past it, judged by the longest epoch so far; the first always runs. None: all
+    # `epochs`. How the README's models keep to "60 min per model on this machine".
+    budget_minutes: float | None = None
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def __post_init__(self) -> None:
+        if self.budget_minutes is not None and not self.budget_minutes >= 0:
+            raise ValueError(
+                f"budget_minutes must be 0 or more (or null for no budget), got {self.budget_minutes}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -93,9 +103,20 @@ class TrainConfig:
 
 
 def same_except_epochs(saved: dict, config: TrainConfig) -> bool:
-    """A run may be resumed with more (or fewer) epochs, but nothing else may change (settings
-    added to TrainConfig since the run started count as their defaults)."""
-    return {**TrainConfig().to_dict(), **saved, "epochs": 0} == {**config.to_dict(), "epochs": 0}
+    """A run may be resumed with more (or fewer) epochs or another budget, but nothing else may
+    change (settings added to TrainConfig since the run started count as their defaults)."""
+    length = {"epochs": 0, "budget_minutes": None}
+    return {**TrainConfig().to_dict(), **saved, **length} == {**config.to_dict(), **length}
+
+
+def over_budget(config: TrainConfig, rows: list[dict]) -> bool:
+    """Whether the next epoch would end past ``config.budget_minutes`` (rows: log.csv's, whose
+    wall_s is cumulative)."""
+    if config.budget_minutes is None or not rows:
+        return False
+    walls = [0.0] + [float(r["wall_s"]) for r in rows]
+    longest = max(b - a for a, b in zip(walls, walls[1:]))
+    return walls[-1] + longest >= 60.0 * config.budget_minutes
 
 
 def positive_weight(rate: float, balance: ClassBalance) -> float:
@@ -493,7 +514,16 @@ def train(
         info["world_size"] = dist.world
         info["train_scenes"] = sum(scenes_per_rank)
         info["train_trials"] = int(dist_mod.all_reduce_sum(float(len(train_set.label)), model_device(model)))
+    stopped_by_budget = False
     for epoch in range(start_epoch, config.epochs):
+        stop = over_budget(config, rows) if dist.is_main else False
+        if dist.active and config.budget_minutes is not None:  # rank 0's clock decides for all
+            stop = dist_mod.all_reduce_sum(float(stop), model_device(model)) > 0
+        if stop:
+            stopped_by_budget = True
+            if progress and dist.is_main:
+                tqdm.write(f"budget: {config.budget_minutes:g} min reached after {len(rows)} epochs")
+            break
         t0 = time.perf_counter()
         if dist.active:
             loss, n_trials, train_s = train_epoch_parts(
@@ -552,6 +582,8 @@ def train(
         "threshold": best["threshold"],
         "validation_at_threshold": best["validation_at_threshold"],
         "wall_s": round(wall, 1),
+        "epochs_run": len(rows),
+        "stopped_by_budget": stopped_by_budget,
         "positive_rate": pos_rate,
         "pos_weight": pos_weight,
         "train_trials": info["train_trials"],

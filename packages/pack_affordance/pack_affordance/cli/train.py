@@ -64,6 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--features", choices=["xyzrgb", "xyz"], default=None)
     parser.add_argument("--epochs", type=int, default=None)
     parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument(
+        "--budget-minutes",
+        type=float,
+        default=None,
+        help="start no epoch that would end past this wall-clock budget (the config's budget_minutes)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
     parser.add_argument(
         "--device", default="cpu", help="torch device: cpu, or cuda (the point ops run on both)"
@@ -84,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         model_d, train_d = load_config(args.config)
         if args.features:
             model_d["features"] = args.features
-        for key in ("epochs", "seed", "threads"):
+        for key in ("epochs", "seed", "threads", "budget_minutes"):
             if getattr(args, key) is not None:
                 train_d[key] = getattr(args, key)
         if args.no_augment:
