@@ -167,6 +167,7 @@ class PackerNode(Node):
         self.scene_cloud: PointCloud2 | None = None
         self.orders: queue.Queue[Order | None] = queue.Queue()
         self._stopping = False
+        self.done = threading.Event()  # set when exit_when_done has finished the orders (run_node stops)
         self._scene_stamp = 0.0  # the scene state the current item is placed into
         self._step_heatmap: PointCloud2 | None = None
 
@@ -310,7 +311,7 @@ class PackerNode(Node):
                 self._refuse(order.order_id, f"aborted: {type(exc).__name__}: {exc}")
         if self.p["exit_when_done"] and not self._stopping:
             self.get_logger().info("done; shutting down (exit_when_done)")
-            rclpy.try_shutdown(context=self.context)
+            self.done.set()
 
     def pack(self, order: Order, count: int) -> OrderResult:
         """Pack one order, journalling each item as it lands; resume it if its journal says it was

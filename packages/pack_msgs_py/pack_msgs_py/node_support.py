@@ -111,7 +111,8 @@ SPIN_POLL_S = 0.1
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, threads: int = 1) -> int:
     """main() of a node executable. ``threads > 1`` spins a MultiThreadedExecutor (for nodes whose
     callbacks must keep running while another waits). The node's ``close()``, if it has one, runs
-    before the node is destroyed (worker threads, files).
+    before the node is destroyed (worker threads, files). A node that ends by itself (the packer's
+    ``exit_when_done``) sets its ``done`` attribute, a threading.Event: the same orderly stop.
 
     Ctrl-C and SIGTERM stop the spin loop, and the main thread then takes everything down in order:
     executor, node (its worker threads first), context. rclpy's own handlers shut the context
@@ -149,8 +150,9 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
         node = make_node()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
+        done = getattr(node, "done", None)
         spinning = True
-        while not stop.is_set():
+        while not stop.is_set() and not (isinstance(done, threading.Event) and done.is_set()) and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
