@@ -17,6 +17,14 @@ from dds_helpers import Participant
 from rclpy.node import Node
 
 from pack_cell.bringup import NodeProcess
+from pack_msgs_py import (
+    ITEM_CLOUD_TOPIC,
+    ITEM_FRAME,
+    PREDICTION_TOPIC,
+    SCENE_CLOUD_TOPIC,
+    cloud_to_msg,
+    latched_qos,
+)
 
 CELL_DOMAIN_ID = 20 + os.getpid() % 70  # 20..89: apart from test_msgs_dds's 100..200
 
@@ -90,3 +98,25 @@ def listener(cell_env: dict[str, str]) -> Iterator[Listener]:
     lis = Listener()
     yield lis
     lis.close()
+
+
+def affordance_node_with_item(
+    cell: Cell, listener: Listener, item: str = "lemon"
+) -> tuple[NodeProcess, Any, list]:
+    """An affordance node (``item_must_follow_scene`` off) that has been sent the item's cloud:
+    (the node, a latched publisher of scene clouds, the list its predictions arrive in)."""
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import String
+
+    from pack_sim.assets.item_cloud import item_cloud
+
+    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
+    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
+    assert listener.spin_until(lambda: "ready" in cell.log(node), 90.0), cell.log(node)
+    assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
+    c = item_cloud(item, 2000)
+    stamp = listener.main.get_clock().now()
+    item_pub.publish(cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=stamp))
+    return node, scene_pub, predictions

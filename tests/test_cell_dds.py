@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from cell_helpers import affordance_node_with_item
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
@@ -21,8 +22,6 @@ from pack_msgs_py import (
     ITEM_FRAME,
     PACK_ITEM_RESULT_TOPIC,
     PACK_RESULT_TOPIC,
-    PREDICTION_TOPIC,
-    SCENE_CLOUD_TOPIC,
     AffordancePrediction,
     OrderResult,
     PackedItem,
@@ -111,14 +110,7 @@ def _scene_xyz_rgb(n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_affordance_node_survives_malformed_clouds(cell: Cell, listener: Listener) -> None:
-    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
-    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
-    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
-    node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
-    assert listener.spin_until(lambda: "ready" in cell.log(node), 60.0), cell.log(node)
-    assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
-    item_pub.publish(_item_msg(listener))
-
+    node, scene_pub, predictions = affordance_node_with_item(cell, listener)
     xyz, rgb = _scene_xyz_rgb()
     now = listener.main.get_clock().now
     nan_xyz = xyz.copy()

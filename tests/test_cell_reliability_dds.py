@@ -14,14 +14,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
-from sensor_msgs.msg import PointCloud2
+from cell_helpers import affordance_node_with_item
 from std_msgs.msg import String
 
 from pack_msgs_py import (
-    ITEM_CLOUD_TOPIC,
-    ITEM_FRAME,
-    PREDICTION_TOPIC,
-    SCENE_CLOUD_TOPIC,
     SCENE_STATE_TOPIC,
     SceneState,
     cloud_to_msg,
@@ -89,18 +85,9 @@ def _diagnostics(listener: Listener) -> list:
 def test_affordance_node_answers_after_every_kind_of_bad_scene_cloud(cell: Cell, listener: Listener) -> None:
     """Finding 1: each skip reason after a normal item, then a good pair: the node still answers,
     and /diagnostics shows the last problem while the heartbeat goes on."""
-    from pack_sim.assets.item_cloud import item_cloud
-
-    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
     diagnostics = _diagnostics(listener)
-    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
-    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
-    node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
-    assert listener.spin_until(lambda: "ready" in cell.log(node), 90.0), cell.log(node)
-    assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
-    c = item_cloud("lemon", 2000)
+    node, scene_pub, predictions = affordance_node_with_item(cell, listener)
     now = listener.main.get_clock().now
-    item_pub.publish(cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=now()))
     xyz, rgb = _scene()
     mostly_nan = xyz.copy()
     mostly_nan[: int(0.8 * len(xyz))] = np.nan
@@ -147,17 +134,8 @@ def test_a_signal_while_the_node_scores_stops_it_cleanly(cell: Cell, listener: L
     """Ctrl-C (a terminal, ``NodeProcess.stop``) or SIGTERM (a supervisor, systemd, docker stop) just
     after a scene arrives, with the worker scoring and the heartbeat publishing: the node takes
     itself down in order (run_node) and exits 0 without a traceback, and quickly."""
-    from pack_sim.assets.item_cloud import item_cloud
-
-    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
-    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
-    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
-    node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)
-    assert listener.spin_until(lambda: "ready" in cell.log(node), 90.0), cell.log(node)
-    assert listener.spin_until(lambda: scene_pub.get_subscription_count() > 0, 20.0)
-    c = item_cloud("lemon", 2000)
+    node, scene_pub, predictions = affordance_node_with_item(cell, listener)
     now = listener.main.get_clock().now
-    item_pub.publish(cloud_to_msg(c.xyz, c.rgb, frame_id=ITEM_FRAME, stamp=now()))
     scene_pub.publish(cloud_to_msg(*_scene(seed=1), stamp=now()))
     assert listener.spin_until(lambda: len(predictions) >= 1, 60.0), cell.log(node)  # it is serving
     scene_pub.publish(cloud_to_msg(*_scene(n=10000, seed=2), stamp=now()))
