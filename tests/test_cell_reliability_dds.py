@@ -326,6 +326,34 @@ def test_a_restarted_sim_fails_the_order_clearly(cell: Cell, listener: Listener,
     assert any("simulator restarted" in i.error for i in result.items[1:]), [i.error for i in result.items]
 
 
+def test_items_the_simulator_cannot_take_fail_and_the_order_still_ends(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """A scene state, then no simulator to present the items to (sim_node gone, or still coming
+    back up): each item fails with the reason and the order ends with a result that lists every
+    item and a report on disk (it used to abort with no items, though the journal held them)."""
+    from pack_msgs_py import PACK_RESULT_TOPIC, OrderResult
+
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    state_pub = listener.main.create_publisher(String, SCENE_STATE_TOPIC, latched_qos())
+    stamp = listener.main.get_clock().now().nanoseconds * 1e-9
+    state_pub.publish(to_string_msg(SceneState(items=(), seed=None, stamp=stamp, generation="gone")))
+    packer = cell.start(
+        "pack_cell.packer_node",
+        order=["apple", "orange"],
+        order_id="no_sim",
+        report_dir=str(tmp_path),
+        reset_before_order=False,
+    )
+    assert listener.spin_until(lambda: bool(results), 120.0), cell.log(packer)
+    result = from_string_msg(results[-1], OrderResult)
+    assert not result.completed and [i.item for i in result.items] == ["apple", "orange"], result
+    assert all("no subscriber of present" in i.error for i in result.items), result
+    report = json.loads((Path(result.report_dir) / "results.json").read_text())
+    assert [i["item"] for i in report["items"]] == ["apple", "orange"]
+    assert packer.stop() == 0, cell.log(packer)[-4000:]
+
+
 def _children(pid: int) -> set[int]:
     """Every live descendant of ``pid`` (from /proc)."""
     parents: dict[int, int] = {}

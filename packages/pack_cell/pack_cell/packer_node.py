@@ -487,7 +487,12 @@ class PackerNode(Node):
         t0 = time.perf_counter()
         for attempt in range(1, attempts + 1):
             t_request = self._now()
-            self._publish(self.present_pub, ItemRequest(item=name, request_id=request_id), "present")
+            try:  # no simulator to present the item: this item fails and the order goes on
+                self._publish(self.present_pub, ItemRequest(item=name, request_id=request_id), "present")
+            except WaitTimeout as exc:
+                if self._stopping:
+                    raise
+                raise PlacementFailed(f"{exc} (is sim_node running?)") from exc
             try:
                 prediction = self._wait(
                     lambda t=t_request: self._prediction_for(t, self._scene_stamp),
