@@ -117,8 +117,9 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
     Ctrl-C and SIGTERM stop the spin loop, and the main thread then takes everything down in order:
     executor, node (its worker threads first), context. rclpy's own handlers shut the context
     down from a signal thread of their own while the node's threads may still be in the middle of
-    rcl calls; that race exited a node with status 1 (a traceback) once in CI and with a segfault
-    once. A second signal ends the process at once. A crash in native code still prints every
+    rcl calls: the likely cause of a node that exited with status 1 (a traceback) once in CI and
+    of one that segfaulted at Ctrl-C once (neither reproduced here). A second signal ends the
+    process at once. A crash in native code still prints every
     thread's Python stack to stderr, so the node's log says where (``faulthandler``)."""
     import faulthandler
     import signal
