@@ -73,7 +73,7 @@ class TrainConfig:
     semantic_weight: float = 1.0
     # Wall-clock budget of the epochs (training + validation, log.csv's wall_s): no epoch starts
     # that would end past it, judged by the longest epoch so far; the first always runs. None: all
-    # `epochs`. How the README's models keep to "60 min per model on this machine".
+    # `epochs`. How `make train` keeps to the 60 min per model on the development machine.
     budget_minutes: float | None = None
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 

@@ -119,8 +119,8 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, t
     down from a signal thread of their own while the node's threads may still be in the middle of
     rcl calls: the likely cause of a node that exited with status 1 (a traceback) once in CI and
     of one that segfaulted at Ctrl-C once (neither reproduced here). A second signal ends the
-    process at once. A crash in native code still prints every
-    thread's Python stack to stderr, so the node's log says where (``faulthandler``)."""
+    process at once. A crash in native code still prints every thread's Python stack to stderr,
+    so the node's log says where (``faulthandler``)."""
     import faulthandler
     import signal
     import threading
