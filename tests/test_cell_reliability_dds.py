@@ -212,8 +212,6 @@ def test_a_killed_packer_loses_nothing_and_a_restarted_one_resumes(
     """Finding 4: SIGKILL after the first item: its result is in the journal and the report, no
     temporary file is left in the report folder; a new packer with the same order resumes it; the
     order id cannot be used again, nor a path as an order id."""
-    import signal
-
     from pack_cell.order_journal import OrderJournal
     from pack_msgs_py import ORDER_TOPIC, PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, Order, OrderResult
 
@@ -298,8 +296,6 @@ def test_every_command_gets_an_answer(cell: Cell, listener: Listener) -> None:
 def test_a_restarted_sim_fails_the_order_clearly(cell: Cell, listener: Listener, tmp_path: Path) -> None:
     """Finding 6: the sim is killed and restarted mid-order: the packer sees the new generation and
     reports the rest of the order as not packed, instead of packing into the new, empty box."""
-    import signal
-
     from pack_msgs_py import PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, OrderResult
 
     items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
@@ -385,8 +381,6 @@ def test_a_killed_generate_data_leaves_no_process_behind(tmp_path: Path, when: s
     resource tracker all end within seconds instead of running on. ``starting``: killed as soon as
     its workers exist, while they still import torch and SAPIEN (they once stayed behind for good,
     having taken init for their parent); ``working``: once the first shard is written."""
-    import signal
-
     exe = Path(sys.executable).parent / "generate_data"
     argv = [str(exe), "--labels", "semantic", "--scenes", "40", "--trials", "4", "--workers", "2"]
     argv += ["--shard-size", "2", "--points", "2000", "--item-points", "1000", "--no-progress"]
