@@ -150,6 +150,11 @@ PARAMETERS = (
         WALL_MARGIN,
         "Clearance (m) the footprint keeps from the inner walls (where keep_inside_walls applies).",
     ),
+    Param(
+        "box_turns",
+        1,
+        "2 (4: square box) = average the scores over the box turned by half (quarter) turns; ~1.8x the time.",
+    ),
     *box_parameter_table(),
     Param(
         "autostart",
@@ -198,6 +203,7 @@ def scoring_config(p: dict[str, Any]) -> ScoringConfig:
         max_outside_fraction=p["max_outside_fraction"],
         keep_inside_walls=p["keep_inside_walls"],
         wall_margin=p["wall_margin"],
+        box_turns=p["box_turns"],
     )
 
 

@@ -10,6 +10,13 @@ The item backbone depends only on the item cloud (and the seed that picks its su
 changes: a presented item is encoded once however many scene updates it is scored against.
 `compile=True` hands the kernel head to torch.compile (opt-in: minutes on the first call, seconds
 from the inductor cache, TORCHINDUCTOR_CACHE_DIR, default /tmp/torchinductor_$USER).
+
+`box_turns` (opt-in, 1 = off) averages over the box's symmetry: the box frame's origin is the
+centre of the inner floor, so the scene turned by a half turn about z, with the item yawed a half
+turn more, is the same placement problem; the network was never trained to answer both alike.
+With 2 (or 4, a square box's quarter turns) each turned view is scored at the same query points
+and their logits are averaged before interpolation. Each turn costs one more scene backbone and
+kernel scoring pass (about 1.8x the time for 2 turns).
 """
 
 from __future__ import annotations
@@ -166,6 +173,17 @@ class Stopwatch:
             self.t = now
 
 
+BOX_TURNS = (1, 2, 4)
+"""The symmetry averages dense_affordance knows: none, the half turn (any box), quarter turns (square)."""
+
+
+def quarter_turn(xyz: torch.Tensor, quarters: int) -> torch.Tensor:
+    """Points (..., 3) turned about z by quarters x 90 degrees: exact (negations and swaps only)."""
+    x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
+    x, y = ((x, y), (-y, x), (-x, -y), (y, -x))[quarters % 4]
+    return torch.stack([x, y, z], -1)
+
+
 def subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
     """k of n indices at random (all of them when n <= k), sorted."""
     return np.arange(n) if n <= k else np.sort(rng.choice(n, size=k, replace=False))
@@ -211,6 +229,7 @@ def dense_affordance(
     timings: dict[str, float] | None = None,
     item_encoding: ItemEncoding | None = None,
     allowed: np.ndarray | None = None,
+    box_turns: int = 1,
 ) -> Heatmap:
     """Score every scene point for placing the item there (bottom centre at the point).
 
@@ -219,6 +238,8 @@ def dense_affordance(
     the seconds spent in each stage (for benchmarks). `item_encoding` (from `encode_item` with the
     same item cloud and seed) skips the item backbone. `allowed` (Y, n) bool, if given, scores 0
     where a yaw's placement is ruled out (`box_fit.inside_walls`), before the best yaw is taken.
+    `box_turns` 2 or 4 averages the logits over the scene turned about the box frame's z axis
+    (see the module docstring); the frame's origin must be the box's centre.
     """
     clock = Stopwatch(timings)
     cfg = model.config
@@ -227,27 +248,36 @@ def dense_affordance(
     check_cloud(item_xyz, item_rgb, "item", need_rgb)
     if len(yaws) == 0:
         raise ValueError("need at least one yaw")
+    if box_turns not in BOX_TURNS:
+        raise ValueError(f"box_turns must be one of {BOX_TURNS}, got {box_turns!r}")
     model.eval()
     device = next(model.parameters()).device
     rng = np.random.default_rng(seed)
     sx = _tensor(scene_xyz, device)
-    sf = input_features(sx, None if scene_rgb is None else _tensor(scene_rgb, device), cfg.features)
     if item_encoding is None:
         item_input = _item_input(model, item_xyz, item_rgb, rng)
     else:
         subsample(len(item_xyz), cfg.item_points, rng)  # the same draws, so the same scene subset
     pick = torch.as_tensor(subsample(sx.shape[1], cfg.scene_points, rng), device=device)
     clock.lap("inputs")
-    enc, support = model.encode_scene(sx[:, pick], sf[:, pick])
-    clock.lap("scene_backbone")
     item = model.item(*item_input) if item_encoding is None else item_encoding
     clock.lap("item_backbone")
     k = min(query_points or cfg.query_points, sx.shape[1])
     q = farthest_point_sample(sx, k)
-    qx, qf = gather_points(sx, q), gather_points(sf, q)
+    qx = gather_points(sx, q)
     clock.lap("query_sampling")
-    logits = model.score_yaws(enc, support, item, qx, qf, tuple(float(y) for y in yaws))  # (Y, 1, k)
-    clock.lap("kernel_scoring")
+    logits = 0.0
+    for turn in range(box_turns):  # the same points and queries, turned; the item yawed as much
+        quarters = turn * 4 // box_turns
+        tx = quarter_turn(sx, quarters) if quarters else sx
+        tf = input_features(tx, None if scene_rgb is None else _tensor(scene_rgb, device), cfg.features)
+        enc, support = model.encode_scene(tx[:, pick], tf[:, pick])
+        clock.lap("scene_backbone")
+        turned_yaws = tuple(float(y) + quarters * np.pi / 2 for y in yaws)
+        qt = quarter_turn(qx, quarters) if quarters else qx
+        logits = logits + model.score_yaws(enc, support, item, qt, gather_points(tf, q), turned_yaws)
+        clock.lap("kernel_scoring")
+    logits = logits / box_turns  # (Y, 1, k)
     idx, w = three_nn_weights(sx, qx)  # one search for every yaw
     dense = interpolate(logits[:, 0].T.unsqueeze(0).contiguous(), idx, w)[0]  # (n, Y)
     probs = torch.sigmoid(dense.T)  # (Y, n)
@@ -308,7 +338,8 @@ class AffordancePredictor:
     predict() reuses the item encoding of an item cloud it has seen (the last `item_cache_size`
     items, by content), so a node scoring one presented item against successive scenes runs the
     item backbone once. `compile=True` compiles the kernel head with torch.compile (opt-in; see
-    the module docstring for the cost and the cache).
+    the module docstring for the cost and the cache). `box_turns` 2 or 4 averages every
+    prediction over the box's half (quarter) turns (opt-in; the module docstring says why).
     """
 
     def __init__(
@@ -318,7 +349,11 @@ class AffordancePredictor:
         device: str = "cpu",
         compile: bool = False,
         item_cache_size: int = 4,
+        box_turns: int = 1,
     ):
+        if box_turns not in BOX_TURNS:
+            raise ValueError(f"box_turns must be one of {BOX_TURNS}, got {box_turns!r}")
+        self.box_turns = box_turns
         if threads:
             torch.set_num_threads(threads)
         self.path = Path(checkpoint)
@@ -377,14 +412,21 @@ class AffordancePredictor:
         timings: dict[str, float] | None = None,
         box: BoxSpec | None = None,
         wall_margin: float = WALL_MARGIN,
+        box_turns: int | None = None,
     ) -> Heatmap:
         """The heatmap of dense_affordance; the item encoding comes from `item` (encode_item with
         this item cloud and seed) or from the cache, and is computed only for an unseen item.
         With `box`, placements whose footprint would come closer than `wall_margin` to its inner
         walls score 0 (`box_fit.inside_walls`: the cloud never shows the walls, the packer knows
-        them)."""
+        them). `box_turns` (default: the predictor's) as dense_affordance's."""
         need_rgb = self.features == "xyzrgb"
         check_cloud(item_xyz, item_rgb, "item", need_rgb)
+        turns = self.box_turns if box_turns is None else box_turns
+        if box is not None and turns == 4 and box.inner_x != box.inner_y:
+            raise ValueError(
+                f"box_turns 4 needs a square box, this one is {box.inner_x:.3f} x {box.inner_y:.3f} m"
+                " (use 2: every box has the half turn)"
+            )
         if item is None:
             item = self._cached_item(item_xyz, item_rgb, seed)
         elif item.seed != seed:
@@ -400,4 +442,5 @@ class AffordancePredictor:
             timings=timings,
             item_encoding=item.encoding,
             allowed=None if box is None else inside_walls(scene_xyz, item_xyz, yaws, box, wall_margin),
+            box_turns=turns,
         )

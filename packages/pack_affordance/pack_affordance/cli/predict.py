@@ -55,7 +55,9 @@ def run(args: argparse.Namespace) -> dict:
     scene = load_cloud(args.scene)
     name, ixyz, irgb = item_arrays(args)
     path = resolve_checkpoint(args.checkpoint)
-    predictor = AffordancePredictor(path, threads=args.threads, compile=args.compile)
+    predictor = AffordancePredictor(
+        path, threads=args.threads, compile=args.compile, box_turns=args.box_turns
+    )
     t0 = time.perf_counter()
     heatmap = predictor.predict(scene.xyz, scene.rgb, ixyz, irgb, parse_yaws(args.yaws), seed=args.seed)
     seconds = time.perf_counter() - t0
@@ -64,6 +66,7 @@ def run(args: argparse.Namespace) -> dict:
         "item": name,
         "checkpoint": str(path),
         "features": predictor.features,
+        "box_turns": args.box_turns,
         "points": len(scene.xyz),
         "inference_s": round(seconds, 3),
         **heatmap.best_json(args.top_k),
@@ -111,6 +114,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="torch.compile the kernel head (opt-in: slow first call; cache in TORCHINDUCTOR_CACHE_DIR, "
         "default /tmp/torchinductor_$USER)",
+    )
+    parser.add_argument(
+        "--box-turns",
+        type=int,
+        choices=(1, 2, 4),
+        default=1,
+        help="average the scores over the box turned by half (2) or quarter (4, square box) turns; 1 = off",
     )
     args = parser.parse_args(argv)
     try:

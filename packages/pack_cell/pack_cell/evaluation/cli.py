@@ -45,6 +45,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     ap.add_argument("--threads", type=int, default=0, help="torch threads per model (0: torch's default)")
     ap.add_argument(
+        "--box-turns",
+        type=int,
+        choices=(1, 2, 4),
+        default=1,
+        help="both models' scores averaged over the box turned by half (2) or quarter (4) turns; 1 = off",
+    )
+    ap.add_argument(
         "--engine",
         choices=["local", "ray"],
         default="local",
@@ -109,6 +116,7 @@ def run(args: argparse.Namespace) -> Path:
         quick=args.quick,
         retries=int(cell_config.defaults()["retries"]),
         threads=args.threads,
+        box_turns=args.box_turns,
     )
     ev, rate_placers, order_placers = build(setup, out)
     for _, item in recordings:
@@ -162,6 +170,7 @@ def _argv(args: argparse.Namespace) -> list[str]:
     parts += ["--seed", str(args.seed)] if args.seed else []
     parts += ["--config", args.config] if args.config else []
     parts += ["--catalogue", args.catalogue] if args.catalogue else []
+    parts += ["--box-turns", str(args.box_turns)] if args.box_turns != 1 else []
     for flag, value in (("--developed", args.developed), ("--baseline", args.baseline)):
         parts += [flag, value] if value != flag[2:] else []
     return parts + [f"--recording {r}" for r in args.recording]

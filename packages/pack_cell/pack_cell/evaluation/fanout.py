@@ -38,6 +38,7 @@ class EvalSetup:
     quick: bool
     retries: int  # the '+retries' placers of the orders
     threads: int  # torch threads per model
+    box_turns: int = 1  # inference's symmetry average (AffordancePredictor box_turns), both models
 
 
 def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], dict[str, Placer]]:
@@ -47,7 +48,7 @@ def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], d
 
     sim = PackingSim(n_points=10000, box=setup.box, catalogue=setup.catalogue or None)
     predictors = {
-        name: AffordancePredictor(path, threads=setup.threads or None)
+        name: AffordancePredictor(path, threads=setup.threads or None, box_turns=setup.box_turns)
         for name, path in (("developed", setup.developed), ("baseline", setup.baseline))
     }
     models: dict[str, ModelPlacer] = {name: ModelPlacer(name, p) for name, p in predictors.items()}
