@@ -15,6 +15,7 @@ trials per second of full training steps on real generated data. Figures, not a 
 
     .venv/bin/python scripts/bench_affordance.py [--checkpoint developed] [--runs 7] [--compile]
     .venv/bin/python scripts/bench_affordance.py --reference   # also time the pre-optimisation code
+    .venv/bin/python scripts/bench_affordance.py --box-turns 2  # also the symmetry average (warm)
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def timed(fn: Callable[[dict], object]) -> tuple[float, dict[str, float]]:
     return time.perf_counter() - t, stages
 
 
-def bench_inference(path: Path, runs: int, compile: bool, reference: bool) -> None:
+def bench_inference(path: Path, runs: int, compile: bool, reference: bool, box_turns: int) -> None:
     from pack_sim.packing_sim import PackingSim
 
     sim = PackingSim(n_points=10000)
@@ -89,6 +90,11 @@ def bench_inference(path: Path, runs: int, compile: bool, reference: bool) -> No
         variants[f"warm, {ny} yaw"] = lambda st, y=yaws: predictor.predict(
             *s, *i, y, item=encoded, timings=st
         )
+    if box_turns > 1:
+        for ny in (1, 2):
+            variants[f"warm, {ny} yaw, box_turns {box_turns}"] = lambda st, y=YAWS[ny]: predictor.predict(
+                *s, *i, y, item=encoded, timings=st, box_turns=box_turns
+            )
     if reference:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
         from test_affordance_inference_exact import reference_dense
@@ -138,6 +144,11 @@ def bench_inference(path: Path, runs: int, compile: bool, reference: bool) -> No
     for kind in ("cold", "warm"):
         two = [b / a for a, b in zip(totals[f"{kind}, 1 yaw"], totals[f"{kind}, 2 yaw"])]
         print(f"\n{kind}: 2 yaws / 1 yaw = {med(two):.2f} (median of per-round ratios)")
+    for ny in (1, 2) if box_turns > 1 else ():
+        plain, turned = totals[f"warm, {ny} yaw"], totals[f"warm, {ny} yaw, box_turns {box_turns}"]
+        print(
+            f"warm, {ny} yaw: box_turns {box_turns} / off = {med(b / a for a, b in zip(plain, turned)):.2f}"
+        )
     print("\n| stage, median ms | cold, 1 yaw | cold, 2 yaws | warm, 1 yaw | warm, 2 yaws |")
     print("|---|---|---|---|---|")
     order = ("cold, 1 yaw", "cold, 2 yaw", "warm, 1 yaw", "warm, 2 yaw")
@@ -186,6 +197,9 @@ def main() -> None:
     parser.add_argument(
         "--reference", action="store_true", help="also time the pre-optimisation code (tests/ reference)"
     )
+    parser.add_argument(
+        "--box-turns", type=int, choices=(1, 2, 4), default=1, help="also time the symmetry average (warm)"
+    )
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -198,7 +212,7 @@ def main() -> None:
         f"{cfg.scene_points} points, item backbone on {cfg.item_points}, kernel {cfg.kernel_points} points, "
         f"k = {cfg.query_points} queries; kernel head {head_macs(cfg) / 1e9:.2f} GMAC per yaw"
     )
-    bench_inference(path, args.runs, args.compile, args.reference)
+    bench_inference(path, args.runs, args.compile, args.reference, args.box_turns)
     if Path(args.data, "manifest.json").is_file():
         bench_training(model, Path(args.data), args.steps)
     else:

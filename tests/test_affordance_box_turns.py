@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from pack_affordance.box_fit import quarter_turn
 from pack_affordance.checkpoint import shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor, dense_affordance, quarter_turn
+from pack_affordance.inference import AffordancePredictor, dense_affordance
 from pack_affordance.placement_scoring import ScoringConfig
 from pack_msgs_py.box import BoxSpec
 
@@ -31,7 +32,7 @@ def camera_scene(sim):
 
 
 def half_turned(xyz: np.ndarray) -> np.ndarray:
-    return quarter_turn(torch.as_tensor(xyz), 2).numpy()
+    return quarter_turn(xyz, 2)
 
 
 def logit(p: np.ndarray) -> np.ndarray:
@@ -44,6 +45,7 @@ def test_quarter_turns_are_exact_and_turn_counterclockwise():
     np.testing.assert_allclose(quarter_turn(pts, 1), [[-0.02, 0.1, 0.3], [-0.2, -0.05, 0.0]])
     assert torch.equal(quarter_turn(pts, 2), torch.stack([-pts[:, 0], -pts[:, 1], pts[:, 2]], -1))
     assert torch.equal(quarter_turn(quarter_turn(pts, 3), 1), pts)
+    np.testing.assert_array_equal(quarter_turn(pts.numpy(), 3), quarter_turn(pts, 3).numpy())
 
 
 def test_two_turns_average_the_logits_of_the_scene_and_of_the_scene_turned(developed, camera_scene):

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 import torch
 from affordance_helpers import SMALL
+from scipy.spatial import cKDTree
 
 from pack_affordance.augment import AugmentConfig
+from pack_affordance.box_fit import quarter_turn
 from pack_affordance.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
 from pack_affordance.inference import CloudInputError, Heatmap, dense_affordance, top_k_positions
 from pack_affordance.metrics import average_precision, binary_metrics
@@ -125,6 +127,43 @@ def test_batches_hold_every_trial_and_keep_query_points(tiny_dataset):
         moved = (trial_xy_clipped - scene_xy).norm(dim=1)  # trial x, y are clipped to the box walls
         assert (d[: len(moved)] <= moved + 1e-5).all()
     assert (batch.scene_feats[..., 3:] <= 1).all() and (batch.scene_feats[..., 3:] >= 0).all()
+
+
+def item_spin(batch_item: np.ndarray, item: np.ndarray) -> float:
+    """The angle the batch's item cloud was turned by about z: its points matched to the item's by
+    height and radius (which a turn keeps)."""
+    key = lambda p: np.c_[np.hypot(p[:, 0], p[:, 1]), p[:, 2]]  # noqa: E731
+    _, j = cKDTree(key(item)).query(key(batch_item))
+    angle = np.arctan2(batch_item[:, 1], batch_item[:, 0]) - np.arctan2(item[j, 1], item[j, 0])
+    far = np.hypot(item[j, 0], item[j, 1]) > 0.01  # the angle of a point on the axis is noise
+    return float(np.median(np.angle(np.exp(1j * angle[far]))))
+
+
+@pytest.mark.parametrize(("turns", "expected"), [(4, {0, 1, 2, 3}), (2, {0, 2})])
+def test_box_turn_augmentation_turns_points_aims_and_yaws_together(tiny_dataset, turns, expected):
+    data, _ = load_dataset(tiny_dataset, progress=False)
+    still = {"depth_noise": 0.0, "holes": 0, "drop_fraction": 0.0, "brightness": 0.0, "channel_gain": 0.0}
+    augment = AugmentConfig(box_turns=turns, colour_noise=0.0, **still)
+    seen = set()
+    for seed in range(10):
+        batch = make_batch(data, np.arange(2), SMALL, augment, np.random.default_rng(seed))
+        for b in range(2):
+            trials = data.trials_of(b)
+            aims = batch.query_xyz[b, : len(trials)].numpy()
+            q = [
+                q for q in range(4) if np.allclose(quarter_turn(aims, -q), data.trial_xyz[trials], atol=1e-6)
+            ]
+            assert len(q) == 1, "the aims are the trials' aims turned"
+            seen.add(q[0])
+            back = quarter_turn(batch.scene_xyz[b].numpy(), -q[0])  # the scene the same turn
+            assert cKDTree(data.scene_xyz[b]).query(back)[0].max() < 1e-6
+            spin = item_spin(batch.item_xyz[b].numpy(), data.item_xyz[data.scene_item[b]])
+            yaw_off = batch.yaw[b, : len(trials)].numpy() + spin - data.trial_yaw[trials] - q[0] * np.pi / 2
+            assert np.abs(np.angle(np.exp(1j * yaw_off))).max() < 1e-3, "the item turns with the box"
+            np.testing.assert_array_equal(batch.label[b, : len(trials)].numpy(), data.label[trials])
+    assert seen == expected
+    with pytest.raises(ValueError, match="box_turns must be one of"):
+        AugmentConfig(box_turns=3)
 
 
 def test_network_overfits_a_handful_of_trials(tiny_dataset):

@@ -9,6 +9,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from pack_affordance.box_fit import check_box_turns
+
 
 @dataclass(frozen=True)
 class AugmentConfig:
@@ -21,6 +23,12 @@ class AugmentConfig:
     brightness: float = 0.15  # scene-wide colour gain in [1 - b, 1 + b]
     channel_gain: float = 0.05  # per-channel gain in [1 - g, 1 + g] (white balance)
     colour_noise: float = 3.0  # per-point colour std, in 0-255 units
+    # Each scene turned onto the box by a random half (2) or quarter (4, square box) turn, the
+    # trials with it: the same placement problems seen turned (box_fit.BOX_TURNS); 1 = never.
+    box_turns: int = 1
+
+    def __post_init__(self) -> None:
+        check_box_turns(self.box_turns)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -16,15 +16,46 @@ dropped onto the rim). A gripper needs that clearance anyway.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TypeVar
 
 import numpy as np
+import torch
 
 from pack_msgs_py.box import BoxSpec
+
+ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
 WALL_MARGIN = 0.005
 """m the footprint keeps inside the inner walls when the packer rules placements out: the wall's
 thickness. Of the shipped model's 11 unstable placements over the 200 in-distribution rates
 scenes, 2 were aimed within 1 mm of a wall by the cloud's extent and past it by the item's."""
+
+BOX_TURNS = (1, 2, 4)
+"""Turns of the box onto itself that inference averages over and training draws (1 = none): the box
+frame's origin is the centre of the inner floor, so every box maps onto itself by a half turn
+about z, and a square one by a quarter turn; the camera above the centre sees the turned contents
+as it sees them (the pixel grid turns with them)."""
+
+
+def quarter_turn(xyz: ArrayT, quarters: int) -> ArrayT:
+    """Points (..., 3) (numpy or torch) turned about z by quarters x 90 degrees, counterclockwise:
+    exact (negations and swaps only), so a turned cloud's distances are the very same floats."""
+    x, y = xyz[..., 0], xyz[..., 1]
+    out = xyz.copy() if isinstance(xyz, np.ndarray) else xyz.clone()
+    out[..., 0], out[..., 1] = ((x, y), (-y, x), (-x, -y), (y, -x))[quarters % 4]
+    return out
+
+
+def check_box_turns(turns: int, box: BoxSpec | None = None) -> None:
+    """ValueError unless `turns` is one of BOX_TURNS (and, for 4, the box is square)."""
+    if turns not in BOX_TURNS:
+        raise ValueError(f"box_turns must be one of {BOX_TURNS}, got {turns!r}")
+    if box is not None and turns == 4 and box.inner_x != box.inner_y:
+        raise ValueError(
+            f"box_turns 4 needs a square box, this one is {box.inner_x:.3f} x {box.inner_y:.3f} m"
+            " (use 2: every box has the half turn)"
+        )
+
 
 TOUCHING = 1e-6
 """m: a footprint this far past a wall still touches it (float32 clouds round by about that much)."""

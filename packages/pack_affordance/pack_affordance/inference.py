@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pack_affordance.box_fit import WALL_MARGIN, inside_walls
+from pack_affordance.box_fit import WALL_MARGIN, check_box_turns, inside_walls, quarter_turn
 from pack_affordance.checkpoint import load_checkpoint
 from pack_affordance.model import AffordanceNet, ItemEncoding, input_features
 from pack_affordance.point_ops import farthest_point_sample, gather_points, interpolate, three_nn_weights
@@ -173,17 +173,6 @@ class Stopwatch:
             self.t = now
 
 
-BOX_TURNS = (1, 2, 4)
-"""The symmetry averages dense_affordance knows: none, the half turn (any box), quarter turns (square)."""
-
-
-def quarter_turn(xyz: torch.Tensor, quarters: int) -> torch.Tensor:
-    """Points (..., 3) turned about z by quarters x 90 degrees: exact (negations and swaps only)."""
-    x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
-    x, y = ((x, y), (-y, x), (-x, -y), (y, -x))[quarters % 4]
-    return torch.stack([x, y, z], -1)
-
-
 def subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
     """k of n indices at random (all of them when n <= k), sorted."""
     return np.arange(n) if n <= k else np.sort(rng.choice(n, size=k, replace=False))
@@ -248,8 +237,7 @@ def dense_affordance(
     check_cloud(item_xyz, item_rgb, "item", need_rgb)
     if len(yaws) == 0:
         raise ValueError("need at least one yaw")
-    if box_turns not in BOX_TURNS:
-        raise ValueError(f"box_turns must be one of {BOX_TURNS}, got {box_turns!r}")
+    check_box_turns(box_turns)
     model.eval()
     device = next(model.parameters()).device
     rng = np.random.default_rng(seed)
@@ -351,8 +339,7 @@ class AffordancePredictor:
         item_cache_size: int = 4,
         box_turns: int = 1,
     ):
-        if box_turns not in BOX_TURNS:
-            raise ValueError(f"box_turns must be one of {BOX_TURNS}, got {box_turns!r}")
+        check_box_turns(box_turns)
         self.box_turns = box_turns
         if threads:
             torch.set_num_threads(threads)
@@ -422,11 +409,7 @@ class AffordancePredictor:
         need_rgb = self.features == "xyzrgb"
         check_cloud(item_xyz, item_rgb, "item", need_rgb)
         turns = self.box_turns if box_turns is None else box_turns
-        if box is not None and turns == 4 and box.inner_x != box.inner_y:
-            raise ValueError(
-                f"box_turns 4 needs a square box, this one is {box.inner_x:.3f} x {box.inner_y:.3f} m"
-                " (use 2: every box has the half turn)"
-            )
+        check_box_turns(turns, box)
         if item is None:
             item = self._cached_item(item_xyz, item_rgb, seed)
         elif item.seed != seed:

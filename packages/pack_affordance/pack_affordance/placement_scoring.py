@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pack_affordance.box_fit import WALL_MARGIN
-from pack_affordance.inference import BOX_TURNS, AffordancePredictor, Heatmap, subsample
+from pack_affordance.box_fit import WALL_MARGIN, check_box_turns
+from pack_affordance.inference import AffordancePredictor, Heatmap, subsample
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.names import BOX_FRAME, ITEM_FRAME
 from pack_msgs_py.payloads import AffordancePrediction
@@ -42,7 +42,7 @@ class ScoringConfig:
     min_extent: float = 0.01  # m: a cloud spanning less than this in x and y is degenerate
     keep_inside_walls: bool = True  # score 0 where the item's footprint would cross the box's walls
     wall_margin: float = WALL_MARGIN  # m the footprint keeps from the walls (keep_inside_walls)
-    box_turns: int = 1  # 2 or 4: average over the box's half (quarter) turns (inference.BOX_TURNS)
+    box_turns: int = 1  # 2 or 4: average over the box's half (quarter) turns (box_fit.BOX_TURNS)
 
     def __post_init__(self) -> None:
         if not self.yaws_deg or not all(math.isfinite(y) for y in self.yaws_deg):
@@ -60,12 +60,7 @@ class ScoringConfig:
         half = min(self.box.half_x, self.box.half_y)
         if not (math.isfinite(self.wall_margin) and 0 <= self.wall_margin < half):
             raise ValueError(f"wall_margin must be a distance in [0, {half}) m, got {self.wall_margin}")
-        if self.box_turns not in BOX_TURNS:
-            raise ValueError(f"box_turns must be one of {BOX_TURNS}, got {self.box_turns!r}")
-        if self.box_turns == 4 and self.box.inner_x != self.box.inner_y:
-            raise ValueError(
-                f"box_turns 4 needs a square box, this one is {self.box.inner_x} x {self.box.inner_y} m"
-            )
+        check_box_turns(self.box_turns, self.box)
 
 
 @dataclass(frozen=True)

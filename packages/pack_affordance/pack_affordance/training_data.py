@@ -19,6 +19,7 @@ import torch
 from tqdm import tqdm
 
 from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
+from pack_affordance.box_fit import quarter_turn
 from pack_affordance.model import ModelConfig, input_features
 from pack_affordance.rule_targets import RuleScene, pick_rule_points, rule_scenes_of, rule_targets
 from pack_affordance.semantic_aux import point_classes
@@ -272,11 +273,17 @@ def make_batch(
         else:
             keep = np.ones(len(xyz), bool)
         shift = xyz[data.trial_point[trials]] - data.scene_xyz[s][data.trial_point[trials]]
+        # a turn of the box onto itself (AugmentConfig.box_turns): points, aims and yaws turned
+        # together; the labels, judged in the scene as simulated, stay as they are
+        turns = 1 if aug is None else aug.box_turns
+        quarters = int(rng.integers(turns)) * 4 // turns if turns > 1 else 0
+        turned = quarter_turn(xyz, quarters) if quarters else xyz
+        turn_yaw = quarters * np.pi / 2
         ruled = np.zeros(0, np.int64)
         if dense:
             ruled = pick_rule_points(data.scene_xyz[s], data.trial_xyz[trials, :2], keep, rule_points, rng)
             rule_yaw = data.trial_yaw[trials][rng.integers(len(trials), size=len(ruled))]
-            out["rule_xyz"].append(xyz[ruled])
+            out["rule_xyz"].append(turned[ruled])
             out["rule_feats"].append(rgb[ruled])
             out["rule_label"].append(
                 rule_targets(data.rule_scenes[s], data.scene_xyz[s][ruled, :2], rule_yaw)
@@ -287,7 +294,7 @@ def make_batch(
         fill = max(model.scene_points - len(forced), 0)
         pick = np.concatenate([forced, choose(rng, rest, fill)])[: model.scene_points]
         rng.shuffle(pick)
-        out["scene_xyz"].append(xyz[pick])
+        out["scene_xyz"].append(turned[pick])
         out["scene_feats"].append(rgb[pick])
         if semantic:
             out["scene_class"].append(data.scene_class[s][pick])
@@ -304,16 +311,17 @@ def make_batch(
         out["item_xyz"].append(ixyz)
         out["item_feats"].append(irgb)
         pad = np.concatenate([np.arange(len(trials)), np.zeros(k - len(trials), np.int64)])
-        out["query_xyz"].append((data.trial_xyz[trials] + shift)[pad])
+        aims = data.trial_xyz[trials] + shift
+        out["query_xyz"].append((quarter_turn(aims, quarters) if quarters else aims)[pad])
         out["query_feats"].append(rgb[data.trial_point[trials]][pad])
-        out["yaw"].append((data.trial_yaw[trials] - spin)[pad])
+        out["yaw"].append((data.trial_yaw[trials] - spin + turn_yaw)[pad])
         out["label"].append(data.label[trials][pad])
         out["mask"].append(np.arange(k) < len(trials))
         if data.stable is not None and data.plausible is not None:
             out["stable"].append(data.stable[trials][pad])
             out["plausible"].append(data.plausible[trials][pad])
         if dense:
-            out["rule_yaw"].append(rule_yaw - spin)
+            out["rule_yaw"].append(rule_yaw - spin + turn_yaw)
 
     def t(name: str, dtype=torch.float32) -> torch.Tensor:
         return torch.from_numpy(np.stack(out[name])).to(dtype)
