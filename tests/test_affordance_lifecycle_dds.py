@@ -120,6 +120,8 @@ def test_lifecycle_brings_the_node_up_and_down_over_dds(cell: Cell, listener: Li
     assert not ok and "read-only" in reason and "checkpoint" in reason
     ok, reason = lc.set("k", 0)  # a live setting is validated
     assert not ok and "k must be >= 1" in reason
+    ok, reason = lc.set("box_turns", 3)  # the box has no third turns
+    assert not ok and "box_turns must be one of (1, 2, 4)" in reason
 
     assert lc.transition(Transition.TRANSITION_CONFIGURE), log()
     assert lc.state() == "inactive"
@@ -144,6 +146,7 @@ def test_lifecycle_brings_the_node_up_and_down_over_dds(cell: Cell, listener: Li
     scene_pub.publish(_scene(listener, frame="camera_link"))
     assert listener.spin_until(lambda: "expected 'box'" in log(), 20.0), log()
     assert lc.set("k", 2) == (True, "")  # applied live, to the next pair
+    assert lc.set("box_turns", 2) == (True, "")  # the symmetry average, live too
     scene = _scene(listener)
     scene_pub.publish(scene)
     item_pub.publish(_item(listener))

@@ -325,7 +325,9 @@ class AffordanceNode(LifecycleNode):
             return self._fail("configure", exc)
         self._model = f"{path.name} ({predictor.features})"
         self.get_logger().info(
-            f"configured: {self._model}, yaws {list(config.yaws_deg)} deg, top {config.top_k}; inactive"
+            f"configured: {self._model}, yaws {list(config.yaws_deg)} deg, top {config.top_k}"
+            + (f", averaged over {config.box_turns} box turns" if config.box_turns > 1 else "")
+            + "; inactive"
         )
         return TransitionCallbackReturn.SUCCESS
 
