@@ -91,6 +91,7 @@ def test_a_run_started_before_a_config_field_existed_still_resumes(
         (old / name).write_bytes((trained / name).read_bytes())
     last = torch.load(trained / "last.pt", weights_only=True)
     del last["model_config"]["semantic_aux"], last["train_config"]["semantic_weight"]
+    del last["train_config"]["augment"]["box_turns"]
     torch.save(last, old / "last.pt")
     r = run(
         "train_affordance",
@@ -193,12 +194,12 @@ def test_predict_writes_heatmap_best_json_and_png(trained, scene_file, tmp_path)
     out = tmp_path / "pred"
     r = run(
         "predict_affordance", str(scene_file), "--item", "apple", "--checkpoint", str(trained / "best.pt"),
-        "--out", str(out), "--yaws", "0,90", "--top-k", "3",
+        "--out", str(out), "--yaws", "0,90", "--top-k", "3", "--box-turns", "2",
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout)
     best = json.loads((out / "best.json").read_text())
-    assert best["best"] == result["best"] and len(best["top_k"]) == 3
+    assert best["best"] == result["best"] and len(best["top_k"]) == 3 and best["box_turns"] == 2
     assert best["best"]["yaw"] in (0.0, round(float(__import__("math").pi / 2), 5))
     import numpy as np
 

@@ -106,7 +106,9 @@ def same_except_epochs(saved: dict, config: TrainConfig) -> bool:
     """A run may be resumed with more (or fewer) epochs or another budget, but nothing else may
     change (settings added to TrainConfig since the run started count as their defaults)."""
     length = {"epochs": 0, "budget_minutes": None}
-    return {**TrainConfig().to_dict(), **saved, **length} == {**config.to_dict(), **length}
+    defaults = TrainConfig().to_dict()
+    augment = {**defaults["augment"], **saved.get("augment", {})}  # new augment keys alike
+    return {**defaults, **saved, **length, "augment": augment} == {**config.to_dict(), **length}
 
 
 def over_budget(config: TrainConfig, rows: list[dict]) -> bool:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pack_affordance.checkpoint import CheckpointError, resolve_checkpoint
+from pack_affordance.cli import add_box_turns_option
 from pack_affordance.figures import save_heatmap_png
 from pack_affordance.inference import AffordancePredictor, CloudInputError
 from pack_msgs_py.cloud_files import CloudFileError, atomic_write, load_cloud
@@ -115,13 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         help="torch.compile the kernel head (opt-in: slow first call; cache in TORCHINDUCTOR_CACHE_DIR, "
         "default /tmp/torchinductor_$USER)",
     )
-    parser.add_argument(
-        "--box-turns",
-        type=int,
-        choices=(1, 2, 4),
-        default=1,
-        help="average the scores over the box turned by half (2) or quarter (4, square box) turns; 1 = off",
-    )
+    add_box_turns_option(parser)
     args = parser.parse_args(argv)
     try:
         result = run(args)

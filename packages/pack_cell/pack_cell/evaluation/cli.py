@@ -25,6 +25,8 @@ EXPERIMENTS = ("single", "novel", "held_out", "real", "list", "rates", "orders")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    from pack_affordance.cli import add_box_turns_option
+
     ap = argparse.ArgumentParser(
         prog="evaluate_affordance", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -44,13 +46,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="a user recording (.bag file or ROS 2 bag folder) and the item to score in it (real)",
     )
     ap.add_argument("--threads", type=int, default=0, help="torch threads per model (0: torch's default)")
-    ap.add_argument(
-        "--box-turns",
-        type=int,
-        choices=(1, 2, 4),
-        default=1,
-        help="both models' scores averaged over the box turned by half (2) or quarter (4) turns; 1 = off",
-    )
+    add_box_turns_option(ap, "both models'")
     ap.add_argument(
         "--engine",
         choices=["local", "ray"],
