@@ -18,9 +18,13 @@ each): RxT gives sim_node R render threads (render_threads) and affordance_node 
 budget decides how many cores each stage may use and how the processes' idle threads get in each
 other's way.
 
+With --box-turns 1,2 the same for the affordance node's `box_turns` settings (the symmetry
+average), each budget with each setting.
+
 Figures, not a timed test.
     .venv/bin/python scripts/bench_cell.py [--order a,b,c] [--repeat 2]
     .venv/bin/python scripts/bench_cell.py --budgets 0x0,1x0,0x1,1x1 --repeat 2
+    .venv/bin/python scripts/bench_cell.py --box-turns 1,2 --repeat 2
 """
 
 from __future__ import annotations
@@ -43,23 +47,27 @@ from pack_cell.config import default_config_path, load_cell_config
 STAGES = ("present_s", "predict_s", "place_s", "sense_s")
 
 
-def budget_config(budget: str, folder: str) -> str:
-    """A copy of the shipped cell config with render threads x torch threads set ('' = as shipped)."""
-    if not budget:
+def budget_config(budget: str, folder: str, box_turns: int = 1) -> str:
+    """A copy of the shipped cell config with render threads x torch threads set (budget '' = as
+    shipped) and the affordance node's box_turns ('' when both are as shipped)."""
+    if not budget and box_turns == 1:
         return ""
-    render, torch_threads = (int(v) for v in budget.lower().split("x"))
     data = yaml.safe_load(default_config_path().read_text())
-    data["nodes"]["sim_node"] = {**(data["nodes"].get("sim_node") or {}), "render_threads": render}
-    data["nodes"]["affordance_node"] = {**data["nodes"]["affordance_node"], "threads": torch_threads}
+    if budget:
+        render, torch_threads = (int(v) for v in budget.lower().split("x"))
+        data["nodes"]["sim_node"] = {**(data["nodes"].get("sim_node") or {}), "render_threads": render}
+        data["nodes"]["affordance_node"] = {**data["nodes"]["affordance_node"], "threads": torch_threads}
+    if box_turns != 1:
+        data["nodes"]["affordance_node"] = {**data["nodes"]["affordance_node"], "box_turns": box_turns}
     path = Path(folder) / "cell.yaml"
     path.write_text(yaml.safe_dump(data))
     return str(path)
 
 
-def pack(order: str, seed: int, checkpoint: str, budget: str) -> tuple[list[dict], float]:
+def pack(order: str, seed: int, checkpoint: str, budget: str, box_turns: int = 1) -> tuple[list[dict], float]:
     """Bring a fresh cell up, pack the order; (placed items' results, wall seconds)."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = budget_config(budget, tmp)
+        config = budget_config(budget, tmp, box_turns)
         t = time.perf_counter()
         cmd = [sys.executable, "-m", "pack_cell.bringup", "--order", order, "--order-id", "bench",
                "--report-dir", tmp, "--seed", str(seed), "--checkpoint", checkpoint, "--quiet",
@@ -85,26 +93,30 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2, help="orders packed (fresh cell each)")
     ap.add_argument("--checkpoint", default="developed")
     ap.add_argument("--budgets", default="", help="comma-separated RxT thread budgets to compare")
+    ap.add_argument("--box-turns", default="1", help="comma-separated affordance_node box_turns to compare")
     args = ap.parse_args()
     print(f"machine: {machine()}")
     budgets = args.budgets.split(",") if args.budgets else [""]
-    rows: dict[str, list[dict]] = {b: [] for b in budgets}
-    walls: dict[str, list[float]] = {b: [] for b in budgets}
+    variants = [(b, int(t)) for b in budgets for t in args.box_turns.split(",")]
+    rows: dict[tuple[str, int], list[dict]] = {v: [] for v in variants}
+    walls: dict[tuple[str, int], list[float]] = {v: [] for v in variants}
     for r in range(args.repeat):
-        for b in budgets:  # interleaved, so drift in the machine's load hits every budget alike
-            placed, wall = pack(args.order, r, args.checkpoint, b)
-            rows[b] += placed
-            walls[b].append(wall)
+        for v in variants:  # interleaved, so drift in the machine's load hits every variant alike
+            placed, wall = pack(args.order, r, args.checkpoint, *v)
+            rows[v] += placed
+            walls[v].append(wall)
     n_items = len(args.order.split(","))
-    for b in budgets:
+    for b, turns in variants:
         label = f"budget {b} (render threads x torch threads)" if b else "shipped thread settings"
-        print(f"\n{label}: {len(rows[b])} items placed in {args.repeat} order(s) of {n_items}, "
+        label += f", box_turns {turns}" if turns != 1 else ""
+        key = (b, turns)
+        print(f"\n{label}: {len(rows[key])} items placed in {args.repeat} order(s) of {n_items}, "
               f"{args.checkpoint} model")  # fmt: skip
-        times = ", ".join(f"{w:.1f} s" for w in walls[b])
+        times = ", ".join(f"{w:.1f} s" for w in walls[key])
         print(f"bring-up + order wall time: {times} (includes node start-up)")
         print(f"{'stage':10s} {'median':>8s} {'mean':>8s} {'min':>8s} {'max':>8s}   (ms per item)")
         for name in (*STAGES, "overhead_s", "total_s"):
-            ms = [1000 * v for v in stage_values(rows[b], name)]
+            ms = [1000 * v for v in stage_values(rows[key], name)]
             print(
                 f"{name[:-2]:10s} {statistics.median(ms):8.0f} {statistics.mean(ms):8.0f} "
                 f"{min(ms):8.0f} {max(ms):8.0f}"
