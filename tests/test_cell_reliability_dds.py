@@ -419,3 +419,41 @@ def test_bad_packer_parameters_are_refused_with_a_reason(cell: Cell, listener: L
     assert packer.proc is not None and packer.proc.wait(timeout=60) == 1
     log = cell.log(packer)
     assert "retries out of range. Min: 0" in log and "Traceback" not in log and "AssertionError" not in log
+
+
+def test_an_order_cut_short_by_an_error_lists_what_it_had_packed(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """An unexpected error mid-order (here its report folder replaced by a file, as a clean-up
+    script or a full disk would): the order result lists the items already in the box and says
+    why it stopped; it used to come back with no items. The packer serves the next order."""
+    import shutil
+
+    from pack_msgs_py import ORDER_TOPIC, PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, Order, OrderResult
+
+    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    packer = cell.start(
+        "pack_cell.packer_node",
+        order=["sugar_box", "apple", "chips_can", "orange"],
+        order_id="cut_short",
+        report_dir=str(tmp_path),
+        heatmap_png=False,
+    )
+    assert listener.spin_until(lambda: bool(items), 180.0), cell.log(packer)
+    folder = tmp_path / "cut_short"
+    shutil.rmtree(folder)
+    folder.write_text("not a folder")
+    assert listener.spin_until(lambda: bool(results), 120.0), cell.log(packer)
+    result = from_string_msg(results[-1], OrderResult)
+    assert not result.completed and result.error.startswith("aborted after "), result.error
+    assert "NotADirectoryError" in result.error and result.report_dir == "", result
+    assert 1 <= len(result.items) < 4 and result.items[0].item == "sugar_box" and result.items[0].placed
+    order_pub = listener.main.create_publisher(String, ORDER_TOPIC, _reliable())
+    assert listener.spin_until(lambda: order_pub.get_subscription_count() > 0, 20.0)
+    order_pub.publish(to_string_msg(Order(items=("peach",), order_id="next")))
+    assert listener.spin_until(lambda: from_string_msg(results[-1], OrderResult).order_id == "next", 120.0)
+    assert from_string_msg(results[-1], OrderResult).items[0].item == "peach", cell.log(packer)
+    assert packer.stop() == 0, cell.log(packer)[-4000:]

@@ -170,6 +170,8 @@ class PackerNode(Node):
         self.done = threading.Event()  # set when exit_when_done has finished the orders (run_node stops)
         self._scene_stamp = 0.0  # the scene state the current item is placed into
         self._step_heatmap: PointCloud2 | None = None
+        # the order being packed (id, report folder, items so far), for the result of an abort
+        self._packing: tuple[str, Path, list[PackedItem]] | None = None
 
         self.present_pub = self.create_publisher(String, PRESENT_TOPIC, command_qos())
         self.place_pub = self.create_publisher(String, PLACE_COMMAND_TOPIC, command_qos())
@@ -299,6 +301,7 @@ class PackerNode(Node):
             if order is None:
                 break
             count += 1
+            self._packing = None
             try:
                 self.pack(order, count)
             except OrderRefused as exc:
@@ -306,9 +309,9 @@ class PackerNode(Node):
             except WaitTimeout as exc:
                 if self._stopping:
                     return
-                self._refuse(order.order_id, f"aborted: {exc}")
+                self._abort(order, str(exc))
             except Exception as exc:  # keep serving later orders whatever went wrong with this one
-                self._refuse(order.order_id, f"aborted: {type(exc).__name__}: {exc}")
+                self._abort(order, f"{type(exc).__name__}: {exc}")
         if self.p["exit_when_done"] and not self._stopping:
             self.get_logger().info("done; shutting down (exit_when_done)")
             self.done.set()
@@ -354,6 +357,7 @@ class PackerNode(Node):
             }
             journal.start(header)
             items = []
+        self._packing = (order_id, folder, items)
         self.get_logger().info(f"order {order_id}: {len(order.items)} items -> {folder}")
         heatmaps: list[tuple[int, str, PointCloud2]] = []
         stop = ""  # why the rest of the order is not packed: the box is full, the sim restarted
@@ -437,15 +441,34 @@ class PackerNode(Node):
             )
         return ""
 
-    def _refuse(self, order_id: str, reason: str) -> OrderResult:
-        """Answer an order that cannot run, on the result topic its sender waits on."""
+    def _refuse(
+        self, order_id: str, reason: str, items: tuple[PackedItem, ...] = (), report_dir: str = ""
+    ) -> OrderResult:
+        """Answer an order that cannot run (or go on), on the result topic its sender waits on."""
         self.health.problem(f"order {order_id!r} refused: {reason}")
         self.get_logger().error(f"order {order_id!r} refused: {reason}")
         result = OrderResult(
-            order_id=order_id, items=(), completed=False, report_dir="", seconds=0.0, error=reason
+            order_id=order_id, items=items, completed=False, report_dir=report_dir, seconds=0.0, error=reason
         )
         self.order_result_pub.publish(to_string_msg(result))
         return result
+
+    def _abort(self, order: Order, reason: str) -> OrderResult:
+        """Answer an order cut short by an unexpected error: with the items it had packed (they
+        are in the box) and its report folder if the report is there; its journal is not finished,
+        so the same order sent again with the same id resumes after the last journalled item."""
+        if self._packing is None:  # before its first item: nothing packed
+            return self._refuse(order.order_id, f"aborted: {reason}")
+        order_id, folder, items = self._packing
+        report = folder / "report.md"
+        where = f" (report and journal in {folder}; send the order again with this id to resume)"
+        return self._refuse(
+            order_id,
+            f"aborted after {len(items)} of {len(order.items)} items: {reason}"
+            + (where if report.is_file() else ""),
+            tuple(items),
+            str(folder.resolve()) if report.is_file() else "",
+        )
 
     def _write_report(
         self, folder: Path, order_id: str, order: tuple[str, ...], items: list[PackedItem], meta: dict
