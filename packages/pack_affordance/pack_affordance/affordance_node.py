@@ -153,7 +153,7 @@ PARAMETERS = (
     Param(
         "box_turns",
         1,
-        "2 (4: square box) = average the scores over the box turned by half (quarter) turns; ~1.8x the time.",
+        "2 (4: square box) = scores averaged over the box turned by half (quarter) turns; 1.5-2x the time.",
     ),
     *box_parameter_table(),
     Param(

@@ -16,7 +16,7 @@ centre of the inner floor, so the scene turned by a half turn about z, with the 
 turn more, is the same placement problem; the network was never trained to answer both alike.
 With 2 (or 4, a square box's quarter turns) each turned view is scored at the same query points
 and their logits are averaged before interpolation. Each turn costs one more scene backbone and
-kernel scoring pass (about 1.8x the time for 2 turns).
+kernel scoring pass (1.5-2x the time for 2 turns, measured).
 """
 
 from __future__ import annotations
