@@ -445,8 +445,9 @@ class PackerNode(Node):
         self, order_id: str, reason: str, items: tuple[PackedItem, ...] = (), report_dir: str = ""
     ) -> OrderResult:
         """Answer an order that cannot run (or go on), on the result topic its sender waits on."""
-        self.health.problem(f"order {order_id!r} refused: {reason}")
-        self.get_logger().error(f"order {order_id!r} refused: {reason}")
+        what = "stopped" if items else "refused"
+        self.health.problem(f"order {order_id!r} {what}: {reason}")
+        self.get_logger().error(f"order {order_id!r} {what}: {reason}")
         result = OrderResult(
             order_id=order_id, items=items, completed=False, report_dir=report_dir, seconds=0.0, error=reason
         )
