@@ -254,16 +254,17 @@ def dense_affordance(
     q = farthest_point_sample(sx, k)
     qx = gather_points(sx, q)
     clock.lap("query_sampling")
+    srgb = None if scene_rgb is None else _tensor(scene_rgb, device)
     logits = 0.0
     for turn in range(box_turns):  # the same points and queries, turned; the item yawed as much
         quarters = turn * 4 // box_turns
         tx = quarter_turn(sx, quarters) if quarters else sx
-        tf = input_features(tx, None if scene_rgb is None else _tensor(scene_rgb, device), cfg.features)
+        tf = input_features(tx, srgb, cfg.features)
         enc, support = model.encode_scene(tx[:, pick], tf[:, pick])
         clock.lap("scene_backbone")
         turned_yaws = tuple(float(y) + quarters * np.pi / 2 for y in yaws)
-        qt = quarter_turn(qx, quarters) if quarters else qx
-        logits = logits + model.score_yaws(enc, support, item, qt, gather_points(tf, q), turned_yaws)
+        qt, qf = gather_points(tx, q), gather_points(tf, q)
+        logits = logits + model.score_yaws(enc, support, item, qt, qf, turned_yaws)
         clock.lap("kernel_scoring")
     logits = logits / box_turns  # (Y, 1, k)
     idx, w = three_nn_weights(sx, qx)  # one search for every yaw

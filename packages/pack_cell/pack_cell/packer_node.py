@@ -442,10 +442,14 @@ class PackerNode(Node):
         return ""
 
     def _refuse(
-        self, order_id: str, reason: str, items: tuple[PackedItem, ...] = (), report_dir: str = ""
+        self,
+        order_id: str,
+        reason: str,
+        items: tuple[PackedItem, ...] = (),
+        report_dir: str = "",
+        what: str = "refused",
     ) -> OrderResult:
         """Answer an order that cannot run (or go on), on the result topic its sender waits on."""
-        what = "stopped" if items else "refused"
         self.health.problem(f"order {order_id!r} {what}: {reason}")
         self.get_logger().error(f"order {order_id!r} {what}: {reason}")
         result = OrderResult(
@@ -459,16 +463,16 @@ class PackerNode(Node):
         are in the box) and its report folder if the report is there; its journal is not finished,
         so the same order sent again with the same id resumes after the last journalled item."""
         if self._packing is None:  # before its first item: nothing packed
-            return self._refuse(order.order_id, f"aborted: {reason}")
+            return self._refuse(order.order_id, f"aborted: {reason}", what="stopped")
         order_id, folder, items = self._packing
-        report = folder / "report.md"
+        kept = (folder / "report.md").is_file()
         where = f" (report and journal in {folder}; send the order again with this id to resume)"
         return self._refuse(
             order_id,
-            f"aborted after {len(items)} of {len(order.items)} items: {reason}"
-            + (where if report.is_file() else ""),
+            f"aborted after {len(items)} of {len(order.items)} items: {reason}" + (where if kept else ""),
             tuple(items),
-            str(folder.resolve()) if report.is_file() else "",
+            str(folder.resolve()) if kept else "",
+            what="stopped",
         )
 
     def _write_report(
