@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from pack_affordance.box_fit import check_box_turns
+from pack_msgs_py.box import BoxSpec
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,9 @@ class AugmentConfig:
     box_turns: int = 1
 
     def __post_init__(self) -> None:
-        check_box_turns(self.box_turns)
+        # against the box the data is packed in: pack_sim generates every scene in the default
+        # BoxSpec, so a quarter turn is refused the day that box stops being square
+        check_box_turns(self.box_turns, BoxSpec())
 
     def to_dict(self) -> dict:
         return asdict(self)
