@@ -10,6 +10,7 @@ import torch
 from affordance_helpers import SMALL
 from scipy.spatial import cKDTree
 
+from pack_affordance import augment
 from pack_affordance.augment import AugmentConfig
 from pack_affordance.box_fit import quarter_turn
 from pack_affordance.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
@@ -18,6 +19,7 @@ from pack_affordance.metrics import average_precision, binary_metrics
 from pack_affordance.model import AffordanceNet, ModelConfig, yaw_rotate
 from pack_affordance.training import batch_loss, positive_weight
 from pack_affordance.training_data import load_dataset, make_batch, split_scenes
+from pack_msgs_py.box import BoxSpec
 
 
 @pytest.fixture(scope="module")
@@ -164,6 +166,14 @@ def test_box_turn_augmentation_turns_points_aims_and_yaws_together(tiny_dataset,
     assert seen == expected
     with pytest.raises(ValueError, match="box_turns must be one of"):
         AugmentConfig(box_turns=3)
+
+
+def test_quarter_turn_augmentation_needs_the_data_box_square(monkeypatch):
+    """A quarter turn maps only a square box onto itself: refused for data packed in an oblong one."""
+    monkeypatch.setattr(augment, "BoxSpec", lambda: BoxSpec(inner_x=0.4, inner_y=0.3))
+    with pytest.raises(ValueError, match="needs a square box"):
+        AugmentConfig(box_turns=4)
+    assert AugmentConfig(box_turns=2).box_turns == 2  # every box has the half turn
 
 
 def test_network_overfits_a_handful_of_trials(tiny_dataset):
