@@ -106,10 +106,10 @@ def main() -> None:
             rows[v] += placed
             walls[v].append(wall)
     n_items = len(args.order.split(","))
-    for b, turns in variants:
+    for key in variants:
+        b, turns = key
         label = f"budget {b} (render threads x torch threads)" if b else "shipped thread settings"
         label += f", box_turns {turns}" if turns != 1 else ""
-        key = (b, turns)
         print(f"\n{label}: {len(rows[key])} items placed in {args.repeat} order(s) of {n_items}, "
               f"{args.checkpoint} model")  # fmt: skip
         times = ", ".join(f"{w:.1f} s" for w in walls[key])
