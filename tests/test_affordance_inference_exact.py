@@ -11,6 +11,8 @@ clouds, one scene from the simulator camera), so nothing is a frozen result.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -155,7 +157,7 @@ def ref_encode_scene(model: AffordanceNet, xyz, feats):
     up = levels[-1][1]
     for fp, depth in zip(scene.fp[:-1], range(len(scene.sa) - 1, 0, -1)):
         up = ref_fp(fp, levels[depth][0], levels[depth + 1][0], up, levels[depth][1])
-    enc = (levels[1][0], up)
+    enc = (levels[1][0], up, l1_idx)
     support = scene.out(ref_fp(scene.fp[-1], enc[0], enc[0], enc[1], ref_gather(feats, l1_idx)))
     return enc, support
 
@@ -213,7 +215,7 @@ def reference_dense(model: AffordanceNet, sxyz, srgb, ixyz, irgb, yaws, seed: in
     enc, support = ref_encode_scene(model, sx[:, pick], sf[:, pick])
     item = ref_encode_item(model, ix, input_features(ix, irgb_t, cfg.features))
     k = min(cfg.query_points, sx.shape[1])
-    q = ref_fps(sx, k)
+    q = pick[enc[2][:, :k]]  # the queries: the scene backbone's first k first-level centres
     qx, qf = ref_gather(sx, q), ref_gather(sf, q)
     logits = torch.stack(
         [ref_score(model, enc, support, item, qx, qf, torch.full((1, k), float(y))) for y in yaws]
@@ -266,9 +268,21 @@ YAWS = (0.0, np.pi / 2)
 CASES = [(11, "sugar_box", "developed"), (12, "apple", "baseline"), (13, "chips_can", "developed")]
 
 
+def exact_read(model: AffordanceNet) -> AffordanceNet:
+    """The network with the kernel's exact three-nearest read, the one the reference knows: the
+    lattice read (pack_affordance.lattice) is a different function, tested on its own."""
+    if not model.config.kernel_lattice:
+        return model
+    exact = AffordanceNet(dataclasses.replace(model.config, kernel_lattice=0.0))
+    exact.load_state_dict(model.state_dict())
+    return exact.eval()
+
+
 @pytest.fixture(scope="module")
 def models() -> dict[str, AffordanceNet]:
-    return {name: load_checkpoint(shipped_checkpoint(name))[0] for name in ("developed", "baseline")}
+    return {
+        name: exact_read(load_checkpoint(shipped_checkpoint(name))[0]) for name in ("developed", "baseline")
+    }
 
 
 def inputs_for(features: str, scene: tuple, item) -> tuple:

@@ -275,16 +275,19 @@ def test_mismatched_or_corrupt_checkpoints_are_rejected(tmp_path):
             load_checkpoint(path)
 
 
-@pytest.mark.parametrize(("kernel_query", "factored"), [(False, False), (True, False), (False, True)])
-def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple, kernel_query, factored):
+@pytest.mark.parametrize(
+    ("kernel_query", "factored", "lattice"),
+    [(False, False, 0.0), (True, False, 0.0), (False, True, 0.0), (False, False, 0.02)],
+)
+def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple, kernel_query, factored, lattice):
     """The dense path (batch norms folded, one embedding_bag per block, blocks of queries) gives
     the same logits as the trial-scoring path with the yaw repeated per query; so does its
     unfused form (what runs while gradients are recorded); with and without the query position
-    in the kernel MLP, and with the factored critic."""
+    in the kernel MLP, with the factored critic, and with the kernel reading a lattice."""
     from pack_affordance import model as model_module
 
-    model = small_model(kernel_query=kernel_query, factored=factored)
-    if kernel_query or factored:  # random batch-norm statistics, so the folding is exercised
+    model = small_model(kernel_query=kernel_query, factored=factored, kernel_lattice=lattice)
+    if kernel_query or factored or lattice:  # random batch-norm statistics, so the folding is exercised
         for m in model.kernel_tail.modules():
             if isinstance(m, torch.nn.BatchNorm1d):
                 m.running_mean.uniform_(-0.5, 0.5)

@@ -4,7 +4,8 @@
     item  O (m x C) --PointNet++ -----> F_O (per kernel point, f2), F_g (global, fg)
     for a query scene point p and yaw:
         kernel = the item's kernel points, turned by the yaw, bottom centre moved to p
-        F_S interpolated at every kernel point (three nearest scene points, inverse distance)
+        F_S interpolated at every kernel point (three nearest scene points, inverse distance; or,
+            with `kernel_lattice`, trilinearly between lattice nodes that hold that value)
         [that, F_O, kernel offset] --shared MLP, max pool--> F_SO (f3)
         [F_S(p), F_g, F_SO] --MLP--> one logit; sigmoid -> affordance a(p)
 
@@ -31,7 +32,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from pack_affordance.point_ops import gather_points, interpolate, three_nn_weights
+from pack_affordance.lattice import LatticeRead, lattice_read
+from pack_affordance.point_ops import gather_points, interpolate, three_nn_weights, weighted_rows
 from pack_affordance.pointnet2 import (
     BatchNormLast,
     FeaturePropagation,
@@ -102,6 +104,11 @@ class ModelConfig:
     # Training-only heads that learn each scene point's class and distance to either class, and the
     # acting item's labels (pack_affordance.semantic_aux); inference is the same network without them.
     semantic_aux: bool = False
+    # Lattice spacing (m) at which the kernel reads the scene (pack_affordance.lattice): each kernel
+    # point blends the values of its eight lattice corners, each corner's the three-nearest-centre
+    # interpolation; 0: that interpolation at every kernel point itself (O2O-Afford), exact and
+    # the costliest search of dense inference.
+    kernel_lattice: float = 0.0
     architecture: str = ARCHITECTURE
 
     def __post_init__(self) -> None:
@@ -127,6 +134,8 @@ class ModelConfig:
             raise ValueError("kernel_points cannot exceed the item's first set-abstraction npoint")
         if self.kernel_widths[-1] != self.f3:
             raise ValueError("the last kernel width is f3")
+        if not self.kernel_lattice >= 0:
+            raise ValueError(f"kernel_lattice is a spacing in metres (0: off), got {self.kernel_lattice}")
 
     @property
     def in_channels(self) -> int:
@@ -302,8 +311,7 @@ class AffordanceNet(nn.Module):
         offsets = yaw_rotate(item.kernel_xyz, yaw)  # (B, Q, K, 3)
         k = offsets.shape[2]
         positions = (query_xyz.unsqueeze(2) + offsets).reshape(b, q * k, 3)
-        idx, w = three_nn_weights(positions, enc.l1_xyz)
-        h = interpolate(self.kernel_scene(support_feats), idx, w).reshape(b, q, k, -1)
+        h = self.read_scene(positions, enc.l1_xyz, self.kernel_scene(support_feats)).reshape(b, q, k, -1)
         h = h + self.kernel_item(item.kernel_feats).unsqueeze(1) + self.kernel_offset(offsets)
         if self.kernel_query is not None:
             h = h + self.kernel_query(query_xyz).unsqueeze(2)
@@ -311,6 +319,22 @@ class AffordanceNet(nn.Module):
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
         out = self.critic(torch.cat([fs_query, f_g, f_so], -1))
         return out if parts else score_logit(out)
+
+    def scene_read(self, positions: torch.Tensor, centres: torch.Tensor) -> LatticeRead | tuple:
+        """How the kernel's positions (B, P, 3) read the first-level centres (B, L, 3): a lattice
+        read, or the exact three nearest centres and their weights (B, P, 3) each."""
+        if self.config.kernel_lattice > 0:
+            return lattice_read(positions, centres, self.config.kernel_lattice)
+        return three_nn_weights(positions, centres)
+
+    def read_scene(
+        self, positions: torch.Tensor, centres: torch.Tensor, values: torch.Tensor
+    ) -> torch.Tensor:
+        """Centre values (B, L, C) at the kernel's positions (B, P, 3): (B, P, C)."""
+        read = self.scene_read(positions, centres)
+        if isinstance(read, LatticeRead):
+            return read.read(values)
+        return interpolate(values, *read)
 
     def score_yaws(
         self,
@@ -320,15 +344,21 @@ class AffordanceNet(nn.Module):
         query_xyz: torch.Tensor,
         query_feats: torch.Tensor,
         yaws: tuple[float, ...],
+        query_scene_feats: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Logits (Y, B, Q): `score` with every query point at each yaw in turn (dense inference).
+        ``query_scene_feats``: F_S at the queries (B, Q, f1), where the caller has it already (the
+        queries are first-level centres: `encode_scene`'s support).
 
         The yaw-independent parts (F_S at the queries, the kernel's scene and item terms) are
-        computed once for all yaws; each yaw costs one 3-NN search of its kernel positions and the
-        kernel MLP, run block by block (`head_block`, the part torch.compile is given).
+        computed once for all yaws; each yaw costs one read of its kernel positions (their 3-NN
+        search, or the lattice's search for its nodes) and the kernel MLP, run block by block
+        (`head_block`, the part torch.compile is given).
         """
         b, q = query_xyz.shape[:2]
-        fs_query = self.scene.point_features(enc, query_xyz, query_feats)
+        fs_query = query_scene_feats
+        if fs_query is None:
+            fs_query = self.scene.point_features(enc, query_xyz, query_feats)
         scene_term = self.kernel_scene(support_feats)  # (B, L, h0)
         item_term = self.kernel_item(item.kernel_feats).unsqueeze(1)  # (B, 1, K, h0)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
@@ -337,8 +367,9 @@ class AffordanceNet(nn.Module):
         fused = not (self.training or torch.is_grad_enabled())
         if fused:
             # Eval: the batch norms fold into the linear layers, and the first one (with the
-            # per-kernel-point terms) into one embedding_bag: each kernel point's bag is its three
-            # scene neighbours (inverse-distance weights) plus its own constant row (weight 1).
+            # per-kernel-point terms) into one embedding_bag: each kernel point's bag is its scene
+            # rows (three neighbours or eight lattice corners, with their weights) plus its own
+            # constant row (weight 1).
             (scale0, shift0), layers = folded_tail(self.kernel_tail)
             scene_rows = (scene_term * scale0).reshape(-1, scene_term.shape[-1])
             query_term = None if query_term is None else query_term * scale0
@@ -347,27 +378,32 @@ class AffordanceNet(nn.Module):
             offsets = yaw_rotate(item.kernel_xyz, torch.full((b, 1), float(yaw), device=query_xyz.device))
             k = offsets.shape[2]
             positions = (query_xyz.unsqueeze(2) + offsets).reshape(b, q * k, 3)
-            idx, w = three_nn_weights(positions, enc.l1_xyz)
-            idx, w = idx.reshape(b, q, k, 3), w.reshape(b, q, k, 3)
+            read = self.scene_read(positions, enc.l1_xyz)
             kernel_term = item_term + self.kernel_offset(offsets)  # (B, 1, K, h0): same for every query
+            if isinstance(read, LatticeRead):  # the kernel reads lattice nodes, flat over the batch
+                rows = read.nodes(scene_rows if fused else scene_term)
+                idx, w, per_batch = read.corner_idx, read.corner_w, 0
+            else:
+                rows, (idx, w), per_batch = scene_rows if fused else scene_term, read, scene_term.shape[1]
+            idx, w = idx.reshape(b, q, k, -1), w.reshape(b, q, k, -1)
             if fused:
-                table = torch.cat([scene_rows, (kernel_term * scale0 + shift0).reshape(-1, scale0.shape[0])])
-                bags, weights = kernel_bags(idx, w, scene_term.shape[1], b * scene_term.shape[1])
+                table = torch.cat([rows, (kernel_term * scale0 + shift0).reshape(-1, scale0.shape[0])])
+                bags, weights = kernel_bags(idx, w, per_batch, len(rows))
             blocks, step = [], max(1, HEAD_BLOCK_ROWS // k)
             for s in range(0, q, step):
                 e = min(s + step, q)
                 if fused:
                     h = F.embedding_bag(
-                        bags[:, s:e].reshape(-1, 4),
+                        bags[:, s:e].reshape(-1, bags.shape[-1]),
                         table,
-                        per_sample_weights=weights[:, s:e].reshape(-1, 4),
+                        per_sample_weights=weights[:, s:e].reshape(-1, bags.shape[-1]),
                         mode="sum",
                     ).view(b, e - s, k, -1)
                     if query_term is not None:
                         h = h + query_term[:, s:e]
                     blocks.append(self.head_block(h, layers, fs_query[:, s:e], f_g[:, s:e]))
                 else:
-                    h = interpolate(scene_term, idx[:, s:e], w[:, s:e]) + kernel_term
+                    h = self.rows_at(rows, idx[:, s:e], w[:, s:e], per_batch) + kernel_term
                     if query_term is not None:
                         h = h + query_term[:, s:e]
                     f_so = max_pool(run_tail(self.kernel_tail, h), 2)
@@ -375,6 +411,15 @@ class AffordanceNet(nn.Module):
                     blocks.append(score_logit(self.critic(critic_in)))
             out.append(torch.cat(blocks, 1))
         return torch.stack(out)
+
+    @staticmethod
+    def rows_at(rows: torch.Tensor, idx: torch.Tensor, w: torch.Tensor, per_batch: int) -> torch.Tensor:
+        """Weighted rows (B, q, K, C) of rows: (B, L, C) per scene (per_batch = L) or (N, C) shared."""
+        if per_batch:
+            return interpolate(rows, idx, w)
+        return weighted_rows(rows, idx.reshape(-1, idx.shape[-1]), w.reshape(-1, w.shape[-1])).view(
+            *idx.shape[:-1], -1
+        )
 
     def head_block(
         self,
@@ -430,8 +475,9 @@ def score_logit(critic_out: torch.Tensor) -> torch.Tensor:
 def kernel_bags(
     idx: torch.Tensor, w: torch.Tensor, rows_per_batch: int, constants_at: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """embedding_bag indices and weights (B, Q, K, 4) over [scene rows (B * L); constants (B * K)]:
-    each kernel point's three neighbours in its batch's scene rows, then its constant row."""
+    """embedding_bag indices and weights (B, Q, K, n + 1) over [scene rows; constants (B * K)]:
+    each kernel point's n scene rows (three neighbours among its batch's rows_per_batch, or lattice
+    corners in rows shared by the batch: rows_per_batch 0), then its constant row."""
     b, q, k, _ = idx.shape
     batch = torch.arange(b, device=idx.device).view(b, 1, 1, 1)
     scene = idx + batch * rows_per_batch

@@ -145,22 +145,24 @@ def gather_points(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return out.reshape(*idx.shape, c)
 
 
-def interpolate(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Weighted sum of values (B, N, C) at idx (B, ..., 3) with weights (B, ..., 3) -> (B, ..., C).
+def weighted_rows(table: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Weighted sums of rows of table (R, C): row idx (M, n) times weights (M, n), summed -> (M, C).
 
-    One embedding_bag (sum, per-sample weights): no (..., 3, C) intermediate, 30x faster than a
+    One embedding_bag (sum, per-sample weights): no (M, n, C) intermediate, 30x faster than a
     gather and a weighted sum on CPU. Falls back to the gather while gradients are recorded, so
     training keeps the autograd graph it was developed with.
     """
+    if torch.is_grad_enabled() and (table.requires_grad or weights.requires_grad):
+        return (table.index_select(0, idx.reshape(-1)).view(*idx.shape, -1) * weights.unsqueeze(-1)).sum(-2)
+    return F.embedding_bag(idx, table, per_sample_weights=weights.to(table.dtype), mode="sum")
+
+
+def interpolate(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Weighted sum of values (B, N, C) at idx (B, ..., 3) with weights (B, ..., 3) -> (B, ..., C)."""
     b, n, c = values.shape
-    if torch.is_grad_enabled() and (values.requires_grad or weights.requires_grad):
-        return (gather_points(values, idx) * weights.unsqueeze(-1)).sum(-2)
     nn = idx.shape[-1]
-    out = F.embedding_bag(
-        _flat_index(idx, n).reshape(-1, nn),
-        values.reshape(b * n, c),
-        per_sample_weights=weights.reshape(-1, nn).to(values.dtype),
-        mode="sum",
+    out = weighted_rows(
+        values.reshape(b * n, c), _flat_index(idx, n).reshape(-1, nn), weights.reshape(-1, nn)
     )
     return out.reshape(*idx.shape[:-1], c)
 
