@@ -16,11 +16,13 @@ trials per second of full training steps on real generated data. Figures, not a 
     .venv/bin/python scripts/bench_affordance.py [--checkpoint developed] [--runs 7] [--compile]
     .venv/bin/python scripts/bench_affordance.py --reference   # also time the pre-optimisation code
     .venv/bin/python scripts/bench_affordance.py --box-turns 2  # also the symmetry average (warm)
+    .venv/bin/python scripts/bench_affordance.py --exact-read  # also the same weights, exact kernel read
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import resource
 import statistics
 import sys
@@ -67,7 +69,16 @@ def timed(fn: Callable[[dict], object]) -> tuple[float, dict[str, float]]:
     return time.perf_counter() - t, stages
 
 
-def bench_inference(path: Path, runs: int, compile: bool, reference: bool, box_turns: int) -> None:
+def exact_read(model: AffordanceNet) -> AffordanceNet:
+    """The same weights with the kernel's exact three-nearest read instead of its lattice."""
+    exact = AffordanceNet(dataclasses.replace(model.config, kernel_lattice=0.0))
+    exact.load_state_dict(model.state_dict())
+    return exact.eval()
+
+
+def bench_inference(
+    path: Path, runs: int, compile: bool, reference: bool, box_turns: int, exact: bool
+) -> None:
     from pack_sim.packing_sim import PackingSim
 
     sim = PackingSim(n_points=10000)
@@ -94,6 +105,12 @@ def bench_inference(path: Path, runs: int, compile: bool, reference: bool, box_t
         for ny in (1, 2):
             variants[f"warm, {ny} yaw, box_turns {box_turns}"] = lambda st, y=YAWS[ny]: predictor.predict(
                 *s, *i, y, item=encoded, timings=st, box_turns=box_turns
+            )
+    if exact and model.config.kernel_lattice:
+        plain = exact_read(model)
+        for ny in (1, 2):
+            variants[f"cold, {ny} yaw, exact read"] = lambda st, y=YAWS[ny]: dense_affordance(
+                plain, *s, *i, y, timings=st
             )
     if reference:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -149,11 +166,12 @@ def bench_inference(path: Path, runs: int, compile: bool, reference: bool, box_t
         print(
             f"warm, {ny} yaw: box_turns {box_turns} / off = {med(b / a for a, b in zip(plain, turned)):.2f}"
         )
-    print("\n| stage, median ms | cold, 1 yaw | cold, 2 yaws | warm, 1 yaw | warm, 2 yaws |")
-    print("|---|---|---|---|---|")
-    order = ("cold, 1 yaw", "cold, 2 yaw", "warm, 1 yaw", "warm, 2 yaw")
+    order = [n for n in ("cold, 1 yaw", "cold, 2 yaw", "warm, 1 yaw", "warm, 2 yaw") if n in variants]
+    order += [n for n in variants if n.endswith("exact read")]
+    print("\n| stage, median ms | " + " | ".join(order) + " |")
+    print("|---" * (len(order) + 1) + "|")
     for stage in stages["cold, 1 yaw"][0]:
-        cells = " | ".join(f"{1000 * med(st[stage] for st in stages[name]):.1f}" for name in order)
+        cells = " | ".join(f"{1000 * med(st.get(stage, 0.0) for st in stages[name]):.1f}" for name in order)
         print(f"| {stage} | {cells} |")
 
 
@@ -198,6 +216,9 @@ def main() -> None:
         "--reference", action="store_true", help="also time the pre-optimisation code (tests/ reference)"
     )
     parser.add_argument(
+        "--exact-read", action="store_true", help="also the same weights with the exact kernel read (cold)"
+    )
+    parser.add_argument(
         "--box-turns", type=int, choices=(1, 2, 4), default=1, help="also time the symmetry average (warm)"
     )
     args = parser.parse_args()
@@ -210,9 +231,10 @@ def main() -> None:
     print(
         f"model: {cfg.features}, {parameter_count(model)} parameters; scene backbone on "
         f"{cfg.scene_points} points, item backbone on {cfg.item_points}, kernel {cfg.kernel_points} points, "
-        f"k = {cfg.query_points} queries; kernel head {head_macs(cfg) / 1e9:.2f} GMAC per yaw"
+        f"k = {cfg.query_points} queries; kernel head {head_macs(cfg) / 1e9:.2f} GMAC per yaw; kernel read "
+        + (f"through a {100 * cfg.kernel_lattice:g} cm lattice" if cfg.kernel_lattice else "exact (3-NN)")
     )
-    bench_inference(path, args.runs, args.compile, args.reference, args.box_turns)
+    bench_inference(path, args.runs, args.compile, args.reference, args.box_turns, args.exact_read)
     if Path(args.data, "manifest.json").is_file():
         bench_training(model, Path(args.data), args.steps)
     else:

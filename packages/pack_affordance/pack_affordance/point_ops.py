@@ -28,6 +28,10 @@ import torch.nn.functional as F
 CHUNK = 1024
 # CPU searches with query x point count at or above this use the KD-tree.
 KDTREE_MIN_WORK = 1 << 15
+# KD-tree queries run on torch's thread count from this many query points, on one thread below:
+# a second scipy worker thread is slower there than none, as torch's own threads still hold the
+# cores (dense inference 157 -> 140 ms on two cores with one worker for every search; measured).
+KDTREE_PARALLEL_QUERIES = 20000
 # CPU farthest point sampling uses Open3D's loop (then orders its picks) from this many points.
 OPEN3D_FPS_MIN_POINTS = 1024
 # Relative margin under which the next KD-tree candidate counts as a possible tie (float64 rounding).
@@ -234,7 +238,7 @@ def knn_indices(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tens
     if query.device.type != "cpu" or q * n < KDTREE_MIN_WORK or k == n:
         return _knn_brute(query.detach(), points.detach(), k)
     qa, pa = query.detach().float().numpy(), points.detach().float().numpy()
-    workers = max(1, torch.get_num_threads())
+    workers = max(1, torch.get_num_threads()) if q >= KDTREE_PARALLEL_QUERIES else 1
     return torch.from_numpy(np.stack([_knn_kdtree(qa[i], pa[i], k, workers) for i in range(b)]))
 
 
