@@ -22,7 +22,6 @@ trials per second of full training steps on real generated data. Figures, not a 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import resource
 import statistics
 import sys
@@ -37,7 +36,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from pack_affordance.checkpoint import load_checkpoint, resolve_checkpoint
 from pack_affordance.inference import AffordancePredictor, dense_affordance
-from pack_affordance.model import AffordanceNet, head_macs, parameter_count
+from pack_affordance.model import AffordanceNet, head_macs, parameter_count, with_kernel_lattice
 from pack_affordance.training import TrainConfig, batch_loss
 from pack_affordance.training_data import load_dataset, make_batch
 
@@ -67,13 +66,6 @@ def timed(fn: Callable[[dict], object]) -> tuple[float, dict[str, float]]:
     t = time.perf_counter()
     fn(stages)
     return time.perf_counter() - t, stages
-
-
-def exact_read(model: AffordanceNet) -> AffordanceNet:
-    """The same weights with the kernel's exact three-nearest read instead of its lattice."""
-    exact = AffordanceNet(dataclasses.replace(model.config, kernel_lattice=0.0))
-    exact.load_state_dict(model.state_dict())
-    return exact.eval()
 
 
 def bench_inference(
@@ -107,7 +99,7 @@ def bench_inference(
                 *s, *i, y, item=encoded, timings=st, box_turns=box_turns
             )
     if exact and model.config.kernel_lattice:
-        plain = exact_read(model)
+        plain = with_kernel_lattice(model, 0.0)
         for ny in (1, 2):
             variants[f"cold, {ny} yaw, exact read"] = lambda st, y=YAWS[ny]: dense_affordance(
                 plain, *s, *i, y, timings=st

@@ -15,14 +15,13 @@ sha256; the training run's own info is kept as it was.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import tempfile
 from pathlib import Path
 
 from pack_affordance.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
 from pack_affordance.cli.validate import validate
-from pack_affordance.model import AffordanceNet
+from pack_affordance.model import with_kernel_lattice
 
 
 def main() -> None:
@@ -42,8 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     source = resolve_checkpoint(args.checkpoint)
     model, info = load_checkpoint(source)
-    changed = AffordanceNet(dataclasses.replace(model.config, kernel_lattice=args.spacing))
-    changed.load_state_dict(model.state_dict())
+    changed = with_kernel_lattice(model, args.spacing)
     record = {
         "spacing": args.spacing,
         "weights_from": str(source),

@@ -36,6 +36,25 @@ def median_epoch_s(rows: list[dict]) -> float:
     return statistics.median(b - a for a, b in zip(ends[:-1], ends[1:]))
 
 
+def kernel_read_lines(info: dict) -> list[str]:
+    """What scripts/set_kernel_lattice.py recorded: the read changed after training, same weights."""
+    rec = info.get("kernel_lattice")
+    if not rec:
+        return []
+    line = (
+        f"The kernel reads the scene through a {100 * rec['spacing']:g} cm lattice, set after training "
+        f"with the same weights (`scripts/set_kernel_lattice.py --spacing {rec['spacing']:g}`)"
+    )
+    val = rec.get("validation")
+    if val:
+        b, a = val["before"], val["after"]
+        line += (
+            f"; held-out scenes of `{val['dataset']}` with the read it was trained with and with the "
+            f"lattice: AP {b['ap']:.4f} -> {a['ap']:.4f}, accuracy {b['accuracy']:.4f} -> {a['accuracy']:.4f}"
+        )
+    return ["", line + "."]
+
+
 def section(name: str, train_out: Path, data: Path) -> str:
     path = shipped_checkpoint(name)
     model, info = load_checkpoint(path)
@@ -90,6 +109,7 @@ def section(name: str, train_out: Path, data: Path) -> str:
         f"recall {o['recall']:.3f}, **F1 {o['f1']:.3f}, AP {o['ap']:.3f}** "
         f"(best F1 over thresholds {o['best_f1']:.3f} at {o['best_threshold']:.2f}).",
     ]
+    lines += kernel_read_lines(info)
     t = report["overall_at_threshold"]
     if t is not None:
         lines += [

@@ -11,15 +11,13 @@ clouds, one scene from the simulator camera), so nothing is a frozen result.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
 
 from pack_affordance.checkpoint import load_checkpoint, shipped_checkpoint
 from pack_affordance.inference import AffordancePredictor, dense_affordance, subsample, top_k_positions
-from pack_affordance.model import AffordanceNet, input_features, yaw_rotate
+from pack_affordance.model import AffordanceNet, input_features, with_kernel_lattice, yaw_rotate
 from pack_sim.assets.item_cloud import item_cloud
 
 # --- the reference: today's code path, unoptimised -------------------------------------------
@@ -157,7 +155,7 @@ def ref_encode_scene(model: AffordanceNet, xyz, feats):
     up = levels[-1][1]
     for fp, depth in zip(scene.fp[:-1], range(len(scene.sa) - 1, 0, -1)):
         up = ref_fp(fp, levels[depth][0], levels[depth + 1][0], up, levels[depth][1])
-    enc = (levels[1][0], up, l1_idx)
+    enc = (levels[1][0], up)
     support = scene.out(ref_fp(scene.fp[-1], enc[0], enc[0], enc[1], ref_gather(feats, l1_idx)))
     return enc, support
 
@@ -215,7 +213,7 @@ def reference_dense(model: AffordanceNet, sxyz, srgb, ixyz, irgb, yaws, seed: in
     enc, support = ref_encode_scene(model, sx[:, pick], sf[:, pick])
     item = ref_encode_item(model, ix, input_features(ix, irgb_t, cfg.features))
     k = min(cfg.query_points, sx.shape[1])
-    q = pick[enc[2][:, :k]]  # the queries: the scene backbone's first k first-level centres
+    q = ref_fps(sx, k)
     qx, qf = ref_gather(sx, q), ref_gather(sf, q)
     logits = torch.stack(
         [ref_score(model, enc, support, item, qx, qf, torch.full((1, k), float(y))) for y in yaws]
@@ -271,11 +269,7 @@ CASES = [(11, "sugar_box", "developed"), (12, "apple", "baseline"), (13, "chips_
 def exact_read(model: AffordanceNet) -> AffordanceNet:
     """The network with the kernel's exact three-nearest read, the one the reference knows: the
     lattice read (pack_affordance.lattice) is a different function, tested on its own."""
-    if not model.config.kernel_lattice:
-        return model
-    exact = AffordanceNet(dataclasses.replace(model.config, kernel_lattice=0.0))
-    exact.load_state_dict(model.state_dict())
-    return exact.eval()
+    return with_kernel_lattice(model, 0.0) if model.config.kernel_lattice else model
 
 
 @pytest.fixture(scope="module")

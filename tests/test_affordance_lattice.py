@@ -79,3 +79,17 @@ def test_spacing_must_be_positive():
     centres, _ = centres_and_values(0)
     with pytest.raises(ValueError, match="spacing must be positive"):
         lattice_read(positions(0), centres, 0.0)
+
+
+def test_the_read_is_not_a_weight():
+    """with_kernel_lattice keeps every weight; back at spacing 0 the network is the exact one again."""
+    from pack_affordance.model import AffordanceNet, ModelConfig, with_kernel_lattice
+
+    torch.manual_seed(0)
+    exact = AffordanceNet(ModelConfig()).eval()
+    lat = with_kernel_lattice(exact, 0.02)
+    assert lat.config.kernel_lattice == 0.02 and not lat.training
+    back = with_kernel_lattice(lat, 0.0)
+    for a, b, c in zip(exact.state_dict().values(), lat.state_dict().values(), back.state_dict().values()):
+        assert torch.equal(a, b) and torch.equal(a, c)
+    assert back.config == exact.config

@@ -1,11 +1,9 @@
 """Dense inference: an affordance heatmap over every scene point, the best position, the top k.
 
-k query points are scored (for each requested yaw): the scene backbone's first k first-level
-centres, a farthest point sample of the points it sees, whose scene features it has computed
-already (more queries than centres: a farthest point sample of the whole cloud). Their logits
-are interpolated back to all n scene points (three nearest queries, inverse distance, one search
-for all yaws) and squashed by the sigmoid. Where several yaws are scored, each point keeps its
-best.
+k query points are picked on the scene by farthest point sampling and scored (for each requested
+yaw); their logits are interpolated back to all n scene points (three nearest queries, inverse
+distance, one search for all yaws) and squashed by the sigmoid. Where several yaws are scored,
+each point keeps its best.
 
 The item backbone depends only on the item cloud (and the seed that picks its subset), so
 `AffordancePredictor` keeps the encodings of the last few items and reuses them while the scene
@@ -253,25 +251,21 @@ def dense_affordance(
     item = model.item(*item_input) if item_encoding is None else item_encoding
     clock.lap("item_backbone")
     k = min(query_points or cfg.query_points, sx.shape[1])
+    q = farthest_point_sample(sx, k)
+    qx = gather_points(sx, q)
+    clock.lap("query_sampling")
     srgb = None if scene_rgb is None else _tensor(scene_rgb, device)
-    logits, q, centres = 0.0, None, None
+    logits = 0.0
     for turn in range(box_turns):  # the same points and queries, turned; the item yawed as much
         quarters = turn * 4 // box_turns
         tx = quarter_turn(sx, quarters) if quarters else sx
         tf = input_features(tx, srgb, cfg.features)
         enc, support = model.encode_scene(tx[:, pick], tf[:, pick])
         clock.lap("scene_backbone")
-        if q is None:
-            q, centres = query_sample(sx, pick, enc.l1_idx, k), enc.l1_idx
-            clock.lap("query_sampling")
-        # Queries that are this pass's first-level centres have their F_S in the support already.
-        known = k <= centres.shape[1] and torch.equal(enc.l1_idx, centres)
         turned_yaws = tuple(float(y) + quarters * np.pi / 2 for y in yaws)
         qt, qf = gather_points(tx, q), gather_points(tf, q)
-        fs = support[:, :k] if known else None
-        logits = logits + model.score_yaws(enc, support, item, qt, qf, turned_yaws, query_scene_feats=fs)
+        logits = logits + model.score_yaws(enc, support, item, qt, qf, turned_yaws)
         clock.lap("kernel_scoring")
-    qx = gather_points(sx, q)
     logits = logits / box_turns  # (Y, 1, k)
     idx, w = three_nn_weights(sx, qx)  # one search for every yaw
     dense = interpolate(logits[:, 0].T.unsqueeze(0).contiguous(), idx, w)[0]  # (n, Y)
@@ -290,16 +284,6 @@ def dense_affordance(
         q[0].cpu().numpy(),
         torch.sigmoid(logits[:, 0]).cpu().numpy(),
     )
-
-
-def query_sample(sx: torch.Tensor, pick: torch.Tensor, centre_idx: torch.Tensor, k: int) -> torch.Tensor:
-    """Indices (1, k) into the scene cloud sx of the k points scored directly: the first k of the
-    scene backbone's first-level centres (a farthest point sample of its subset `pick`, and a
-    prefix of one is itself one), whose F_S the backbone has computed already; more queries than
-    centres are a farthest point sample of the whole cloud."""
-    if k <= centre_idx.shape[1]:
-        return pick[centre_idx[:, :k]]
-    return farthest_point_sample(sx, k)
 
 
 def compile_head(model: AffordanceNet) -> AffordanceNet:

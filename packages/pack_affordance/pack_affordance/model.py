@@ -25,7 +25,7 @@ yaws, and the kernel MLP runs in blocks of queries that stay in cache. Same valu
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Literal, NamedTuple
 
 import torch
@@ -344,11 +344,8 @@ class AffordanceNet(nn.Module):
         query_xyz: torch.Tensor,
         query_feats: torch.Tensor,
         yaws: tuple[float, ...],
-        query_scene_feats: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Logits (Y, B, Q): `score` with every query point at each yaw in turn (dense inference).
-        ``query_scene_feats``: F_S at the queries (B, Q, f1), where the caller has it already (the
-        queries are first-level centres: `encode_scene`'s support).
 
         The yaw-independent parts (F_S at the queries, the kernel's scene and item terms) are
         computed once for all yaws; each yaw costs one read of its kernel positions (their 3-NN
@@ -356,9 +353,7 @@ class AffordanceNet(nn.Module):
         (`head_block`, the part torch.compile is given).
         """
         b, q = query_xyz.shape[:2]
-        fs_query = query_scene_feats
-        if fs_query is None:
-            fs_query = self.scene.point_features(enc, query_xyz, query_feats)
+        fs_query = self.scene.point_features(enc, query_xyz, query_feats)
         scene_term = self.kernel_scene(support_feats)  # (B, L, h0)
         item_term = self.kernel_item(item.kernel_feats).unsqueeze(1)  # (B, 1, K, h0)
         f_g = item.global_feat.unsqueeze(1).expand(-1, q, -1)
@@ -484,6 +479,15 @@ def kernel_bags(
     const = constants_at + batch * k + torch.arange(k, device=idx.device).view(1, 1, k, 1)
     const = const.expand(b, q, k, 1)
     return torch.cat([scene, const], -1), torch.cat([w, torch.ones_like(w[..., :1])], -1)
+
+
+def with_kernel_lattice(model: AffordanceNet, spacing: float) -> AffordanceNet:
+    """The same weights with the kernel reading its scene through a lattice of this spacing (m;
+    0: the exact three-nearest read), in eval mode: the read is not a weight, so a network trained
+    with one read can be run, validated and shipped with the other."""
+    other = AffordanceNet(replace(model.config, kernel_lattice=spacing))
+    other.load_state_dict(model.state_dict())
+    return other.eval()
 
 
 def parameter_count(model: nn.Module) -> int:
