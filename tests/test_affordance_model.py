@@ -317,6 +317,23 @@ def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple, kern
     small_blocks.undo()
 
 
+def test_a_lattice_read_shared_by_the_yaws_reads_what_each_yaw_reads_alone(scene, apple):
+    """score_yaws reads the lattice once for every yaw's positions; the nodes are anchored, so
+    each yaw's logits are those it gets scored on its own."""
+    model = small_model(kernel_lattice=0.02)
+    sx = torch.as_tensor(scene.xyz[None, :1500])
+    sf = torch.cat([sx, torch.as_tensor(scene.rgb[None, :1500]).float() / 255], -1)
+    ix = torch.as_tensor(apple.xyz[None, :256])
+    ifeat = torch.cat([ix, torch.as_tensor(apple.rgb[None, :256]).float() / 255], -1)
+    yaws = (0.0, 0.7, np.pi / 2)
+    with torch.no_grad():
+        enc, support = model.encode_scene(sx, sf)
+        item = model.item(ix, ifeat)
+        together = model.score_yaws(enc, support, item, sx[:, :60], sf[:, :60], yaws)
+        alone = torch.cat([model.score_yaws(enc, support, item, sx[:, :60], sf[:, :60], (y,)) for y in yaws])
+    assert torch.allclose(together, alone, atol=1e-6, rtol=0)
+
+
 def test_compile_is_opt_in_and_reaches_the_kernel_head(monkeypatch, scene, apple, tmp_path):
     """compile=True (and --compile of the CLIs) hands the kernel head to torch.compile; without it
     nothing is compiled. torch.compile is stubbed here (a real compile takes tens of seconds; see

@@ -348,9 +348,9 @@ class AffordanceNet(nn.Module):
         """Logits (Y, B, Q): `score` with every query point at each yaw in turn (dense inference).
 
         The yaw-independent parts (F_S at the queries, the kernel's scene and item terms) are
-        computed once for all yaws; each yaw costs one read of its kernel positions (their 3-NN
-        search, or the lattice's search for its nodes) and the kernel MLP, run block by block
-        (`head_block`, the part torch.compile is given).
+        computed once for all yaws (and a lattice read, whose node search is over every yaw's
+        positions at once); each yaw costs the 3-NN search of its kernel positions (exact read)
+        and the kernel MLP, run block by block (`head_block`, the part torch.compile is given).
         """
         b, q = query_xyz.shape[:2]
         fs_query = self.scene.point_features(enc, query_xyz, query_feats)
@@ -368,18 +368,27 @@ class AffordanceNet(nn.Module):
             (scale0, shift0), layers = folded_tail(self.kernel_tail)
             scene_rows = (scene_term * scale0).reshape(-1, scene_term.shape[-1])
             query_term = None if query_term is None else query_term * scale0
+        turned = [
+            yaw_rotate(item.kernel_xyz, torch.full((b, 1), float(yaw), device=query_xyz.device))
+            for yaw in yaws
+        ]
+        k = turned[0].shape[2]
+        positions = [(query_xyz.unsqueeze(2) + offsets).reshape(b, q * k, 3) for offsets in turned]
+        shared = None
+        if self.config.kernel_lattice > 0:
+            # One lattice read for every yaw: nodes are anchored to the frame, so each yaw reads
+            # exactly what it would alone, and the node search and node table are done once.
+            shared = lattice_read(torch.cat(positions, 1), enc.l1_xyz, self.config.kernel_lattice)
+            node_rows = shared.nodes(scene_rows if fused else scene_term)
         out = []
-        for yaw in yaws:
-            offsets = yaw_rotate(item.kernel_xyz, torch.full((b, 1), float(yaw), device=query_xyz.device))
-            k = offsets.shape[2]
-            positions = (query_xyz.unsqueeze(2) + offsets).reshape(b, q * k, 3)
-            read = self.scene_read(positions, enc.l1_xyz)
+        for y, offsets in enumerate(turned):
             kernel_term = item_term + self.kernel_offset(offsets)  # (B, 1, K, h0): same for every query
-            if isinstance(read, LatticeRead):  # the kernel reads lattice nodes, flat over the batch
-                rows = read.nodes(scene_rows if fused else scene_term)
-                idx, w, per_batch = read.corner_idx, read.corner_w, 0
+            if shared is not None:  # the kernel reads lattice nodes, flat over the batch
+                span = slice(y * q * k, (y + 1) * q * k)
+                rows, idx, w, per_batch = node_rows, shared.corner_idx[:, span], shared.corner_w[:, span], 0
             else:
-                rows, (idx, w), per_batch = scene_rows if fused else scene_term, read, scene_term.shape[1]
+                idx, w = three_nn_weights(positions[y], enc.l1_xyz)
+                rows, per_batch = scene_rows if fused else scene_term, scene_term.shape[1]
             idx, w = idx.reshape(b, q, k, -1), w.reshape(b, q, k, -1)
             if fused:
                 table = torch.cat([rows, (kernel_term * scale0 + shift0).reshape(-1, scale0.shape[0])])
