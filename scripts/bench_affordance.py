@@ -163,7 +163,7 @@ def bench_inference(
     print("\n| stage, median ms | " + " | ".join(order) + " |")
     print("|---" * (len(order) + 1) + "|")
     for stage in stages["cold, 1 yaw"][0]:
-        cells = " | ".join(f"{1000 * med(st.get(stage, 0.0) for st in stages[name]):.1f}" for name in order)
+        cells = " | ".join(f"{1000 * med(st[stage] for st in stages[name]):.1f}" for name in order)
         print(f"| {stage} | {cells} |")
 
 

@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from pack_affordance.lattice import LatticeRead, lattice_read
+from pack_affordance.lattice import lattice_read
 from pack_affordance.point_ops import gather_points, interpolate, three_nn_weights, weighted_rows
 from pack_affordance.pointnet2 import (
     BatchNormLast,
@@ -320,21 +320,14 @@ class AffordanceNet(nn.Module):
         out = self.critic(torch.cat([fs_query, f_g, f_so], -1))
         return out if parts else score_logit(out)
 
-    def scene_read(self, positions: torch.Tensor, centres: torch.Tensor) -> LatticeRead | tuple:
-        """How the kernel's positions (B, P, 3) read the first-level centres (B, L, 3): a lattice
-        read, or the exact three nearest centres and their weights (B, P, 3) each."""
-        if self.config.kernel_lattice > 0:
-            return lattice_read(positions, centres, self.config.kernel_lattice)
-        return three_nn_weights(positions, centres)
-
     def read_scene(
         self, positions: torch.Tensor, centres: torch.Tensor, values: torch.Tensor
     ) -> torch.Tensor:
-        """Centre values (B, L, C) at the kernel's positions (B, P, 3): (B, P, C)."""
-        read = self.scene_read(positions, centres)
-        if isinstance(read, LatticeRead):
-            return read.read(values)
-        return interpolate(values, *read)
+        """Centre values (B, L, C) at the kernel's positions (B, P, 3): (B, P, C), through the
+        lattice or by the exact three nearest centres."""
+        if self.config.kernel_lattice > 0:
+            return lattice_read(positions, centres, self.config.kernel_lattice).read(values)
+        return interpolate(values, *three_nn_weights(positions, centres))
 
     def score_yaws(
         self,
@@ -366,8 +359,9 @@ class AffordanceNet(nn.Module):
             # rows (three neighbours or eight lattice corners, with their weights) plus its own
             # constant row (weight 1).
             (scale0, shift0), layers = folded_tail(self.kernel_tail)
-            scene_rows = (scene_term * scale0).reshape(-1, scene_term.shape[-1])
             query_term = None if query_term is None else query_term * scale0
+        # Both reads index flat rows: the batch's scene rows (B * L) or the lattice's node table.
+        scene_rows = (scene_term * scale0 if fused else scene_term).reshape(-1, scene_term.shape[-1])
         turned = [
             yaw_rotate(item.kernel_xyz, torch.full((b, 1), float(yaw), device=query_xyz.device))
             for yaw in yaws
@@ -379,20 +373,21 @@ class AffordanceNet(nn.Module):
             # One lattice read for every yaw: nodes are anchored to the frame, so each yaw reads
             # exactly what it would alone, and the node search and node table are done once.
             shared = lattice_read(torch.cat(positions, 1), enc.l1_xyz, self.config.kernel_lattice)
-            node_rows = shared.nodes(scene_rows if fused else scene_term)
+            node_rows = shared.nodes(scene_rows)
         out = []
         for y, offsets in enumerate(turned):
             kernel_term = item_term + self.kernel_offset(offsets)  # (B, 1, K, h0): same for every query
-            if shared is not None:  # the kernel reads lattice nodes, flat over the batch
+            if shared is not None:
                 span = slice(y * q * k, (y + 1) * q * k)
-                rows, idx, w, per_batch = node_rows, shared.corner_idx[:, span], shared.corner_w[:, span], 0
+                rows, idx, w = node_rows, shared.corner_idx[:, span], shared.corner_w[:, span]
             else:
                 idx, w = three_nn_weights(positions[y], enc.l1_xyz)
-                rows, per_batch = scene_rows if fused else scene_term, scene_term.shape[1]
+                per_scene = scene_term.shape[1]
+                rows, idx = scene_rows, idx + (torch.arange(b, device=idx.device) * per_scene).view(b, 1, 1)
             idx, w = idx.reshape(b, q, k, -1), w.reshape(b, q, k, -1)
             if fused:
                 table = torch.cat([rows, (kernel_term * scale0 + shift0).reshape(-1, scale0.shape[0])])
-                bags, weights = kernel_bags(idx, w, per_batch, len(rows))
+                bags, weights = kernel_bags(idx, w, len(rows))
             blocks, step = [], max(1, HEAD_BLOCK_ROWS // k)
             for s in range(0, q, step):
                 e = min(s + step, q)
@@ -407,7 +402,9 @@ class AffordanceNet(nn.Module):
                         h = h + query_term[:, s:e]
                     blocks.append(self.head_block(h, layers, fs_query[:, s:e], f_g[:, s:e]))
                 else:
-                    h = self.rows_at(rows, idx[:, s:e], w[:, s:e], per_batch) + kernel_term
+                    nb = idx.shape[-1]
+                    h = weighted_rows(rows, idx[:, s:e].reshape(-1, nb), w[:, s:e].reshape(-1, nb))
+                    h = h.reshape(b, e - s, k, -1) + kernel_term
                     if query_term is not None:
                         h = h + query_term[:, s:e]
                     f_so = max_pool(run_tail(self.kernel_tail, h), 2)
@@ -415,15 +412,6 @@ class AffordanceNet(nn.Module):
                     blocks.append(score_logit(self.critic(critic_in)))
             out.append(torch.cat(blocks, 1))
         return torch.stack(out)
-
-    @staticmethod
-    def rows_at(rows: torch.Tensor, idx: torch.Tensor, w: torch.Tensor, per_batch: int) -> torch.Tensor:
-        """Weighted rows (B, q, K, C) of rows: (B, L, C) per scene (per_batch = L) or (N, C) shared."""
-        if per_batch:
-            return interpolate(rows, idx, w)
-        return weighted_rows(rows, idx.reshape(-1, idx.shape[-1]), w.reshape(-1, w.shape[-1])).view(
-            *idx.shape[:-1], -1
-        )
 
     def head_block(
         self,
@@ -476,18 +464,15 @@ def score_logit(critic_out: torch.Tensor) -> torch.Tensor:
     return log_p - torch.log(-torch.expm1(log_p))
 
 
-def kernel_bags(
-    idx: torch.Tensor, w: torch.Tensor, rows_per_batch: int, constants_at: int
-) -> tuple[torch.Tensor, torch.Tensor]:
+def kernel_bags(idx: torch.Tensor, w: torch.Tensor, constants_at: int) -> tuple[torch.Tensor, torch.Tensor]:
     """embedding_bag indices and weights (B, Q, K, n + 1) over [scene rows; constants (B * K)]:
-    each kernel point's n scene rows (three neighbours among its batch's rows_per_batch, or lattice
-    corners in rows shared by the batch: rows_per_batch 0), then its constant row."""
+    each kernel point's n rows of the flat scene table (three neighbours, or lattice corners),
+    then its constant row."""
     b, q, k, _ = idx.shape
     batch = torch.arange(b, device=idx.device).view(b, 1, 1, 1)
-    scene = idx + batch * rows_per_batch
     const = constants_at + batch * k + torch.arange(k, device=idx.device).view(1, 1, k, 1)
     const = const.expand(b, q, k, 1)
-    return torch.cat([scene, const], -1), torch.cat([w, torch.ones_like(w[..., :1])], -1)
+    return torch.cat([idx, const], -1), torch.cat([w, torch.ones_like(w[..., :1])], -1)
 
 
 def with_kernel_lattice(model: AffordanceNet, spacing: float) -> AffordanceNet:
