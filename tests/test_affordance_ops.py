@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from pack_affordance import point_ops
+from pack_affordance import point_kernels, point_ops
 from pack_affordance.point_ops import (
     ball_query,
     farthest_point_sample,
@@ -37,7 +37,7 @@ def cloud() -> torch.Tensor:
 
 def test_fps_matches_reference_on_both_backends(cloud):
     want = [reference_fps(c.numpy().astype(np.float64), 64) for c in cloud]
-    assert farthest_point_sample(cloud, 64).tolist() == want  # CPU path (numpy loop)
+    assert farthest_point_sample(cloud, 64).tolist() == want  # CPU path (compiled loop)
     assert point_ops._fps_torch(cloud, 64, 0).tolist() == want  # the path GPUs take
 
 
@@ -155,25 +155,40 @@ def grid_cloud(seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("k", [1, 3, 16])
-def test_kd_tree_and_brute_force_agree_on_ties_with_the_definition(monkeypatch, k):
+def test_compiled_and_brute_force_searches_agree_on_ties_with_the_definition(k):
     query, points = grid_cloud(k)
     want = definition_knn(query, points, k)
     q, p = torch.from_numpy(query)[None], torch.from_numpy(points)[None]
-    monkeypatch.setattr(point_ops, "KDTREE_MIN_WORK", 0)
-    tree = point_ops.knn_indices(q, p, k)[0].numpy()
-    monkeypatch.setattr(point_ops, "KDTREE_MIN_WORK", 1 << 62)
-    brute = point_ops.knn_indices(q, p, k)[0].numpy()
-    assert np.array_equal(tree, want) and np.array_equal(brute, want)
+    compiled = point_ops.knn_indices(q, p, k)[0].numpy()  # the CPU path
+    brute = point_ops._knn_brute(q, p, k)[0].numpy()  # the path GPUs take
+    assert np.array_equal(compiled, want) and np.array_equal(brute, want)
     near = definition_knn(query, points, k + 1)
     d = np.linalg.norm(points[near].astype(np.float64) - query[:, None], axis=-1)
-    assert (d[:, k] == d[:, k - 1]).sum() > 50  # the grid makes ties at the cut, which the tree must see
+    assert (d[:, k] == d[:, k - 1]).sum() > 50  # the grid makes ties at the cut, which the search must see
 
 
-def test_knn_on_a_batch_and_with_k_above_n(monkeypatch):
+def test_compiled_search_is_exact_for_any_layout():
+    """Clouds the grid buckets badly: a line, one repeated point, queries far outside, k = N."""
+    rng = np.random.default_rng(6)
+    line = np.zeros((400, 3), np.float32)
+    line[:, 0] = rng.uniform(0, 2, 400)
+    same = np.tile(np.float32([[0.1, 0.2, 0.3]]), (50, 1))
+    blob = rng.normal(size=(3000, 3)).astype(np.float32)
+    cases = [
+        (line[:100] + np.float32(0.01), line, 7),
+        (rng.normal(size=(20, 3)).astype(np.float32), same, 5),
+        (blob[:200] * np.float32(4), blob, 16),
+        (blob[:30], blob[:40], 40),
+    ]
+    for query, points, k in cases:
+        got = point_ops.knn_indices(torch.from_numpy(query)[None], torch.from_numpy(points)[None], k)
+        assert np.array_equal(got[0].numpy(), definition_knn(query, points, k))
+
+
+def test_knn_on_a_batch_and_with_k_above_n():
     query, points = grid_cloud(5)
     q = torch.from_numpy(np.stack([query[:200], query[200:400]]))
     p = torch.from_numpy(np.stack([points[:500], points[500:1000]]))
-    monkeypatch.setattr(point_ops, "KDTREE_MIN_WORK", 0)
     dist, idx = knn(q, p, 4)
     for b in range(2):
         assert np.array_equal(idx[b].numpy(), definition_knn(q[b].numpy(), p[b].numpy(), 4))
@@ -182,21 +197,37 @@ def test_knn_on_a_batch_and_with_k_above_n(monkeypatch):
     assert idx.shape == (2, 3, 4) and (idx[..., 2:] == idx[..., 1:2]).all()
 
 
-def test_open3d_fps_picks_the_numpy_loops_points_in_its_order():
+def definition_fps(xyz: np.ndarray, k: int, start: int) -> list[int]:
+    """FPS by its definition: squared distances ((dx^2 + dy^2) + dz^2) in float64, first index on ties."""
+    x, y, z = (xyz[:, i].astype(np.float64) for i in range(3))
+    dist, picked = np.full(len(xyz), np.inf), [start]
+    while len(picked) < k:
+        dx, dy, dz = x - x[picked[-1]], y - y[picked[-1]], z - z[picked[-1]]
+        dist = np.minimum(dist, (dx * dx + dy * dy) + dz * dz)
+        picked.append(int(dist.argmax()))
+    return picked
+
+
+def test_bucketed_fps_picks_the_definitions_points_in_its_order():
     rng = np.random.default_rng(4)
     cloud = rng.uniform(-0.2, 0.2, (5000, 3)).astype(np.float32)
     for k, start in ((512, 0), (100, 17)):
-        want = reference_fps(cloud.astype(np.float64), k, start)
-        assert point_ops._fps_open3d(cloud, k, start).tolist() == want
-        assert point_ops._fps_numpy(cloud, k, start).tolist() == want
-    assert farthest_point_sample(torch.from_numpy(cloud)[None], 512)[0].tolist() == reference_fps(
-        cloud.astype(np.float64), 512
+        want = definition_fps(cloud, k, start)
+        assert want == reference_fps(cloud.astype(np.float64), k, start)
+        for per_bucket in (1, 7, 64, 10_000):  # the bucketing changes the work, never the picks
+            assert point_kernels.farthest_point_order(cloud, k, start, per_bucket).tolist() == want
+    assert farthest_point_sample(torch.from_numpy(cloud)[None], 512)[0].tolist() == definition_fps(
+        cloud, 512, 0
     )
-    # Fewer distinct points than picks: Open3D would repeat one, so the numpy loop answers.
+    # A pixel grid on planes: many points exactly as far, where the first index must win.
+    _, grid = grid_cloud(2)
+    assert farthest_point_sample(torch.from_numpy(grid)[None], 300, 5)[0].tolist() == definition_fps(
+        grid, 300, 5
+    )
+    # Fewer distinct points than picks: the rest are the first point, at distance 0.
     dup = np.repeat(cloud[:300], 5, axis=0)
-    assert point_ops._fps_open3d(dup, 400, 0) is None
     got = farthest_point_sample(torch.from_numpy(dup)[None], 400)[0]
-    assert got.tolist() == point_ops._fps_numpy(dup, 400, 0).tolist()
+    assert got.tolist() == definition_fps(dup, 400, 0)
     assert len(set(dup[got[:300].numpy()].tobytes()[i : i + 12] for i in range(0, 3600, 12))) == 300
 
 

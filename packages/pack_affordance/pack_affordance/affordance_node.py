@@ -85,7 +85,6 @@ from pack_msgs_py.node_support import (
     Param,
     declare_parameters,
     guarded,
-    preload,
     publish_health,
     run_node,
     stamp_seconds,
@@ -306,7 +305,6 @@ class AffordanceNode(LifecycleNode):
                 cloud_input_profiles(p[key])  # a typo fails here, not at activation
             config = scoring_config(p)
             path = resolve_checkpoint(p["checkpoint"])
-            preload("open3d")  # farthest-point sampling
             predictor = AffordancePredictor(
                 path, threads=p["threads"] or None, device=p["device"], compile=p["compile"]
             )

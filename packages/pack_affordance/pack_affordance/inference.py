@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pack_affordance import point_kernels
 from pack_affordance.box_fit import WALL_MARGIN, check_box_turns, inside_walls, quarter_turn
 from pack_affordance.checkpoint import load_checkpoint
 from pack_affordance.model import AffordanceNet, ItemEncoding, input_features
@@ -348,6 +349,8 @@ class AffordancePredictor:
         self.model, self.info = load_checkpoint(self.path)
         self.model.to(torch.device(device))
         self.model.eval()
+        if torch.device(device).type == "cpu":
+            point_kernels.warm_up()  # compiled now, not in the first prediction
         self.compiled = bool(compile)
         if self.compiled:
             compile_head(self.model)

@@ -9,11 +9,9 @@ Neighbour searches are exact and have one definition on every path: neighbours i
 distance sqrt((dx^2 + dy^2) + dz^2) computed in float64 from the float32 coordinates, ties to
 the lower index. Ties are common: a camera cloud is a pixel grid on planes, so mirror-image points
 are exactly as far from a query (the old |a|^2 + |b|^2 - 2ab ranking in float32 broke them, and
-near-ties up to 1e-5 relative, by rounding noise). On CPU the large searches run on a scipy
-KD-tree (the dense head's 65,536 kernel positions against 512 centres: under a tenth of the
-brute-force time): its order is kept, ties it returned are put in index order, and a row where a
-point it left out could tie with the last one kept is redone from all points in that ball. Small
-searches, and every search on a GPU, are chunked brute force with a stable sort. Returned
+near-ties up to 1e-5 relative, by rounding noise). On CPU every search and every farthest point
+sample runs in pack_affordance.point_kernels (compiled, bucketed loops, bit for bit the same
+answers); on a GPU they are chunked brute force with a stable sort and a torch loop. Returned
 distances are float32, recomputed from the chosen points as before (so they carry gradients like
 any other op).
 """
@@ -24,18 +22,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from pack_affordance.point_kernels import (
+    FPS_POINTS_PER_BUCKET,
+    KNN_MIN_POINTS_PER_CELL,
+    farthest_point_order,
+    nearest_neighbours,
+)
+
 # Query rows per chunk of a brute-force neighbour search (memory is bounded at CHUNK x N too).
 CHUNK = 1024
-# CPU searches with query x point count at or above this use the KD-tree.
-KDTREE_MIN_WORK = 1 << 15
-# KD-tree queries run on torch's thread count from this many query points, on one thread below:
-# a second scipy worker thread is slower there than none, as torch's own threads still hold the
-# cores (dense inference 157 -> 140 ms on two cores with one worker for every search; measured).
-KDTREE_PARALLEL_QUERIES = 20000
-# CPU farthest point sampling uses Open3D's loop (then orders its picks) from this many points.
-OPEN3D_FPS_MIN_POINTS = 1024
-# Relative margin under which the next KD-tree candidate counts as a possible tie (float64 rounding).
-_TIE_MARGIN = 1e-9
 
 
 def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -50,41 +45,6 @@ def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 # --- farthest point sampling -----------------------------------------------------------------
 
 
-def _fps_numpy(xyz: np.ndarray, k: int, start: int) -> np.ndarray:
-    # PyTorch's per-operation dispatch makes this sequential loop about 5x slower than numpy on CPU.
-    # Distances as Open3D's loop computes them, so both paths pick alike.
-    x, y, z = (np.ascontiguousarray(xyz[:, i], dtype=np.float64) for i in range(3))
-    dist = np.full(xyz.shape[0], np.inf)
-    idx = np.empty(k, dtype=np.int64)
-    far = start
-    for i in range(k):
-        idx[i] = far
-        dx, dy, dz = x - x[far], y - y[far], z - z[far]
-        np.minimum(dist, (dx * dx + dy * dy) + dz * dz, out=dist)
-        far = int(dist.argmax())
-    return idx
-
-
-def _fps_open3d(xyz: np.ndarray, k: int, start: int) -> np.ndarray | None:
-    """Open3D's C++ loop picks the same set as _fps_numpy (farthest point, first index on ties) in
-    a third of the time, but returns it in index order; FPS on the picked set alone restores the
-    pick order (the next pick is the farthest of all points, so also of the picked ones). None when
-    Open3D is missing or the cloud has fewer than k distinct points (Open3D then repeats a pick)."""
-    try:
-        import open3d as o3d
-    except ImportError:  # pragma: no cover - open3d is pinned in requirements.txt
-        return None
-    n = xyz.shape[0]
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, np.float64)))
-    tag = np.zeros((n, 3))
-    tag[:, 0] = np.arange(n)
-    pc.normals = o3d.utility.Vector3dVector(tag)
-    picked = np.asarray(pc.farthest_point_down_sample(k, start).normals)[:, 0].astype(np.int64)
-    if len(picked) != k:
-        return None
-    return picked[_fps_numpy(xyz[picked], k, int(np.searchsorted(picked, start)))]
-
-
 def _fps_torch(xyz: torch.Tensor, k: int, start: int) -> torch.Tensor:
     b, n, _ = xyz.shape
     rows = torch.arange(b, device=xyz.device)
@@ -97,14 +57,6 @@ def _fps_torch(xyz: torch.Tensor, k: int, start: int) -> torch.Tensor:
         dist = torch.minimum(dist, d)
         far = dist.argmax(1)
     return idx
-
-
-def _fps_cpu(xyz: np.ndarray, k: int, start: int) -> np.ndarray:
-    if k < xyz.shape[0] and xyz.shape[0] >= OPEN3D_FPS_MIN_POINTS:
-        picked = _fps_open3d(xyz, k, start)
-        if picked is not None:
-            return picked
-    return _fps_numpy(xyz, k, start)
 
 
 def farthest_point_sample(xyz: torch.Tensor, k: int, start: int = 0) -> torch.Tensor:
@@ -122,7 +74,9 @@ def farthest_point_sample(xyz: torch.Tensor, k: int, start: int = 0) -> torch.Te
     take = min(k, n)
     if xyz.device.type == "cpu":
         arr = xyz.detach().numpy()
-        idx = torch.from_numpy(np.stack([_fps_cpu(arr[i], take, start) for i in range(len(arr))]))
+        idx = torch.from_numpy(
+            np.stack([farthest_point_order(c, take, start, FPS_POINTS_PER_BUCKET) for c in arr])
+        )
     else:
         idx = _fps_torch(xyz.detach(), take, start)
     if take < k:
@@ -198,48 +152,18 @@ def _knn_brute(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tenso
     return torch.cat(out, 1)
 
 
-def _knn_kdtree(query: np.ndarray, points: np.ndarray, k: int, workers: int) -> np.ndarray:
-    """Exact k nearest (Q, k) via a KD-tree on one cloud; float32 (Q, 3) and (N, 3) inputs."""
-    from scipy.spatial import cKDTree
-
-    n = points.shape[0]
-    fetch = min(k + 1, n)
-    q64, p64 = query.astype(np.float64), points.astype(np.float64)
-    tree = cKDTree(p64)
-    # The tree's distances are sqrt((dx^2 + dy^2) + dz^2) in float64, the brute-force path's too.
-    dist, cand = tree.query(q64, k=fetch, workers=workers)
-    dist, cand = dist.reshape(len(query), fetch), cand.reshape(len(query), fetch)
-    # A point the tree left out may tie with the last one kept (camera clouds are pixel grids
-    # on planes: mirror-image points are exactly as far); those rows are redone from a ball.
-    tied = np.flatnonzero(dist[:, k] <= dist[:, k - 1] * (1.0 + _TIE_MARGIN)) if fetch > k else []
-    dist, cand = dist[:, :k], cand[:, :k]
-    # Ties the tree kept go by index.
-    swapped = np.flatnonzero(((dist[:, 1:] == dist[:, :-1]) & (cand[:, 1:] < cand[:, :-1])).any(1))
-    if len(swapped):
-        order = np.lexsort((cand[swapped], dist[swapped]), axis=-1)
-        cand[swapped] = np.take_along_axis(cand[swapped], order, 1)
-    if len(tied):
-        balls = tree.query_ball_point(q64[tied], dist[tied, k - 1] * (1.0 + 2 * _TIE_MARGIN))
-        for row, members in zip(tied, balls):
-            members = np.asarray(members, dtype=np.int64)
-            diff = p64[members] - q64[row]
-            d = np.sqrt((diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1]) + diff[:, 2] * diff[:, 2])
-            cand[row] = members[np.lexsort((members, d))[:k]]
-    return np.ascontiguousarray(cand)
-
-
 def knn_indices(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tensor:
     """Indices (B, Q, k) of the k nearest of points (B, N, 3) to each query (B, Q, 3), nearest first
     (exact; ties to the lower index); k at most N."""
-    b, q = query.shape[:2]
-    n = points.shape[1]
+    b, n = query.shape[0], points.shape[1]
     if not 1 <= k <= n:
         raise ValueError(f"k must be in [1, N={n}], got {k}")
-    if query.device.type != "cpu" or q * n < KDTREE_MIN_WORK or k == n:
+    if query.device.type != "cpu":
         return _knn_brute(query.detach(), points.detach(), k)
     qa, pa = query.detach().float().numpy(), points.detach().float().numpy()
-    workers = max(1, torch.get_num_threads()) if q >= KDTREE_PARALLEL_QUERIES else 1
-    return torch.from_numpy(np.stack([_knn_kdtree(qa[i], pa[i], k, workers) for i in range(b)]))
+    return torch.from_numpy(
+        np.stack([nearest_neighbours(qa[i], pa[i], k, KNN_MIN_POINTS_PER_CELL) for i in range(b)])
+    )
 
 
 def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,0 +1,184 @@
+"""Compiled CPU loops of the point operations (numba): farthest point sampling and exact k-nearest
+neighbours on one cloud, both by spatial bucketing.
+
+Why our own loops: PointNet++ on CPU spends most of its time outside matrix products, in these
+searches; the field's libraries either return FPS picks in index order (Open3D, whose order then
+cost a second loop) or answer small k-NN queries with microseconds of per-query overhead (scipy's
+KD-tree: 9 ms for the 10,000 scene points against 512 queries, 2.4 ms here). numba compiles the
+loops once and caches them next to this file (or, where that is read-only, in numba's user-wide
+cache, NUMBA_CACHE_DIR to choose); they release the GIL, so a second thread can run one while
+torch runs the network.
+
+Both are exact to the definitions in pack_affordance.point_ops, bit for bit: every distance is
+((dx^2 + dy^2) + dz^2) in float64 from the float32 coordinates, in that order (no fast-math, no
+fused multiply-add); FPS takes the first index among equally far points; k-NN ranks by
+(sqrt(distance^2), index). Buckets only skip work that provably cannot change the answer (a box
+bound computed with the same monotone roundings), so the picks do not depend on the bucketing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Points per bucket of the FPS grid (measured: 64-256 within 20 % on a 10,000-point camera cloud).
+FPS_POINTS_PER_BUCKET = 64
+# k-NN grid cells hold about max(k, this) points: fewer cells to visit against fewer distances.
+KNN_MIN_POINTS_PER_CELL = 4
+# Relative slack on a squared distance bound so that a point whose rounded distance ties the k-th
+# (sqrt rounds several squared distances to one value) is still compared exactly.
+_TIE_SLACK = 1e-15
+
+
+@njit(cache=True, nogil=True)
+def _grid_order(x: np.ndarray, y: np.ndarray, cell_size_x: float, cell_size_y: float, gx: int, gy: int):
+    """Points bucketed on a gx x gy grid over (x, y) from the minimum corner: the point order
+    (bucket by bucket, index order within one) and each bucket's start in it."""
+    n = x.shape[0]
+    lx, ly = x.min(), y.min()
+    cell = np.empty(n, np.int64)
+    for j in range(n):
+        cx = min(int((x[j] - lx) / cell_size_x), gx - 1)
+        cy = min(int((y[j] - ly) / cell_size_y), gy - 1)
+        cell[j] = cx * gy + cy
+    order = np.argsort(cell, kind="mergesort")
+    start = np.zeros(gx * gy + 1, np.int64)
+    for j in range(n):
+        start[cell[j] + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    return order, start
+
+
+@njit(cache=True, nogil=True)
+def farthest_point_order(xyz: np.ndarray, k: int, start: int, per_bucket: int) -> np.ndarray:
+    """k indices into xyz (N, 3), k <= N, picked greedily, each farthest (squared distance to the
+    picked set) from those picked before, first index on ties, starting at `start`.
+
+    Buckets keep their farthest point; a new pick updates only the buckets whose box is nearer to
+    it than their farthest point's distance (elsewhere no distance can shrink), so late picks touch
+    a few buckets instead of all N points.
+    """
+    n = xyz.shape[0]
+    x0 = xyz[:, 0].astype(np.float64)
+    y0 = xyz[:, 1].astype(np.float64)
+    z0 = xyz[:, 2].astype(np.float64)
+    g = max(1, int(np.sqrt(n / per_bucket)))
+    wx = max((x0.max() - x0.min()) / g, 1e-30)
+    wy = max((y0.max() - y0.min()) / g, 1e-30)
+    order, bstart = _grid_order(x0, y0, wx, wy, g, g)
+    nb = g * g
+    x, y, z = x0[order], y0[order], z0[order]
+    lo = np.full((nb, 3), np.inf)
+    hi = np.full((nb, 3), -np.inf)
+    for b in range(nb):
+        for j in range(bstart[b], bstart[b + 1]):
+            lo[b, 0], hi[b, 0] = min(lo[b, 0], x[j]), max(hi[b, 0], x[j])
+            lo[b, 1], hi[b, 1] = min(lo[b, 1], y[j]), max(hi[b, 1], y[j])
+            lo[b, 2], hi[b, 2] = min(lo[b, 2], z[j]), max(hi[b, 2], z[j])
+    dist = np.full(n, np.inf)
+    far_dist = np.full(nb, np.inf)  # each bucket's largest distance and its point (original index)
+    far_idx = np.full(nb, n, np.int64)
+    for b in range(nb):
+        if bstart[b + 1] == bstart[b]:
+            far_dist[b] = -1.0
+    picks = np.empty(k, np.int64)
+    pick = start
+    for i in range(k):
+        picks[i] = pick
+        cx, cy, cz = x0[pick], y0[pick], z0[pick]
+        for b in range(nb):
+            if bstart[b + 1] == bstart[b]:
+                continue
+            ex = max(lo[b, 0] - cx, 0.0, cx - hi[b, 0])
+            ey = max(lo[b, 1] - cy, 0.0, cy - hi[b, 1])
+            ez = max(lo[b, 2] - cz, 0.0, cz - hi[b, 2])
+            if (ex * ex + ey * ey) + ez * ez >= far_dist[b]:
+                continue  # no point of the bucket is nearer to the pick than to the picked set
+            best, arg = -1.0, n
+            for j in range(bstart[b], bstart[b + 1]):
+                dx, dy, dz = x[j] - cx, y[j] - cy, z[j] - cz
+                d = (dx * dx + dy * dy) + dz * dz
+                if d < dist[j]:
+                    dist[j] = d
+                if dist[j] > best or (dist[j] == best and order[j] < arg):
+                    best, arg = dist[j], order[j]
+            far_dist[b], far_idx[b] = best, arg
+        best, pick = -1.0, n
+        for b in range(nb):
+            if far_dist[b] > best or (far_dist[b] == best and far_idx[b] < pick):
+                best, pick = far_dist[b], far_idx[b]
+    return picks
+
+
+@njit(cache=True, nogil=True)
+def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, min_per_cell: int) -> np.ndarray:
+    """Indices (Q, k) of the k nearest of points (N, 3) to each query (Q, 3), nearest first, ranked
+    by (sqrt((dx^2 + dy^2) + dz^2) in float64, index); k <= N.
+
+    Points are bucketed on a square (x, y) grid of about max(k, min_per_cell) points a cell; each
+    query visits rings of cells around its own until the next ring is farther than its k-th.
+    """
+    n = points.shape[0]
+    x0 = points[:, 0].astype(np.float64)
+    y0 = points[:, 1].astype(np.float64)
+    z0 = points[:, 2].astype(np.float64)
+    lx, ly = x0.min(), y0.min()
+    ex, ey = x0.max() - lx, y0.max() - ly
+    h = np.sqrt(max(ex * ey, 1e-24) * max(k, min_per_cell) / n)
+    h = max(h, ex / 4096.0, ey / 4096.0, 1e-12)  # at most 4096 cells along an axis
+    gx, gy = int(ex / h) + 1, int(ey / h) + 1
+    order, cstart = _grid_order(x0, y0, h, h, gx, gy)
+    x, y, z = x0[order], y0[order], z0[order]
+    out = np.empty((query.shape[0], k), np.int64)
+    best = np.empty(k)  # distances, nearest first
+    best2 = np.empty(k)  # their squares
+    best_idx = np.empty(k, np.int64)
+    for r in range(query.shape[0]):
+        qx, qy, qz = np.float64(query[r, 0]), np.float64(query[r, 1]), np.float64(query[r, 2])
+        cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
+        cy = min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
+        found, limit, ring = 0, np.inf, 0
+        while True:
+            # Ring `ring` lies at least (ring - 1) cells from the query, wherever it is.
+            if ring > 1 and ((ring - 1) * h) ** 2 * (1.0 - 1e-9) > limit:
+                break
+            if cx - ring < 0 and cy - ring < 0 and cx + ring >= gx and cy + ring >= gy:
+                break
+            for ix in range(max(cx - ring, 0), min(cx + ring, gx - 1) + 1):
+                x_edge = ix == cx - ring or ix == cx + ring
+                for iy in range(max(cy - ring, 0), min(cy + ring, gy - 1) + 1):
+                    if not x_edge and iy != cy - ring and iy != cy + ring:
+                        continue  # inside the ring: visited before
+                    c = ix * gy + iy
+                    for j in range(cstart[c], cstart[c + 1]):
+                        dx, dy, dz = x[j] - qx, y[j] - qy, z[j] - qz
+                        d2 = (dx * dx + dy * dy) + dz * dz
+                        if d2 > limit:
+                            continue
+                        d, oj = np.sqrt(d2), order[j]
+                        if found < k:
+                            p = found
+                            found += 1
+                        elif d < best[k - 1] or (d == best[k - 1] and oj < best_idx[k - 1]):
+                            p = k - 1
+                        else:
+                            continue
+                        while p > 0 and (best[p - 1] > d or (best[p - 1] == d and best_idx[p - 1] > oj)):
+                            best[p], best2[p], best_idx[p] = best[p - 1], best2[p - 1], best_idx[p - 1]
+                            p -= 1
+                        best[p], best2[p], best_idx[p] = d, d2, oj
+                        if found == k:
+                            limit = best2[k - 1] * (1.0 + _TIE_SLACK) + 1e-300
+            ring += 1
+        out[r, :] = best_idx
+    return out
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel now, on a tiny cloud: the first call
+    otherwise pays for it (about 10 s here without a cache, 0.5 s with)."""
+    cloud = np.linspace(0.0, 1.0, 48, dtype=np.float32).reshape(16, 3)
+    for xyz in (cloud, cloud.astype(np.float64)):  # training and tests pass float64 clouds too
+        farthest_point_order(xyz, 4, 0, FPS_POINTS_PER_BUCKET)
+    nearest_neighbours(cloud, cloud, 3, KNN_MIN_POINTS_PER_CELL)
