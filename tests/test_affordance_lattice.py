@@ -9,6 +9,7 @@ import torch
 
 from pack_affordance import lattice
 from pack_affordance.lattice import lattice_read
+from pack_affordance.point_kernels import lattice_layout
 from pack_affordance.point_ops import three_nn_interpolate
 
 
@@ -93,3 +94,18 @@ def test_the_read_is_not_a_weight():
     for a, b, c in zip(exact.state_dict().values(), lat.state_dict().values(), back.state_dict().values()):
         assert torch.equal(a, b) and torch.equal(a, c)
     assert back.config == exact.config
+
+
+@pytest.mark.parametrize("dense_nodes", [lattice.DENSE_NODES, 0])  # the dense table, the compact one
+def test_the_compiled_layout_is_the_torch_layout_bit_for_bit(monkeypatch, dense_nodes):
+    """CPU float32 reads take point_kernels' loop, other devices the torch code: one layout."""
+    monkeypatch.setattr(lattice, "DENSE_NODES", dense_nodes)
+    pos = torch.cat([positions(7), positions(8) + 0.013])  # a batch of two scenes
+    pos[0, :3] = torch.tensor([[0.04, -0.06, 0.02], [-0.1, 0.12, 0.08], [0.0, 0.0, 0.0]])  # on nodes
+    compiled = lattice_layout(pos.numpy(), 0.02, dense_nodes)
+    by_torch = lattice._layout_torch(pos, 0.02)
+    assert by_torch[2].shape[0] < pos.shape[1] * 16  # nodes shared between positions
+    for name, a, b in zip(("corners", "weights", "rows", "scene", "xyz", "table"), compiled, by_torch):
+        assert np.array_equal(np.asarray(a), np.asarray(b)) and np.asarray(a).dtype == np.asarray(b).dtype, (
+            name
+        )

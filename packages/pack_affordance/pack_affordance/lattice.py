@@ -23,6 +23,7 @@ from typing import NamedTuple
 
 import torch
 
+from pack_affordance.point_kernels import lattice_layout
 from pack_affordance.point_ops import three_nn_weights, weighted_rows
 
 # Corner offsets of a lattice cell, z fastest (the order of the corner weights below).
@@ -66,11 +67,9 @@ def _trilinear(frac: torch.Tensor) -> torch.Tensor:
     return (x[..., :, None, None] * y[..., None, :, None] * z[..., None, None, :]).flatten(-3)
 
 
-def lattice_read(positions: torch.Tensor, centres: torch.Tensor, spacing: float) -> LatticeRead:
-    """How positions (B, P, 3) read values known at centres (B, L, 3) through a lattice of the
-    given spacing (metres): see the module docstring."""
-    if not spacing > 0:
-        raise ValueError(f"the lattice spacing must be positive, got {spacing}")
+def _layout_torch(positions: torch.Tensor, spacing: float) -> tuple[torch.Tensor, ...]:
+    """The lattice layout on any device: (corner rows, corner weights, used node rows, their
+    scene, their positions, table row count); see point_kernels.lattice_layout for the fields."""
     b, p, _ = positions.shape
     device = positions.device
     scaled = positions.detach().double() / spacing
@@ -92,9 +91,25 @@ def lattice_read(positions: torch.Tensor, centres: torch.Tensor, spacing: float)
         node_rows, inverse = torch.unique(corner_key.reshape(-1), return_inverse=True)
         corner_idx, table_rows = inverse.view(b, p, 8), len(node_rows)
     local = node_rows % per_scene
-    batch = node_rows // per_scene
     node_cell = torch.stack([local // strides[0], (local // strides[1]) % extent[1], local % extent[2]], -1)
     node_xyz = ((node_cell + low).double() * spacing).to(positions.dtype)
+    return corner_idx, weight, node_rows, node_rows // per_scene, node_xyz, table_rows
+
+
+def lattice_read(positions: torch.Tensor, centres: torch.Tensor, spacing: float) -> LatticeRead:
+    """How positions (B, P, 3) read values known at centres (B, L, 3) through a lattice of the
+    given spacing (metres): see the module docstring. On CPU the layout is point_kernels'
+    compiled loop (float32) or this module's torch code (any device, any dtype): the same values."""
+    if not spacing > 0:
+        raise ValueError(f"the lattice spacing must be positive, got {spacing}")
+    b = positions.shape[0]
+    device = positions.device
+    if device.type == "cpu" and positions.dtype == torch.float32:
+        arrays = lattice_layout(positions.detach().numpy(), float(spacing), DENSE_NODES)
+        corner_idx, weight, node_rows, batch, node_xyz = (torch.from_numpy(a) for a in arrays[:5])
+        table_rows = int(arrays[5])
+    else:
+        corner_idx, weight, node_rows, batch, node_xyz, table_rows = _layout_torch(positions, spacing)
     node_idx = torch.empty(len(node_rows), 3, dtype=torch.long, device=device)
     node_w = torch.empty(len(node_rows), 3, dtype=positions.dtype, device=device)
     n_centres = centres.shape[1]

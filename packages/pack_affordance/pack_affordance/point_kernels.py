@@ -182,3 +182,63 @@ def warm_up() -> None:
     for xyz in (cloud, cloud.astype(np.float64)):  # training and tests pass float64 clouds too
         farthest_point_order(xyz, 4, 0, FPS_POINTS_PER_BUCKET)
     nearest_neighbours(cloud, cloud, 3, KNN_MIN_POINTS_PER_CELL)
+
+
+@njit(cache=True, nogil=True)
+def lattice_layout(positions: np.ndarray, spacing: float, dense_nodes: int):
+    """pack_affordance.lattice's layout of float32 positions (B, P, 3) on a lattice of this spacing,
+    computed exactly as its torch version (the same roundings, in the same order): corner rows
+    (B, P, 8) of the node table, trilinear weights (B, P, 8), the node table's used rows (sorted),
+    each used node's scene and position (float32), and the table's row count."""
+    b, p = positions.shape[0], positions.shape[1]
+    cell = np.empty((b, p, 3), np.int64)
+    weight = np.empty((b, p, 8), np.float32)
+    pair = np.empty(6, np.float32)  # (1 - f, f) per axis, in float32 like the torch version
+    low = np.full(3, np.iinfo(np.int64).max)
+    high = np.full(3, np.iinfo(np.int64).min)
+    for i in range(b):
+        for j in range(p):
+            for a in range(3):
+                scaled = np.float64(positions[i, j, a]) / spacing
+                base = np.floor(scaled)
+                c = np.int64(base)
+                cell[i, j, a] = c
+                low[a], high[a] = min(low[a], c), max(high[a], c)
+                pair[2 * a + 1] = scaled - base
+                pair[2 * a] = np.float32(1.0) - pair[2 * a + 1]
+            for cx in range(2):
+                for cy in range(2):
+                    xy = pair[cx] * pair[2 + cy]
+                    for cz in range(2):
+                        weight[i, j, 4 * cx + 2 * cy + cz] = xy * pair[4 + cz]
+    e0, e1, e2 = high[0] - low[0] + 2, high[1] - low[1] + 2, high[2] - low[2] + 2  # far corners too
+    s0, s1 = e1 * e2, e2
+    per_scene = e0 * e1 * e2
+    corner = np.empty((b, p, 8), np.int64)
+    for i in range(b):
+        for j in range(p):
+            key = (cell[i, j, 0] - low[0]) * s0 + (cell[i, j, 1] - low[1]) * s1 + (cell[i, j, 2] - low[2])
+            key += i * per_scene
+            for cx in range(2):
+                for cy in range(2):
+                    for cz in range(2):
+                        corner[i, j, 4 * cx + 2 * cy + cz] = key + cx * s0 + cy * s1 + cz
+    if b * per_scene <= dense_nodes:
+        used = np.zeros(b * per_scene, np.bool_)
+        for key in corner.ravel():
+            used[key] = True
+        rows = np.flatnonzero(used)
+        table_rows = b * per_scene
+    else:
+        flat = corner.ravel()
+        rows = np.unique(flat)
+        corner = np.searchsorted(rows, flat).reshape(b, p, 8)
+        table_rows = len(rows)
+    node_batch = rows // per_scene
+    node_xyz = np.empty((len(rows), 3), np.float32)
+    for r in range(len(rows)):
+        local = rows[r] % per_scene
+        node_xyz[r, 0] = np.float64(local // s0 + low[0]) * spacing
+        node_xyz[r, 1] = np.float64((local // s1) % e1 + low[1]) * spacing
+        node_xyz[r, 2] = np.float64(local % e2 + low[2]) * spacing
+    return corner, weight, rows, node_batch, node_xyz, table_rows
