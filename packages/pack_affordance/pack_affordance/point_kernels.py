@@ -23,8 +23,9 @@ from numba import njit
 
 # Points per bucket of the FPS grid (measured: 64-256 within 20 % on a 10,000-point camera cloud).
 FPS_POINTS_PER_BUCKET = 64
-# k-NN grid cells hold about max(k, this) points: fewer cells to visit against fewer distances.
-KNN_MIN_POINTS_PER_CELL = 4
+# Points per k-NN grid cell on average, whatever k (measured on camera clouds: 4 is the fastest of
+# 2-64 for k = 3 and k = 32).
+KNN_POINTS_PER_CELL = 4
 # Relative slack on a squared distance bound so that a point whose rounded distance ties the k-th
 # (sqrt rounds several squared distances to one value) is still compared exactly.
 _TIE_SLACK = 1e-15
@@ -112,12 +113,12 @@ def farthest_point_order(xyz: np.ndarray, k: int, start: int, per_bucket: int) -
 
 
 @njit(cache=True, nogil=True)
-def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, min_per_cell: int) -> np.ndarray:
+def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: int) -> np.ndarray:
     """Indices (Q, k) of the k nearest of points (N, 3) to each query (Q, 3), nearest first, ranked
     by (sqrt((dx^2 + dy^2) + dz^2) in float64, index); k <= N.
 
-    Points are bucketed on a square (x, y) grid of about max(k, min_per_cell) points a cell; each
-    query visits rings of cells around its own until the next ring is farther than its k-th.
+    Points are bucketed on a square (x, y) grid of about per_cell points a cell; each query visits
+    rings of cells around its own until the next ring is farther than its k-th neighbour.
     """
     n = points.shape[0]
     x0 = points[:, 0].astype(np.float64)
@@ -125,7 +126,7 @@ def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, min_per_ce
     z0 = points[:, 2].astype(np.float64)
     lx, ly = x0.min(), y0.min()
     ex, ey = x0.max() - lx, y0.max() - ly
-    h = np.sqrt(max(ex * ey, 1e-24) * max(k, min_per_cell) / n)
+    h = np.sqrt(max(ex * ey, 1e-24) * per_cell / n)
     h = max(h, ex / 4096.0, ey / 4096.0, 1e-12)  # at most 4096 cells along an axis
     gx, gy = int(ex / h) + 1, int(ey / h) + 1
     order, cstart = _grid_order(x0, y0, h, h, gx, gy)
@@ -181,7 +182,7 @@ def warm_up() -> None:
     cloud = np.linspace(0.0, 1.0, 48, dtype=np.float32).reshape(16, 3)
     for xyz in (cloud, cloud.astype(np.float64)):  # training and tests pass float64 clouds too
         farthest_point_order(xyz, 4, 0, FPS_POINTS_PER_BUCKET)
-    nearest_neighbours(cloud, cloud, 3, KNN_MIN_POINTS_PER_CELL)
+    nearest_neighbours(cloud, cloud, 3, KNN_POINTS_PER_CELL)
 
 
 @njit(cache=True, nogil=True)

@@ -24,7 +24,7 @@ import torch.nn.functional as F
 
 from pack_affordance.point_kernels import (
     FPS_POINTS_PER_BUCKET,
-    KNN_MIN_POINTS_PER_CELL,
+    KNN_POINTS_PER_CELL,
     farthest_point_order,
     nearest_neighbours,
 )
@@ -162,7 +162,7 @@ def knn_indices(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tens
         return _knn_brute(query.detach(), points.detach(), k)
     qa, pa = query.detach().float().numpy(), points.detach().float().numpy()
     return torch.from_numpy(
-        np.stack([nearest_neighbours(qa[i], pa[i], k, KNN_MIN_POINTS_PER_CELL) for i in range(b)])
+        np.stack([nearest_neighbours(qa[i], pa[i], k, KNN_POINTS_PER_CELL) for i in range(b)])
     )
 
 

@@ -23,11 +23,30 @@ from pack_affordance.point_ops import (
 
 
 class BatchNormLast(nn.BatchNorm1d):
-    """BatchNorm over the last (channel) axis of a tensor of any rank."""
+    """BatchNorm over the last (channel) axis of a tensor of any rank.
+
+    In eval mode without a graph it is the affine map x * scale + shift (one addcmul, kept until a
+    parameter or statistic changes): the same function up to float rounding, at 2-13x less time
+    than batch_norm's kernel on CPU (measured from 8 x 256 to 16384 x 64), where a prediction
+    calls it some forty times.
+    """
+
+    _affine: tuple[tuple, torch.Tensor, torch.Tensor] | None = None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training and not torch.is_grad_enabled():
+            return torch.addcmul(*self._eval_affine(), x)
         shape = x.shape
         return super().forward(x.reshape(-1, shape[-1])).reshape(shape)
+
+    def _eval_affine(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(shift, scale) of the running statistics, recomputed when any of them changes."""
+        tensors = (self.weight, self.bias, self.running_mean, self.running_var)
+        key = tuple((t.data_ptr(), t._version) for t in tensors) + (self.eps,)
+        if self._affine is None or self._affine[0] != key:
+            scale, shift = batch_norm_affine(self)
+            self._affine = (key, shift, scale)
+        return self._affine[1], self._affine[2]
 
 
 def mlp_tail(widths: list[int]) -> nn.Sequential:
