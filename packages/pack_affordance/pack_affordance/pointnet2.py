@@ -58,13 +58,29 @@ def mlp_tail(widths: list[int]) -> nn.Sequential:
 
 
 def run_tail(tail: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """tail(x), with the ReLUs in place when no graph is recorded: the same values with one
-    allocation less per layer (large temporaries are fresh pages on CPU, so this is not free)."""
+    """tail(x). In eval mode without a graph, with its batch norms folded into its linear layers
+    (`folded_tail`, kept until a weight or statistic changes): each layer is one addmm and an
+    in-place ReLU instead of three passes, the same function up to float rounding. While training
+    without a graph, the ReLUs run in place (the same values, one allocation less per layer)."""
     if torch.is_grad_enabled():
         return tail(x)
+    if not tail.training:
+        (scale, shift), layers = _cached_fold(tail)
+        return run_folded(torch.addcmul(shift, x, scale).relu_(), layers)
     for layer in tail:
         x = x.relu_() if isinstance(layer, nn.ReLU) else layer(x)
     return x
+
+
+def _cached_fold(tail: nn.Sequential):
+    """folded_tail(tail), recomputed when any parameter or statistic of the tail changes."""
+    tensors = [*tail.parameters(), *tail.buffers()]
+    key = tuple((t.data_ptr(), t._version) for t in tensors)
+    cached = tail.__dict__.get("_folded")
+    if cached is None or cached[0] != key:
+        cached = (key, folded_tail(tail))
+        tail.__dict__["_folded"] = cached
+    return cached[1]
 
 
 def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
