@@ -343,7 +343,8 @@ class AffordanceNet(nn.Module):
         The yaw-independent parts (F_S at the queries, the kernel's scene and item terms) are
         computed once for all yaws (and a lattice read, whose node search is over every yaw's
         positions at once); each yaw costs the 3-NN search of its kernel positions (exact read)
-        and the kernel MLP, run block by block (`head_block`, the part torch.compile is given).
+        and the kernel MLP, run block by block (`head_block`, the part torch.compile is given); the
+        critic runs once per yaw on all queries.
         """
         b, q = query_xyz.shape[:2]
         fs_query = self.scene.point_features(enc, query_xyz, query_feats)
@@ -400,31 +401,24 @@ class AffordanceNet(nn.Module):
                     ).view(b, e - s, k, -1)
                     if query_term is not None:
                         h = h + query_term[:, s:e]
-                    blocks.append(self.head_block(h, layers, fs_query[:, s:e], f_g[:, s:e]))
+                    blocks.append(self.head_block(h, layers))
                 else:
                     nb = idx.shape[-1]
                     h = weighted_rows(rows, idx[:, s:e].reshape(-1, nb), w[:, s:e].reshape(-1, nb))
                     h = h.reshape(b, e - s, k, -1) + kernel_term
                     if query_term is not None:
                         h = h + query_term[:, s:e]
-                    f_so = max_pool(run_tail(self.kernel_tail, h), 2)
-                    critic_in = torch.cat([fs_query[:, s:e], f_g[:, s:e], f_so], -1)
-                    blocks.append(score_logit(self.critic(critic_in)))
-            out.append(torch.cat(blocks, 1))
+                    blocks.append(max_pool(run_tail(self.kernel_tail, h), 2))
+            # The critic once per yaw, on every query's pooled kernel feature (B, Q, f3).
+            out.append(score_logit(self.critic(torch.cat([fs_query, f_g, torch.cat(blocks, 1)], -1))))
         return torch.stack(out)
 
-    def head_block(
-        self,
-        h: torch.Tensor,
-        layers: list[tuple[torch.Tensor, torch.Tensor]],
-        fs_query: torch.Tensor,
-        f_g: torch.Tensor,
-    ) -> torch.Tensor:
-        """Logits (B, q) of a block of queries from the kernel MLP's first pre-activation h
-        (B, q, K, h0) and its folded layers: the dense tensor work of the kernel head (ReLU, MLP,
-        max pool over the kernel, critic), and what `compile=True` hands to torch.compile."""
-        f_so = run_folded(h.relu_(), layers).amax(2)
-        return score_logit(self.critic(torch.cat([fs_query, f_g, f_so], -1)))
+    def head_block(self, h: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+        """The pooled kernel features F_SO (B, q, f3) of a block of queries from the kernel MLP's
+        first pre-activation h (B, q, K, h0) and its folded layers: the dense tensor work of the
+        kernel head (ReLU, MLP, max pool over the kernel), and what `compile=True` hands to
+        torch.compile."""
+        return run_folded(h.relu_(), layers).amax(2)
 
     def forward(
         self,
