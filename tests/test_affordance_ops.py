@@ -267,3 +267,29 @@ def test_max_pool_equals_amax_in_value_and_in_the_gradient_of_duplicated_members
     torch.testing.assert_close(grad, ref_grad, rtol=1e-6, atol=1e-7)
     with torch.no_grad():  # no graph: amax itself
         assert torch.equal(max_pool(points, 1), points.amax(1))
+
+
+def masked_knn_groups(
+    centres: torch.Tensor, points: torch.Tensor, radius: float, nsample: int
+) -> torch.Tensor:
+    """ball_query's definition: the k-NN order, members outside the radius replaced by the nearest."""
+    dist, idx = knn(centres, points, nsample)
+    return torch.where(dist > radius * radius, idx[..., :1].expand_as(idx), idx)
+
+
+def test_compiled_ball_groups_are_the_masked_knn_bit_for_bit():
+    """Grid clouds put many points exactly on the radius (1 cm spacing, radii of whole cm), where
+    the float32 test decides; centres off the cloud may have no point within the radius."""
+    query, points = grid_cloud(3)
+    p = torch.from_numpy(points)[None]
+    far = torch.tensor([[[1.0, 1.0, 1.0], [-0.5, 0.1, 0.0]]])  # nothing within any radius below
+    centres = torch.cat([torch.from_numpy(query)[None], far], 1)
+    for radius, nsample in ((0.01, 8), (0.02, 16), (0.03, 32), (0.015, 5)):
+        got = ball_query(centres, p, radius, nsample)
+        assert torch.equal(got, masked_knn_groups(centres, p, radius, nsample)), (radius, nsample)
+        on_radius = (knn(centres, p, nsample)[0] == np.float32(radius * radius)).sum()
+        assert radius == 0.015 or on_radius > 0  # the boundary is exercised
+    cloud = torch.rand(2, 500, 3, generator=torch.Generator().manual_seed(9))  # a batch, random
+    assert torch.equal(
+        ball_query(cloud[:, :60], cloud, 0.1, 24), masked_knn_groups(cloud[:, :60], cloud, 0.1, 24)
+    )

@@ -113,13 +113,9 @@ def farthest_point_order(xyz: np.ndarray, k: int, start: int, per_bucket: int) -
 
 
 @njit(cache=True, nogil=True)
-def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: int) -> np.ndarray:
-    """Indices (Q, k) of the k nearest of points (N, 3) to each query (Q, 3), nearest first, ranked
-    by (sqrt((dx^2 + dy^2) + dz^2) in float64, index); k <= N.
-
-    Points are bucketed on a square (x, y) grid of about per_cell points a cell; each query visits
-    rings of cells around its own until the next ring is farther than its k-th neighbour.
-    """
+def _point_grid(points: np.ndarray, per_cell: int):
+    """points (N, 3) bucketed on a square (x, y) grid of about per_cell points a cell: float64
+    coordinates in bucket order, that order, each cell's start, the grid's corner, cell size, shape."""
     n = points.shape[0]
     x0 = points[:, 0].astype(np.float64)
     y0 = points[:, 1].astype(np.float64)
@@ -130,49 +126,106 @@ def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: 
     h = max(h, ex / 4096.0, ey / 4096.0, 1e-12)  # at most 4096 cells along an axis
     gx, gy = int(ex / h) + 1, int(ey / h) + 1
     order, cstart = _grid_order(x0, y0, h, h, gx, gy)
-    x, y, z = x0[order], y0[order], z0[order]
+    return x0[order], y0[order], z0[order], order, cstart, lx, ly, h, gx, gy
+
+
+@njit(cache=True, nogil=True)
+def _nearest_in_grid(grid, qx, qy, qz, k, limit, best, best2, best_idx) -> int:
+    """The k nearest of the grid's points to (qx, qy, qz) among those with squared distance at
+    most `limit`, into best / best2 / best_idx (nearest first, ranked by (sqrt(d2), index));
+    returns how many were found (k, or fewer when the limit leaves fewer)."""
+    x, y, z, order, cstart, lx, ly, h, gx, gy = grid
+    cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
+    cy = min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
+    found, ring = 0, 0
+    while True:
+        # Ring `ring` lies at least (ring - 1) cells from the query, wherever it is.
+        if ring > 1 and ((ring - 1) * h) ** 2 * (1.0 - 1e-9) > limit:
+            break
+        if cx - ring < 0 and cy - ring < 0 and cx + ring >= gx and cy + ring >= gy:
+            break
+        for ix in range(max(cx - ring, 0), min(cx + ring, gx - 1) + 1):
+            x_edge = ix == cx - ring or ix == cx + ring
+            for iy in range(max(cy - ring, 0), min(cy + ring, gy - 1) + 1):
+                if not x_edge and iy != cy - ring and iy != cy + ring:
+                    continue  # inside the ring: visited before
+                c = ix * gy + iy
+                for j in range(cstart[c], cstart[c + 1]):
+                    dx, dy, dz = x[j] - qx, y[j] - qy, z[j] - qz
+                    d2 = (dx * dx + dy * dy) + dz * dz
+                    if d2 > limit:
+                        continue
+                    d, oj = np.sqrt(d2), order[j]
+                    if found < k:
+                        p = found
+                        found += 1
+                    elif d < best[k - 1] or (d == best[k - 1] and oj < best_idx[k - 1]):
+                        p = k - 1
+                    else:
+                        continue
+                    while p > 0 and (best[p - 1] > d or (best[p - 1] == d and best_idx[p - 1] > oj)):
+                        best[p], best2[p], best_idx[p] = best[p - 1], best2[p - 1], best_idx[p - 1]
+                        p -= 1
+                    best[p], best2[p], best_idx[p] = d, d2, oj
+                    if found == k:
+                        limit = min(limit, best2[k - 1] * (1.0 + _TIE_SLACK) + 1e-300)
+        ring += 1
+    return found
+
+
+@njit(cache=True, nogil=True)
+def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: int) -> np.ndarray:
+    """Indices (Q, k) of the k nearest of points (N, 3) to each query (Q, 3), nearest first, ranked
+    by (sqrt((dx^2 + dy^2) + dz^2) in float64, index); k <= N.
+
+    Points are bucketed on a square (x, y) grid of about per_cell points a cell; each query visits
+    rings of cells around its own until the next ring is farther than its k-th neighbour.
+    """
+    grid = _point_grid(points, per_cell)
     out = np.empty((query.shape[0], k), np.int64)
-    best = np.empty(k)  # distances, nearest first
-    best2 = np.empty(k)  # their squares
-    best_idx = np.empty(k, np.int64)
+    best, best2, best_idx = np.empty(k), np.empty(k), np.empty(k, np.int64)
     for r in range(query.shape[0]):
-        qx, qy, qz = np.float64(query[r, 0]), np.float64(query[r, 1]), np.float64(query[r, 2])
-        cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
-        cy = min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
-        found, limit, ring = 0, np.inf, 0
-        while True:
-            # Ring `ring` lies at least (ring - 1) cells from the query, wherever it is.
-            if ring > 1 and ((ring - 1) * h) ** 2 * (1.0 - 1e-9) > limit:
-                break
-            if cx - ring < 0 and cy - ring < 0 and cx + ring >= gx and cy + ring >= gy:
-                break
-            for ix in range(max(cx - ring, 0), min(cx + ring, gx - 1) + 1):
-                x_edge = ix == cx - ring or ix == cx + ring
-                for iy in range(max(cy - ring, 0), min(cy + ring, gy - 1) + 1):
-                    if not x_edge and iy != cy - ring and iy != cy + ring:
-                        continue  # inside the ring: visited before
-                    c = ix * gy + iy
-                    for j in range(cstart[c], cstart[c + 1]):
-                        dx, dy, dz = x[j] - qx, y[j] - qy, z[j] - qz
-                        d2 = (dx * dx + dy * dy) + dz * dz
-                        if d2 > limit:
-                            continue
-                        d, oj = np.sqrt(d2), order[j]
-                        if found < k:
-                            p = found
-                            found += 1
-                        elif d < best[k - 1] or (d == best[k - 1] and oj < best_idx[k - 1]):
-                            p = k - 1
-                        else:
-                            continue
-                        while p > 0 and (best[p - 1] > d or (best[p - 1] == d and best_idx[p - 1] > oj)):
-                            best[p], best2[p], best_idx[p] = best[p - 1], best2[p - 1], best_idx[p - 1]
-                            p -= 1
-                        best[p], best2[p], best_idx[p] = d, d2, oj
-                        if found == k:
-                            limit = best2[k - 1] * (1.0 + _TIE_SLACK) + 1e-300
-            ring += 1
+        q = query[r]
+        _nearest_in_grid(
+            grid, np.float64(q[0]), np.float64(q[1]), np.float64(q[2]), k, np.inf, best, best2, best_idx
+        )
         out[r, :] = best_idx
+    return out
+
+
+@njit(cache=True, nogil=True)
+def ball_groups(
+    centres: np.ndarray, points: np.ndarray, radius: float, nsample: int, per_cell: int
+) -> np.ndarray:
+    """pack_affordance.point_ops.ball_query on float32 clouds, bit for bit: each centre's nsample
+    nearest points (the k-NN order), those whose float32 squared distance ((dx^2 + dy^2) + dz^2,
+    as torch computes it) exceeds the float32 radius^2 replaced by the nearest point.
+
+    The search is bounded by the radius from the start (with a margin that float32 rounding cannot
+    cross): a point beyond it would only be replaced. Where nothing lies within the bound, the
+    nearest point is searched without one.
+    """
+    grid = _point_grid(points, per_cell)
+    r2 = np.float32(radius * radius)  # torch compares a float32 tensor with the float in float32
+    bound = np.float64(radius) * np.float64(radius) * (1.0 + 1e-4) + 1e-12
+    out = np.empty((centres.shape[0], nsample), np.int64)
+    best, best2, best_idx = np.empty(nsample), np.empty(nsample), np.empty(nsample, np.int64)
+    for r in range(centres.shape[0]):
+        c = centres[r]
+        qx, qy, qz = np.float64(c[0]), np.float64(c[1]), np.float64(c[2])
+        found = _nearest_in_grid(grid, qx, qy, qz, nsample, bound, best, best2, best_idx)
+        if found == 0:
+            found = _nearest_in_grid(grid, qx, qy, qz, 1, np.inf, best, best2, best_idx)
+        first = best_idx[0]
+        for j in range(nsample):
+            out[r, j] = first
+        for j in range(found):
+            i = best_idx[j]
+            dx = points[i, 0] - c[0]
+            dy = points[i, 1] - c[1]
+            dz = points[i, 2] - c[2]
+            if (dx * dx + dy * dy) + dz * dz <= r2:
+                out[r, j] = i
     return out
 
 
@@ -183,6 +236,7 @@ def warm_up() -> None:
     for xyz in (cloud, cloud.astype(np.float64)):  # training and tests pass float64 clouds too
         farthest_point_order(xyz, 4, 0, FPS_POINTS_PER_BUCKET)
     nearest_neighbours(cloud, cloud, 3, KNN_POINTS_PER_CELL)
+    ball_groups(cloud, cloud, 0.1, 4, KNN_POINTS_PER_CELL)
 
 
 @njit(cache=True, nogil=True)

@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from pack_affordance.point_kernels import (
     FPS_POINTS_PER_BUCKET,
     KNN_POINTS_PER_CELL,
+    ball_groups,
     farthest_point_order,
     nearest_neighbours,
 )
@@ -185,8 +186,14 @@ def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, nsamp
 
     The nearest nsample points inside the ball, nearest first; a ball holding fewer points is
     padded with its nearest point (the PointNet++ convention of repeating a member), so the result
-    does not depend on the order of the points.
+    does not depend on the order of the points. Float32 clouds on CPU take point_kernels'
+    ball_groups, which searches no farther than the radius (the same groups, tested).
     """
+    on_cpu = centres.device.type == "cpu" and centres.dtype == points.dtype == torch.float32
+    if on_cpu and nsample <= points.shape[1]:
+        c, p = centres.detach().numpy(), points.detach().numpy()
+        groups = [ball_groups(c[i], p[i], radius, nsample, KNN_POINTS_PER_CELL) for i in range(len(c))]
+        return torch.from_numpy(np.stack(groups))
     dist, idx = knn(centres, points, nsample)
     outside = dist > radius * radius
     return torch.where(outside, idx[..., :1].expand_as(idx), idx)
