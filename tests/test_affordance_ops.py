@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from pack_affordance import point_kernels, point_ops
 from pack_affordance.point_ops import (
@@ -15,7 +16,7 @@ from pack_affordance.point_ops import (
     three_nn_interpolate,
     three_nn_weights,
 )
-from pack_affordance.pointnet2 import FeaturePropagation, SetAbstraction, max_pool
+from pack_affordance.pointnet2 import FeaturePropagation, SetAbstraction, max_pool, mlp_tail, run_tail
 
 
 def reference_fps(xyz: np.ndarray, k: int, start: int = 0) -> list[int]:
@@ -293,3 +294,29 @@ def test_compiled_ball_groups_are_the_masked_knn_bit_for_bit():
     assert torch.equal(
         ball_query(cloud[:, :60], cloud, 0.1, 24), masked_knn_groups(cloud[:, :60], cloud, 0.1, 24)
     )
+
+
+def test_eval_tails_fold_their_batch_norms_and_follow_weight_changes():
+    """Without a graph, an eval tail runs folded (BatchNormLast as one affine map, the Linear-BN
+    pairs as one addmm each), kept while nothing changes and recomputed when anything does."""
+    torch.manual_seed(0)
+    tail = mlp_tail([8, 16, 12]).eval()
+    for bn in (tail[0], tail[3], tail[6]):
+        bn.running_mean.normal_()
+        bn.running_var.uniform_(0.5, 2.0)
+    x = torch.randn(5, 7, 8)
+    plain = tail(x)  # with a graph: torch's batch norm, the reference
+    with torch.no_grad():
+        assert torch.allclose(run_tail(tail, x.clone()), plain, atol=1e-5)
+        assert torch.allclose(
+            tail[0](x), F.batch_norm(x.reshape(-1, 8), *bn_args(tail[0])).view(5, 7, 8), atol=1e-6
+        )
+        tail[2].weight.mul_(2.0)  # an optimiser step, in place
+        tail[3].running_var.add_(1.0)  # a statistics update
+        tail.load_state_dict({k: v.clone() for k, v in tail.state_dict().items()})
+        changed = run_tail(tail, x.clone())
+    assert torch.allclose(changed, tail(x), atol=1e-5) and not torch.allclose(changed, plain, atol=1e-3)
+
+
+def bn_args(bn: torch.nn.BatchNorm1d) -> tuple:
+    return bn.running_mean, bn.running_var, bn.weight, bn.bias, False, 0.0, bn.eps

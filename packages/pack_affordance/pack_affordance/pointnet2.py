@@ -73,14 +73,16 @@ def run_tail(tail: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
 
 
 def _cached_fold(tail: nn.Sequential):
-    """folded_tail(tail), recomputed when any parameter or statistic of the tail changes."""
-    tensors = [*tail.parameters(), *tail.buffers()]
-    key = tuple((t.data_ptr(), t._version) for t in tensors)
+    """folded_tail(tail), recomputed when a weight or statistic of the tail changes in place or
+    moves (optimiser steps, load_state_dict, .to()): checked by each tensor's storage and version
+    counter, a few microseconds where walking the module tree would take a hundred."""
     cached = tail.__dict__.get("_folded")
-    if cached is None or cached[0] != key:
-        cached = (key, folded_tail(tail))
-        tail.__dict__["_folded"] = cached
-    return cached[1]
+    if cached is not None and all(t.data_ptr() == ptr and t._version == v for t, ptr, v in cached[0]):
+        return cached[1]
+    tensors = [t for layer in tail for t in (*layer._parameters.values(), *layer._buffers.values())]
+    state = [(t, t.data_ptr(), t._version) for t in tensors if t is not None]
+    tail.__dict__["_folded"] = (state, folded_tail(tail))
+    return tail.__dict__["_folded"][1]
 
 
 def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
