@@ -193,7 +193,7 @@ def test_knn_on_a_batch_and_with_k_above_n():
     dist, idx = knn(q, p, 4)
     for b in range(2):
         assert np.array_equal(idx[b].numpy(), definition_knn(q[b].numpy(), p[b].numpy(), 4))
-    assert torch.allclose(dist, ((gather_points(p, idx) - q[:, :, None]) ** 2).sum(-1))
+    assert torch.equal(dist, ((gather_points(p, idx) - q[:, :, None]) ** 2).sum(-1))  # torch's float32 values
     dist, idx = knn(q[:, :3], p[:, :2], 4)  # k > N repeats the farthest
     assert idx.shape == (2, 3, 4) and (idx[..., 2:] == idx[..., 1:2]).all()
 

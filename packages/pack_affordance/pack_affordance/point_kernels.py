@@ -194,6 +194,21 @@ def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: 
 
 
 @njit(cache=True, nogil=True)
+def squared_distances(query: np.ndarray, points: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """float32 squared distances (Q, k) from each query (Q, 3) to its points idx (Q, k), as torch
+    computes ((points[idx] - query) ** 2).sum(-1) on float32 tensors: (dx^2 + dy^2) + dz^2."""
+    out = np.empty(idx.shape, np.float32)
+    for r in range(idx.shape[0]):
+        for j in range(idx.shape[1]):
+            i = idx[r, j]
+            dx = points[i, 0] - query[r, 0]
+            dy = points[i, 1] - query[r, 1]
+            dz = points[i, 2] - query[r, 2]
+            out[r, j] = (dx * dx + dy * dy) + dz * dz
+    return out
+
+
+@njit(cache=True, nogil=True)
 def ball_groups(
     centres: np.ndarray, points: np.ndarray, radius: float, nsample: int, per_cell: int
 ) -> np.ndarray:
@@ -216,16 +231,13 @@ def ball_groups(
         found = _nearest_in_grid(grid, qx, qy, qz, nsample, bound, best, best2, best_idx)
         if found == 0:
             found = _nearest_in_grid(grid, qx, qy, qz, 1, np.inf, best, best2, best_idx)
-        first = best_idx[0]
+        out[r, :found] = best_idx[:found]
+        out[r, found:] = best_idx[0]
+    inside = squared_distances(centres, points, out) <= r2
+    for r in range(centres.shape[0]):
         for j in range(nsample):
-            out[r, j] = first
-        for j in range(found):
-            i = best_idx[j]
-            dx = points[i, 0] - c[0]
-            dy = points[i, 1] - c[1]
-            dz = points[i, 2] - c[2]
-            if (dx * dx + dy * dy) + dz * dz <= r2:
-                out[r, j] = i
+            if not inside[r, j]:
+                out[r, j] = out[r, 0]
     return out
 
 

@@ -28,6 +28,7 @@ from pack_affordance.point_kernels import (
     ball_groups,
     farthest_point_order,
     nearest_neighbours,
+    squared_distances,
 )
 
 # Query rows per chunk of a brute-force neighbour search (memory is bounded at CHUNK x N too).
@@ -167,13 +168,26 @@ def knn_indices(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tens
     )
 
 
+def _plain_float32_cpu(*tensors: torch.Tensor) -> bool:
+    """Whether point_kernels can stand in for torch: float32 CPU tensors no gradient flows from."""
+    grad = torch.is_grad_enabled()
+    return all(
+        t.device.type == "cpu" and t.dtype == torch.float32 and not (grad and t.requires_grad)
+        for t in tensors
+    )
+
+
 def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The k nearest of points (B, N, 3) to each query (B, Q, 3): squared distances and indices,
     both (B, Q, k), nearest first. k larger than N repeats the farthest neighbour."""
     n = points.shape[1]
     take = min(k, n)
     idx = knn_indices(query, points, take)
-    dist = ((gather_points(points, idx) - query.unsqueeze(2)) ** 2).sum(-1)
+    if _plain_float32_cpu(query, points):  # the same float32 values, without torch's passes
+        q, p, i = query.detach().numpy(), points.detach().numpy(), idx.numpy()
+        dist = torch.from_numpy(np.stack([squared_distances(q[j], p[j], i[j]) for j in range(len(i))]))
+    else:
+        dist = ((gather_points(points, idx) - query.unsqueeze(2)) ** 2).sum(-1)
     if take < k:
         pad = k - take
         dist = torch.cat([dist, dist[..., -1:].expand(*dist.shape[:-1], pad)], -1)
@@ -189,8 +203,7 @@ def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, nsamp
     does not depend on the order of the points. Float32 clouds on CPU take point_kernels'
     ball_groups, which searches no farther than the radius (the same groups, tested).
     """
-    on_cpu = centres.device.type == "cpu" and centres.dtype == points.dtype == torch.float32
-    if on_cpu and nsample <= points.shape[1]:
+    if _plain_float32_cpu(centres, points) and nsample <= points.shape[1]:
         c, p = centres.detach().numpy(), points.detach().numpy()
         groups = [ball_groups(c[i], p[i], radius, nsample, KNN_POINTS_PER_CELL) for i in range(len(c))]
         return torch.from_numpy(np.stack(groups))
