@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from pack_affordance import point_kernels, point_ops
+from pack_affordance.lattice import lattice_read
 from pack_affordance.point_ops import (
     ball_query,
     farthest_point_sample,
@@ -320,3 +321,21 @@ def test_eval_tails_fold_their_batch_norms_and_follow_weight_changes():
 
 def bn_args(bn: torch.nn.BatchNorm1d) -> tuple:
     return bn.running_mean, bn.running_var, bn.weight, bn.bias, False, 0.0, bn.eps
+
+
+def test_compiled_ops_refuse_non_finite_points_and_a_bad_start(cloud):
+    """The compiled loops index by coordinates: a NaN is a clear error, never a wild write."""
+    bad = cloud.clone()
+    bad[0, 5, 1] = float("nan")
+    bad[1, 7, 2] = float("inf")
+    for call in (
+        lambda: farthest_point_sample(bad, 16),
+        lambda: knn(cloud[:, :10], bad, 3),
+        lambda: knn(bad[:, :10], cloud, 3),
+        lambda: ball_query(cloud[:, :10], bad, 0.05, 8),
+        lambda: lattice_read(bad, cloud, 0.02),
+    ):
+        with pytest.raises(ValueError, match="finite: 2 are not"):
+            call()
+    with pytest.raises(ValueError, match="start must index"):
+        farthest_point_sample(cloud, 4, start=700)

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import torch
 
 from pack_affordance.point_kernels import lattice_layout
-from pack_affordance.point_ops import three_nn_weights, weighted_rows
+from pack_affordance.point_ops import kernel_input, three_nn_weights, weighted_rows
 
 # Corner offsets of a lattice cell, z fastest (the order of the corner weights below).
 _CORNERS = torch.tensor([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=torch.long)
@@ -105,7 +105,7 @@ def lattice_read(positions: torch.Tensor, centres: torch.Tensor, spacing: float)
     b = positions.shape[0]
     device = positions.device
     if device.type == "cpu" and positions.dtype == torch.float32:
-        arrays = lattice_layout(positions.detach().numpy(), float(spacing), DENSE_NODES)
+        arrays = lattice_layout(kernel_input(positions), float(spacing), DENSE_NODES)
         corner_idx, weight, node_rows, batch, node_xyz = (torch.from_numpy(a) for a in arrays[:5])
         table_rows = int(arrays[5])
     else:

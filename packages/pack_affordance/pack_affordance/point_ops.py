@@ -11,9 +11,9 @@ the lower index. Ties are common: a camera cloud is a pixel grid on planes, so m
 are exactly as far from a query (the old |a|^2 + |b|^2 - 2ab ranking in float32 broke them, and
 near-ties up to 1e-5 relative, by rounding noise). On CPU every search and every farthest point
 sample runs in pack_affordance.point_kernels (compiled, bucketed loops, bit for bit the same
-answers); on a GPU they are chunked brute force with a stable sort and a torch loop. Returned
-distances are float32, recomputed from the chosen points as before (so they carry gradients like
-any other op).
+answers; their inputs must be finite); on a GPU they are chunked brute force with a stable sort and
+a torch loop. Returned distances are float32, computed from the chosen points as torch computes
+them (by torch where a gradient may flow from them).
 """
 
 from __future__ import annotations
@@ -33,6 +33,15 @@ from pack_affordance.point_kernels import (
 
 # Query rows per chunk of a brute-force neighbour search (memory is bounded at CHUNK x N too).
 CHUNK = 1024
+
+
+def kernel_input(points: torch.Tensor, dtype: torch.dtype | None = None) -> np.ndarray:
+    """The numpy array point_kernels reads (optionally cast): finite coordinates only, since the
+    compiled loops do not check their indices and a NaN would bucket a point outside the grid."""
+    arr = points.detach().to(dtype or points.dtype).numpy()
+    if not np.isfinite(arr).all():
+        raise ValueError(f"point coordinates must be finite: {int((~np.isfinite(arr)).sum())} are not")
+    return arr
 
 
 def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -73,9 +82,11 @@ def farthest_point_sample(xyz: torch.Tensor, k: int, start: int = 0) -> torch.Te
     n = xyz.shape[1]
     if n == 0 or k < 1:
         raise ValueError(f"need at least one point and k >= 1 (N={n}, k={k})")
+    if not 0 <= start < n:
+        raise ValueError(f"start must index one of the N={n} points, got {start}")
     take = min(k, n)
     if xyz.device.type == "cpu":
-        arr = xyz.detach().numpy()
+        arr = kernel_input(xyz)
         idx = torch.from_numpy(
             np.stack([farthest_point_order(c, take, start, FPS_POINTS_PER_BUCKET) for c in arr])
         )
@@ -162,7 +173,7 @@ def knn_indices(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tens
         raise ValueError(f"k must be in [1, N={n}], got {k}")
     if query.device.type != "cpu":
         return _knn_brute(query.detach(), points.detach(), k)
-    qa, pa = query.detach().float().numpy(), points.detach().float().numpy()
+    qa, pa = kernel_input(query, torch.float32), kernel_input(points, torch.float32)
     return torch.from_numpy(
         np.stack([nearest_neighbours(qa[i], pa[i], k, KNN_POINTS_PER_CELL) for i in range(b)])
     )
@@ -204,7 +215,7 @@ def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, nsamp
     ball_groups, which searches no farther than the radius (the same groups, tested).
     """
     if _plain_float32_cpu(centres, points) and nsample <= points.shape[1]:
-        c, p = centres.detach().numpy(), points.detach().numpy()
+        c, p = kernel_input(centres), kernel_input(points)
         groups = [ball_groups(c[i], p[i], radius, nsample, KNN_POINTS_PER_CELL) for i in range(len(c))]
         return torch.from_numpy(np.stack(groups))
     dist, idx = knn(centres, points, nsample)
