@@ -1,15 +1,16 @@
-"""Compiled CPU loops of the point operations (numba): farthest point sampling and exact k-nearest
-neighbours on one cloud, both by spatial bucketing.
+"""Compiled CPU loops of the point operations (numba), by spatial bucketing: farthest point
+sampling, exact k-nearest neighbours, ball-query groups and their squared distances on one cloud,
+and the kernel lattice's layout (pack_affordance.lattice).
 
 Why our own loops: PointNet++ on CPU spends most of its time outside matrix products, in these
 searches; the field's libraries either return FPS picks in index order (Open3D, whose order then
 cost a second loop) or answer small k-NN queries with microseconds of per-query overhead (scipy's
-KD-tree: 9 ms for the 10,000 scene points against 512 queries, 2.4 ms here). numba compiles the
+KD-tree: 8.4 ms for the 10,000 scene points against 512 queries, 2.4 ms here). numba compiles the
 loops once and caches them next to this file (or, where that is read-only, in numba's user-wide
-cache, NUMBA_CACHE_DIR to choose); they release the GIL, so a second thread can run one while
-torch runs the network.
+cache, NUMBA_CACHE_DIR to choose). They do not check their indices: callers pass finite
+coordinates (point_ops.kernel_input checks).
 
-Both are exact to the definitions in pack_affordance.point_ops, bit for bit: every distance is
+All are exact to the definitions in pack_affordance.point_ops, bit for bit: every distance is
 ((dx^2 + dy^2) + dz^2) in float64 from the float32 coordinates, in that order (no fast-math, no
 fused multiply-add); FPS takes the first index among equally far points; k-NN ranks by
 (sqrt(distance^2), index). Buckets only skip work that provably cannot change the answer (a box
