@@ -72,7 +72,9 @@ def run_tail(tail: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def _cached_fold(tail: nn.Sequential):
+def _cached_fold(
+    tail: nn.Sequential,
+) -> tuple[tuple[torch.Tensor, torch.Tensor], list[tuple[torch.Tensor, torch.Tensor]]]:
     """folded_tail(tail), recomputed when a weight or statistic of the tail changes in place or
     moves (optimiser steps, load_state_dict, .to()): checked by each tensor's storage and version
     counter, a few microseconds where walking the module tree would take a hundred."""
