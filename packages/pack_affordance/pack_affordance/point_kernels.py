@@ -242,16 +242,6 @@ def ball_groups(
     return out
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel now, on a tiny cloud: the first call
-    otherwise pays for it (about 10 s here without a cache, 0.5 s with)."""
-    cloud = np.linspace(0.0, 1.0, 48, dtype=np.float32).reshape(16, 3)
-    for xyz in (cloud, cloud.astype(np.float64)):  # training and tests pass float64 clouds too
-        farthest_point_order(xyz, 4, 0, FPS_POINTS_PER_BUCKET)
-    nearest_neighbours(cloud, cloud, 3, KNN_POINTS_PER_CELL)
-    ball_groups(cloud, cloud, 0.1, 4, KNN_POINTS_PER_CELL)
-
-
 @njit(cache=True, nogil=True)
 def lattice_layout(positions: np.ndarray, spacing: float, dense_nodes: int):
     """pack_affordance.lattice's layout of float32 positions (B, P, 3) on a lattice of this spacing,
@@ -310,3 +300,15 @@ def lattice_layout(positions: np.ndarray, spacing: float, dense_nodes: int):
         node_xyz[r, 1] = np.float64((local // s1) % e1 + low[1]) * spacing
         node_xyz[r, 2] = np.float64(local % e2 + low[2]) * spacing
     return corner, weight, rows, node_batch, node_xyz, table_rows
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel now, on a tiny cloud: the first call
+    otherwise pays for it (about 10 s here without a cache, 0.5 s with)."""
+    cloud = np.linspace(0.0, 1.0, 48, dtype=np.float32).reshape(16, 3)
+    for xyz in (cloud, cloud.astype(np.float64)):  # training and tests pass float64 clouds too
+        farthest_point_order(xyz, 4, 0, FPS_POINTS_PER_BUCKET)
+    idx = nearest_neighbours(cloud, cloud, 3, KNN_POINTS_PER_CELL)
+    squared_distances(cloud, cloud, idx)
+    ball_groups(cloud, cloud, 0.1, 4, KNN_POINTS_PER_CELL)
+    lattice_layout(cloud[None], 0.25, 1 << 18)
