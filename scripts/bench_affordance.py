@@ -17,6 +17,7 @@ trials per second of full training steps on real generated data. Figures, not a 
     .venv/bin/python scripts/bench_affordance.py --reference   # also time the pre-optimisation code
     .venv/bin/python scripts/bench_affordance.py --box-turns 2  # also the symmetry average (warm)
     .venv/bin/python scripts/bench_affordance.py --exact-read  # also the same weights, exact kernel read
+    .venv/bin/python scripts/bench_affordance.py --malloc-defaults  # glibc's own malloc thresholds
 """
 
 from __future__ import annotations
@@ -69,7 +70,13 @@ def timed(fn: Callable[[dict], object]) -> tuple[float, dict[str, float]]:
 
 
 def bench_inference(
-    path: Path, runs: int, compile: bool, reference: bool, box_turns: int, exact: bool
+    path: Path,
+    runs: int,
+    compile: bool,
+    reference: bool,
+    box_turns: int,
+    exact: bool,
+    keep_freed_memory: bool = True,
 ) -> None:
     from pack_sim.packing_sim import PackingSim
 
@@ -78,7 +85,8 @@ def bench_inference(
     scene = sim.observe(seed=1).cloud
     item = sim.item_cloud("sugar_box", 10000)
     print(f"scene cloud {len(scene.xyz)} points, item cloud {len(item.xyz)} points")
-    predictor = AffordancePredictor(path, compile=compile)
+    predictor = AffordancePredictor(path, compile=compile, keep_freed_memory=keep_freed_memory)
+    print("glibc malloc: " + ("freed memory kept (allocator)" if keep_freed_memory else "its defaults"))
     model = predictor.model
     s, i = (scene.xyz, scene.rgb), (item.xyz, item.rgb)
     if compile:
@@ -213,6 +221,11 @@ def main() -> None:
     parser.add_argument(
         "--box-turns", type=int, choices=(1, 2, 4), default=1, help="also time the symmetry average (warm)"
     )
+    parser.add_argument(
+        "--malloc-defaults",
+        action="store_true",
+        help="leave glibc's malloc thresholds as they are (AffordancePredictor(keep_freed_memory=False))",
+    )
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -226,7 +239,15 @@ def main() -> None:
         f"k = {cfg.query_points} queries; kernel head {head_macs(cfg) / 1e9:.2f} GMAC per yaw; kernel read "
         + (f"through a {100 * cfg.kernel_lattice:g} cm lattice" if cfg.kernel_lattice else "exact (3-NN)")
     )
-    bench_inference(path, args.runs, args.compile, args.reference, args.box_turns, args.exact_read)
+    bench_inference(
+        path,
+        args.runs,
+        args.compile,
+        args.reference,
+        args.box_turns,
+        args.exact_read,
+        keep_freed_memory=not args.malloc_defaults,
+    )
     if Path(args.data, "manifest.json").is_file():
         bench_training(model, Path(args.data), args.steps)
     else:

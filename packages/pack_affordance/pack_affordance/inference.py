@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pack_affordance import point_kernels
+from pack_affordance import allocator, point_kernels
 from pack_affordance.box_fit import WALL_MARGIN, check_box_turns, inside_walls, quarter_turn
 from pack_affordance.checkpoint import load_checkpoint
 from pack_affordance.model import AffordanceNet, ItemEncoding, input_features
@@ -330,6 +330,9 @@ class AffordancePredictor:
     item backbone once. `compile=True` compiles the kernel head with torch.compile (opt-in; see
     the module docstring for the cost and the cache). `box_turns` 2 or 4 averages every
     prediction over the box's half (quarter) turns (opt-in; the module docstring says why).
+    `keep_freed_memory` (on a CPU, default) sets the process's glibc malloc thresholds so freed
+    tensors' memory is reused, not handed back and faulted in again (`allocator`: 0.8x the time
+    of a cold prediction; up to 256 MB of freed memory stays resident).
     """
 
     def __init__(
@@ -340,6 +343,7 @@ class AffordancePredictor:
         compile: bool = False,
         item_cache_size: int = 4,
         box_turns: int = 1,
+        keep_freed_memory: bool = True,
     ):
         check_box_turns(box_turns)
         self.box_turns = box_turns
@@ -351,6 +355,8 @@ class AffordancePredictor:
         self.model.eval()
         if torch.device(device).type == "cpu":
             point_kernels.warm_up()  # compiled now, not in the first prediction
+            if keep_freed_memory:
+                allocator.keep_freed_memory()
         self.compiled = bool(compile)
         if self.compiled:
             compile_head(self.model)

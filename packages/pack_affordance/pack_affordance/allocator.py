@@ -1,0 +1,38 @@
+"""glibc malloc settings for CPU inference: keep freed memory in the process.
+
+Why: a dense prediction allocates and frees tensors of 1-16 MB some hundred times (the kernel
+head's 16,384 x 64 blocks, the backbones' groups). glibc's defaults serve large blocks from mmap
+and hand freed memory at the top of the heap back to the kernel once more than a trim threshold
+(twice the largest freed mmap block, so a few tens of MB) is free; the next tensor of that size
+then faults its pages in again, and the kernel zeroes each page first: about a fifth of a cold
+prediction here.
+Raising both thresholds keeps that memory mapped and reused (PyTorch's CPU tuning guides reach
+for jemalloc or tcmalloc through LD_PRELOAD for the same reason; mallopt needs no preload).
+Measured on a 2-core AMD EPYC (in-process, interleaved rounds): cold dense inference 0.80x the
+time with glibc's dynamic thresholds, warm 0.95-0.98x; a trim threshold of 128 MB already
+reaches the plateau, 256 MB leaves room. The cost: up to that much freed memory stays in the
+process's resident size. The values are the same to the bit either way.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import platform
+
+M_TRIM_THRESHOLD = -1  # glibc's mallopt parameter numbers (malloc.h)
+M_MMAP_THRESHOLD = -3
+TRIM_THRESHOLD_BYTES = 256 << 20
+# glibc's upper bound for the mmap threshold on 64-bit (HEAP_MAX_SIZE / 2); larger blocks (none in
+# a prediction at the thesis's sizes) still come from mmap.
+MMAP_THRESHOLD_BYTES = 32 << 20
+
+
+def keep_freed_memory(trim_bytes: int = TRIM_THRESHOLD_BYTES, mmap_bytes: int = MMAP_THRESHOLD_BYTES) -> bool:
+    """Set glibc's trim and mmap thresholds for this process; True when applied, False where the
+    C library is not glibc (the call is then a no-op: musl, macOS, Windows). Idempotent."""
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    applied = libc.mallopt(M_MMAP_THRESHOLD, int(mmap_bytes)) == 1
+    return libc.mallopt(M_TRIM_THRESHOLD, int(trim_bytes)) == 1 and applied
