@@ -1,4 +1,4 @@
-"""Point-cloud operations of PointNet++ in plain PyTorch (plus scipy/Open3D on CPU): exact, on any device.
+"""Point-cloud operations of PointNet++ in plain PyTorch (compiled loops on CPU): exact, on any device.
 
 No custom CUDA extension to build. Batched tensors are (B, N, 3) for positions and (B, N, C) for
 features; indices are int64 into the N axis. Farthest point sampling treats every point alike, so
