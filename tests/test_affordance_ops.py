@@ -169,6 +169,14 @@ def test_compiled_and_brute_force_searches_agree_on_ties_with_the_definition(k):
     assert (d[:, k] == d[:, k - 1]).sum() > 50  # the grid makes ties at the cut, which the search must see
 
 
+@pytest.mark.parametrize("per_cell", [1, 2, 4, 8])
+def test_compiled_search_does_not_depend_on_the_grid_size(per_cell):
+    query, points = grid_cloud(4)
+    for k in (1, 3, 16):
+        got = point_kernels.nearest_neighbours(query, points, k, per_cell)
+        assert np.array_equal(got, definition_knn(query, points, k)), k
+
+
 def test_compiled_search_is_exact_for_any_layout():
     """Clouds the grid buckets badly: a line, one repeated point, queries far outside, k = N."""
     rng = np.random.default_rng(6)

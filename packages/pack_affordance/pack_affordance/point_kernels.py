@@ -24,9 +24,19 @@ from numba import njit
 
 # Points per bucket of the FPS grid (measured: 64-256 within 20 % on a 10,000-point camera cloud).
 FPS_POINTS_PER_BUCKET = 64
-# Points per k-NN grid cell on average, whatever k (measured on camera clouds: 4 is the fastest of
-# 2-64 for k = 3 and k = 32).
+# Points per k-NN grid cell on average (measured on a prediction's own searches with 1-6 points a
+# cell, since the grid is built by a counting sort: 2 is the fastest for k = 3, 4 for the ball
+# queries' k = 32; 4 costs the 3-NN searches 10-30 % more).
 KNN_POINTS_PER_CELL = 4
+SMALL_K_POINTS_PER_CELL = 2
+SMALL_K = 4
+
+
+def knn_points_per_cell(k: int) -> int:
+    """The k-NN grid's points per cell for k neighbours."""
+    return SMALL_K_POINTS_PER_CELL if k <= SMALL_K else KNN_POINTS_PER_CELL
+
+
 # Relative slack on a squared distance bound so that a point whose rounded distance ties the k-th
 # (sqrt rounds several squared distances to one value) is still compared exactly.
 _TIE_SLACK = 1e-15
@@ -314,7 +324,7 @@ def warm_up() -> None:
     cloud = np.linspace(0.0, 1.0, 48, dtype=np.float32).reshape(16, 3)
     for xyz in (cloud, cloud.astype(np.float64)):  # training and tests pass float64 clouds too
         farthest_point_order(xyz, 4, 0, FPS_POINTS_PER_BUCKET)
-    idx = nearest_neighbours(cloud, cloud, 3, KNN_POINTS_PER_CELL)
+    idx = nearest_neighbours(cloud, cloud, 3, knn_points_per_cell(3))
     squared_distances(cloud, cloud, idx)
     ball_groups(cloud, cloud, 0.1, 4, KNN_POINTS_PER_CELL)
     lattice_layout(cloud[None], 0.25, 1 << 18)

@@ -24,9 +24,9 @@ import torch.nn.functional as F
 
 from pack_affordance.point_kernels import (
     FPS_POINTS_PER_BUCKET,
-    KNN_POINTS_PER_CELL,
     ball_groups,
     farthest_point_order,
+    knn_points_per_cell,
     nearest_neighbours,
     squared_distances,
 )
@@ -175,7 +175,7 @@ def knn_indices(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tens
         return _knn_brute(query.detach(), points.detach(), k)
     qa, pa = kernel_input(query, torch.float32), kernel_input(points, torch.float32)
     return torch.from_numpy(
-        np.stack([nearest_neighbours(qa[i], pa[i], k, KNN_POINTS_PER_CELL) for i in range(b)])
+        np.stack([nearest_neighbours(qa[i], pa[i], k, knn_points_per_cell(k)) for i in range(b)])
     )
 
 
@@ -216,7 +216,8 @@ def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, nsamp
     """
     if _plain_float32_cpu(centres, points) and nsample <= points.shape[1]:
         c, p = kernel_input(centres), kernel_input(points)
-        groups = [ball_groups(c[i], p[i], radius, nsample, KNN_POINTS_PER_CELL) for i in range(len(c))]
+        per_cell = knn_points_per_cell(nsample)
+        groups = [ball_groups(c[i], p[i], radius, nsample, per_cell) for i in range(len(c))]
         return torch.from_numpy(np.stack(groups))
     dist, idx = knn(centres, points, nsample)
     outside = dist > radius * radius
