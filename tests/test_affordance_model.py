@@ -59,6 +59,15 @@ def test_heatmap_covers_every_scene_point_with_values_in_unit_range(scene, apple
     assert js["best"]["index"] == hm.best_index and len(js["top_k"]) == 3
 
 
+def test_dense_affordance_puts_a_training_model_and_any_training_part_in_eval_mode(scene, apple):
+    model = small_model()
+    want = dense_affordance(model, scene.xyz, scene.rgb, apple.xyz, apple.rgb).scores
+    for training in (model, model.scene.sa[0].tail[0]):  # the whole network, or one batch norm in it
+        training.train()
+        got = dense_affordance(model, scene.xyz, scene.rgb, apple.xyz, apple.rgb).scores
+        assert not any(m.training for m in model.modules()) and np.array_equal(got, want)
+
+
 def test_heatmap_file_round_trip(scene, apple, tmp_path):
     hm = dense_affordance(small_model(), scene.xyz, scene.rgb, apple.xyz, apple.rgb)
     hm.save_npz(tmp_path / "h.npz")

@@ -39,7 +39,7 @@ from pack_affordance.pointnet2 import (
     FeaturePropagation,
     GlobalSetAbstraction,
     SetAbstraction,
-    folded_tail,
+    cached_fold,
     max_pool,
     mlp_tail,
     run_folded,
@@ -359,7 +359,7 @@ class AffordanceNet(nn.Module):
             # per-kernel-point terms) into one embedding_bag: each kernel point's bag is its scene
             # rows (three neighbours or eight lattice corners, with their weights) plus its own
             # constant row (weight 1).
-            (scale0, shift0), layers = folded_tail(self.kernel_tail)
+            (scale0, shift0), layers = cached_fold(self.kernel_tail)
             query_term = None if query_term is None else query_term * scale0
         # Both reads index flat rows: the batch's scene rows (B * L) or the lattice's node table.
         scene_rows = (scene_term * scale0 if fused else scene_term).reshape(-1, scene_term.shape[-1])

@@ -65,14 +65,14 @@ def run_tail(tail: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     if torch.is_grad_enabled():
         return tail(x)
     if not tail.training:
-        (scale, shift), layers = _cached_fold(tail)
+        (scale, shift), layers = cached_fold(tail)
         return run_folded(torch.addcmul(shift, x, scale).relu_(), layers)
     for layer in tail:
         x = x.relu_() if isinstance(layer, nn.ReLU) else layer(x)
     return x
 
 
-def _cached_fold(
+def cached_fold(
     tail: nn.Sequential,
 ) -> tuple[tuple[torch.Tensor, torch.Tensor], list[tuple[torch.Tensor, torch.Tensor]]]:
     """folded_tail(tail), recomputed when a weight or statistic of the tail changes in place or
