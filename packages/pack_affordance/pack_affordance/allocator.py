@@ -4,14 +4,15 @@ Why: a dense prediction allocates and frees tensors of 1-16 MB some hundred time
 head's 16,384 x 64 blocks, the backbones' groups). glibc's defaults serve large blocks from mmap
 and hand freed memory at the top of the heap back to the kernel once more than a trim threshold
 (twice the largest freed mmap block, so a few tens of MB) is free; the next tensor of that size
-then faults its pages in again, and the kernel zeroes each page first: about a fifth of a cold
-prediction here.
+then faults its pages in again, and the kernel zeroes each page first.
 Raising both thresholds keeps that memory mapped and reused (PyTorch's CPU tuning guides reach
 for jemalloc or tcmalloc through LD_PRELOAD for the same reason; mallopt needs no preload).
-Measured on a 2-core AMD EPYC (in-process, interleaved rounds): cold dense inference 0.80x the
-time with glibc's dynamic thresholds, warm 0.95-0.98x; a trim threshold of 128 MB already
-reaches the plateau, 256 MB leaves room. The cost: up to that much freed memory stays in the
-process's resident size. The values are the same to the bit either way.
+Measured on a 2-core AMD EPYC: in one process, interleaved, cold dense inference took 0.80x the
+time it took with thresholds fixed where glibc's dynamic ones end up (16 and 32 MB), warm
+0.95-0.98x; across processes (6 alternating pairs, the ratio to an sgemm probe in each) the median
+was 4.75x the FLOP floor against 5.06x with glibc's own behaviour, so about 6 %, on a noisy host.
+A trim threshold of 128 MB already reaches the plateau; 256 MB leaves room. The cost: up to that
+much freed memory stays in the process's resident size. The values are the same to the bit either way.
 """
 
 from __future__ import annotations

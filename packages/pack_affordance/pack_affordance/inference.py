@@ -338,8 +338,8 @@ class AffordancePredictor:
     the module docstring for the cost and the cache). `box_turns` 2 or 4 averages every
     prediction over the box's half (quarter) turns (opt-in; the module docstring says why).
     `keep_freed_memory` (on a CPU, default) sets the process's glibc malloc thresholds so freed
-    tensors' memory is reused, not handed back and faulted in again (`allocator`: 0.8x the time
-    of a cold prediction; up to 256 MB of freed memory stays resident).
+    tensors' memory is reused, not handed back and faulted in again (`allocator`: about 0.94x the
+    time of a cold prediction; up to 256 MB of freed memory stays resident).
     """
 
     def __init__(
