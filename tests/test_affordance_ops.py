@@ -177,6 +177,20 @@ def test_compiled_search_does_not_depend_on_the_grid_size(per_cell):
         assert np.array_equal(got, definition_knn(query, points, k)), k
 
 
+def test_three_nearest_on_small_grids_is_exact():
+    """k = 3 takes the neighbourhood scan first: small clouds make grids of 1-4 cells a side, where
+    a query's 3 x 3 cells may or may not be the whole grid, and queries far outside it."""
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n = int(rng.integers(3, 40))
+        points = rng.uniform(0, 1, (n, 3)).astype(np.float32)
+        points[:, 2] *= np.float32(rng.choice([0.0, 0.1, 1.0]))
+        query = rng.uniform(-1.5, 2.5, (20, 3)).astype(np.float32)
+        for per_cell in (1, 2, 4):
+            got = point_kernels.nearest_neighbours(query, points, 3, per_cell)
+            assert np.array_equal(got, definition_knn(query, points, 3)), (trial, per_cell)
+
+
 def test_compiled_search_is_exact_for_any_layout():
     """Clouds the grid buckets badly: a line, one repeated point, queries far outside, k = N."""
     rng = np.random.default_rng(6)

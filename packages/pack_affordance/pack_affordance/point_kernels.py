@@ -196,11 +196,15 @@ def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: 
     by (sqrt((dx^2 + dy^2) + dz^2) in float64, index); k <= N.
 
     Points are bucketed on a square (x, y) grid of about per_cell points a cell; each query visits
-    rings of cells around its own until the next ring is farther than its k-th neighbour.
+    rings of cells around its own until the next ring is farther than its k-th neighbour. k = 3
+    (every interpolation) first tries the 3 x 3 cells around the query (`_three_nearest_rows`).
     """
     grid = _point_grid(points, per_cell)
     out = np.empty((query.shape[0], k), np.int64)
     best, best2, best_idx = np.empty(k), np.empty(k), np.empty(k, np.int64)
+    if k == 3:
+        _three_nearest_rows(grid, query, out, best, best2, best_idx)
+        return out
     for r in range(query.shape[0]):
         q = query[r]
         _nearest_in_grid(
@@ -208,6 +212,84 @@ def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: 
         )
         out[r, :] = best_idx
     return out
+
+
+@njit(cache=True, nogil=True)
+def _neighbourhoods(grid):
+    """Each cell's 3 x 3 neighbourhood of points, copied contiguously: each cell's start, the
+    points' float64 coordinates and grid slots (so a query scans one flat run)."""
+    x, y, z, order, cstart, lx, ly, h, gx, gy = grid
+    start = np.zeros(gx * gy + 1, np.int64)
+    for ix in range(gx):
+        for iy in range(gy):
+            n = 0
+            for jx in range(max(ix - 1, 0), min(ix + 1, gx - 1) + 1):
+                n += cstart[jx * gy + min(iy + 1, gy - 1) + 1] - cstart[jx * gy + max(iy - 1, 0)]
+            start[ix * gy + iy + 1] = start[ix * gy + iy] + n
+    nx, ny, nz = np.empty(start[-1]), np.empty(start[-1]), np.empty(start[-1])
+    slot = np.empty(start[-1], np.int64)
+    for ix in range(gx):
+        for iy in range(gy):
+            p = start[ix * gy + iy]
+            for jx in range(max(ix - 1, 0), min(ix + 1, gx - 1) + 1):
+                for j in range(cstart[jx * gy + max(iy - 1, 0)], cstart[jx * gy + min(iy + 1, gy - 1) + 1]):
+                    nx[p], ny[p], nz[p], slot[p] = x[j], y[j], z[j], j
+                    p += 1
+    return start, nx, ny, nz, slot
+
+
+@njit(cache=True, nogil=True)
+def _three_nearest_rows(grid, query, out, best, best2, best_idx) -> None:
+    """out (Q, 3) = the three nearest grid points of each query, as the ring search finds them.
+
+    The ring search always visits the 3 x 3 cells around the query and stops there when the third
+    nearest is within one cell size (its own rule at ring 2). So this scans that neighbourhood
+    (one flat run per cell, `_neighbourhoods`), keeping the three smallest squared distances with
+    min/max (no branches, no square roots), and where the rule holds ranks the few points within
+    the third's bound (plus the ties' slack) exactly, as the ring search does; elsewhere (a third
+    neighbour farther than a cell, fewer than three points near) it runs the ring search.
+    """
+    x, y, z, order, cstart, lx, ly, h, gx, gy = grid
+    start, nx, ny, nz, slot = _neighbourhoods(grid)
+    d2s = np.empty(max(1, np.max(start[1:] - start[:-1])))
+    stop = (h * h) * (1.0 - 1e-9)
+    for r in range(query.shape[0]):
+        qx, qy, qz = np.float64(query[r, 0]), np.float64(query[r, 1]), np.float64(query[r, 2])
+        cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
+        cy = min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
+        s = start[cx * gy + cy]
+        n = start[cx * gy + cy + 1] - s
+        a1 = a2 = a3 = np.inf
+        for j in range(n):
+            dx, dy, dz = nx[s + j] - qx, ny[s + j] - qy, nz[s + j] - qz
+            d2 = (dx * dx + dy * dy) + dz * dz
+            d2s[j] = d2
+            a3 = min(a3, max(a2, d2))
+            a2 = min(a2, max(a1, d2))
+            a1 = min(a1, d2)
+        limit = a3 * (1.0 + _TIE_SLACK) + 1e-300
+        whole = cx <= 1 and cy <= 1 and cx + 2 >= gx and cy + 2 >= gy  # the ring search's other stop
+        if n < 3 or not (whole or stop > limit):
+            _nearest_in_grid(grid, qx, qy, qz, 3, np.inf, best, best2, best_idx)
+        else:
+            found = 0
+            for j in range(n):
+                d2 = d2s[j]
+                if d2 > limit:
+                    continue
+                d, oj = np.sqrt(d2), order[slot[s + j]]
+                if found < 3:
+                    p = found
+                    found += 1
+                elif d < best[2] or (d == best[2] and oj < best_idx[2]):
+                    p = 2
+                else:
+                    continue
+                while p > 0 and (best[p - 1] > d or (best[p - 1] == d and best_idx[p - 1] > oj)):
+                    best[p], best2[p], best_idx[p] = best[p - 1], best2[p - 1], best_idx[p - 1]
+                    p -= 1
+                best[p], best2[p], best_idx[p] = d, d2, oj
+        out[r, 0], out[r, 1], out[r, 2] = best_idx[0], best_idx[1], best_idx[2]
 
 
 @njit(cache=True, nogil=True)
