@@ -277,6 +277,8 @@ def _three_nearest_rows(grid, query, out, best, best2, best_idx) -> None:
                 d2 = d2s[j]
                 if d2 > limit:
                     continue
+                # _nearest_in_grid's ranked insertion, written out: as one shared njit helper
+                # (inlined or not) it made these searches 20-30 % slower.
                 d, oj = np.sqrt(d2), order[slot[s + j]]
                 if found < 3:
                     p = found
