@@ -191,6 +191,24 @@ def test_three_nearest_on_small_grids_is_exact():
             assert np.array_equal(got, definition_knn(query, points, 3)), (trial, per_cell)
 
 
+def test_three_nearest_of_queries_in_columns_is_exact():
+    """Queries in runs of equal (x, y), as the kernel lattice's nodes come (z fastest), take one
+    ring walk a run: lattice nodes over a pixel-grid cloud (exact ties), some far above it, runs of
+    one among them, and columns outside the cloud."""
+    _, points = grid_cloud(5)
+    rng = np.random.default_rng(12)
+    columns = []
+    for _ in range(120):
+        xy = rng.integers(-5, 36, 2) * 0.01 + rng.choice([0.0, 0.005])
+        heights = np.arange(int(rng.integers(1, 12))) * 0.01 + rng.choice([0.0, 0.02, 0.3])
+        columns += [(xy[0], xy[1], zz) for zz in heights]
+    query = np.asarray(columns, np.float32)
+    assert len(query) >= 2 * point_kernels._column_runs(query)  # the column walk is taken
+    for per_cell in (1, 2, 4):
+        got = point_kernels.nearest_neighbours(query, points, 3, per_cell)
+        assert np.array_equal(got, definition_knn(query, points, 3)), per_cell
+
+
 def test_compiled_search_is_exact_for_any_layout():
     """Clouds the grid buckets badly: a line, one repeated point, queries far outside, k = N."""
     rng = np.random.default_rng(6)
