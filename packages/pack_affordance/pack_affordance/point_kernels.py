@@ -132,7 +132,8 @@ def farthest_point_order(xyz: np.ndarray, k: int, start: int, per_bucket: int) -
 @njit(cache=True, nogil=True)
 def _point_grid(points: np.ndarray, per_cell: int):
     """points (N, 3) bucketed on a square (x, y) grid of about per_cell points a cell: float64
-    coordinates in bucket order, that order, each cell's start, the grid's corner, cell size, shape."""
+    coordinates in bucket order, that order, each cell's start, the grid's corner, cell size, shape,
+    and a scratch buffer for one ring's cells."""
     n = points.shape[0]
     x0 = points[:, 0].astype(np.float64)
     y0 = points[:, 1].astype(np.float64)
@@ -143,7 +144,42 @@ def _point_grid(points: np.ndarray, per_cell: int):
     h = max(h, ex / 4096.0, ey / 4096.0, 1e-12)  # at most 4096 cells along an axis
     gx, gy = int(ex / h) + 1, int(ey / h) + 1
     order, cstart = _grid_order(x0, y0, h, h, gx, gy)
-    return x0[order], y0[order], z0[order], order, cstart, lx, ly, h, gx, gy
+    cells = np.empty(gx * gy, np.int64)  # scratch: the cells of one ring (_ring_cells)
+    return x0[order], y0[order], z0[order], order, cstart, lx, ly, h, gx, gy, cells
+
+
+@njit(cache=True, nogil=True)
+def _home_cell(grid, qx: float, qy: float) -> tuple[int, int]:
+    """The grid cell of (qx, qy), clamped to the grid (a query outside it starts at its edge)."""
+    lx, ly, h, gx, gy = grid[5], grid[6], grid[7], grid[8], grid[9]
+    cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
+    return cx, min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
+
+
+@njit(cache=True, nogil=True)
+def _ring_cells(grid, cx: int, cy: int, ring: int) -> int:
+    """How many cells ring `ring` (the cells ring steps from (cx, cy) along x or y) has inside the
+    grid; those cells go into the grid's scratch buffer, grid[10] (the inside was visited before)."""
+    gx, gy, cells = grid[8], grid[9], grid[10]
+    n = 0
+    for ix in range(max(cx - ring, 0), min(cx + ring, gx - 1) + 1):
+        x_edge = ix == cx - ring or ix == cx + ring
+        for iy in range(max(cy - ring, 0), min(cy + ring, gy - 1) + 1):
+            if x_edge or iy == cy - ring or iy == cy + ring:
+                cells[n] = ix * gy + iy
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _rings_done(grid, cx: int, cy: int, ring: int, limit: float) -> bool:
+    """Whether a ring search from cell (cx, cy) with this bound on d2 can stop before ring `ring`:
+    it lies at least (ring - 1) cells from the query wherever that is (with a margin over
+    rounding), or the rings before it cover the whole grid."""
+    h, gx, gy = grid[7], grid[8], grid[9]
+    if ring > 1 and ((ring - 1) * h) ** 2 * (1.0 - 1e-9) > limit:
+        return True
+    return cx - ring < 0 and cy - ring < 0 and cx + ring >= gx and cy + ring >= gy
 
 
 @njit(cache=True, nogil=True)
@@ -151,41 +187,31 @@ def _nearest_in_grid(grid, qx, qy, qz, k, limit, best, best2, best_idx) -> int:
     """The k nearest of the grid's points to (qx, qy, qz) among those with squared distance at
     most `limit`, into best / best2 / best_idx (nearest first, ranked by (sqrt(d2), index));
     returns how many were found (k, or fewer when the limit leaves fewer)."""
-    x, y, z, order, cstart, lx, ly, h, gx, gy = grid
-    cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
-    cy = min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
+    x, y, z, order, cstart, cells = grid[0], grid[1], grid[2], grid[3], grid[4], grid[10]
+    cx, cy = _home_cell(grid, qx, qy)
     found, ring = 0, 0
-    while True:
-        # Ring `ring` lies at least (ring - 1) cells from the query, wherever it is.
-        if ring > 1 and ((ring - 1) * h) ** 2 * (1.0 - 1e-9) > limit:
-            break
-        if cx - ring < 0 and cy - ring < 0 and cx + ring >= gx and cy + ring >= gy:
-            break
-        for ix in range(max(cx - ring, 0), min(cx + ring, gx - 1) + 1):
-            x_edge = ix == cx - ring or ix == cx + ring
-            for iy in range(max(cy - ring, 0), min(cy + ring, gy - 1) + 1):
-                if not x_edge and iy != cy - ring and iy != cy + ring:
-                    continue  # inside the ring: visited before
-                c = ix * gy + iy
-                for j in range(cstart[c], cstart[c + 1]):
-                    dx, dy, dz = x[j] - qx, y[j] - qy, z[j] - qz
-                    d2 = (dx * dx + dy * dy) + dz * dz
-                    if d2 > limit:
-                        continue
-                    d, oj = np.sqrt(d2), order[j]
-                    if found < k:
-                        p = found
-                        found += 1
-                    elif d < best[k - 1] or (d == best[k - 1] and oj < best_idx[k - 1]):
-                        p = k - 1
-                    else:
-                        continue
-                    while p > 0 and (best[p - 1] > d or (best[p - 1] == d and best_idx[p - 1] > oj)):
-                        best[p], best2[p], best_idx[p] = best[p - 1], best2[p - 1], best_idx[p - 1]
-                        p -= 1
-                    best[p], best2[p], best_idx[p] = d, d2, oj
-                    if found == k:
-                        limit = min(limit, best2[k - 1] * (1.0 + _TIE_SLACK) + 1e-300)
+    while not _rings_done(grid, cx, cy, ring, limit):
+        for t in range(_ring_cells(grid, cx, cy, ring)):
+            c = cells[t]
+            for j in range(cstart[c], cstart[c + 1]):
+                dx, dy, dz = x[j] - qx, y[j] - qy, z[j] - qz
+                d2 = (dx * dx + dy * dy) + dz * dz
+                if d2 > limit:
+                    continue
+                d, oj = np.sqrt(d2), order[j]
+                if found < k:
+                    p = found
+                    found += 1
+                elif d < best[k - 1] or (d == best[k - 1] and oj < best_idx[k - 1]):
+                    p = k - 1
+                else:
+                    continue
+                while p > 0 and (best[p - 1] > d or (best[p - 1] == d and best_idx[p - 1] > oj)):
+                    best[p], best2[p], best_idx[p] = best[p - 1], best2[p - 1], best_idx[p - 1]
+                    p -= 1
+                best[p], best2[p], best_idx[p] = d, d2, oj
+                if found == k:
+                    limit = min(limit, best2[k - 1] * (1.0 + _TIE_SLACK) + 1e-300)
         ring += 1
     return found
 
@@ -223,7 +249,7 @@ def nearest_neighbours(query: np.ndarray, points: np.ndarray, k: int, per_cell: 
 def _neighbourhoods(grid):
     """Each cell's 3 x 3 neighbourhood of points, copied contiguously: each cell's start, the
     points' float64 coordinates and grid slots (so a query scans one flat run)."""
-    x, y, z, order, cstart, lx, ly, h, gx, gy = grid
+    x, y, z, cstart, gx, gy = grid[0], grid[1], grid[2], grid[4], grid[8], grid[9]
     start = np.zeros(gx * gy + 1, np.int64)
     for ix in range(gx):
         for iy in range(gy):
@@ -254,14 +280,13 @@ def _three_nearest_rows(grid, query, out, best, best2, best_idx) -> None:
     the third's bound (plus the ties' slack) exactly, as the ring search does; elsewhere (a third
     neighbour farther than a cell, fewer than three points near) it runs the ring search.
     """
-    x, y, z, order, cstart, lx, ly, h, gx, gy = grid
+    order, h, gx, gy = grid[3], grid[7], grid[8], grid[9]
     start, nx, ny, nz, slot = _neighbourhoods(grid)
     d2s = np.empty(max(1, np.max(start[1:] - start[:-1])))
     stop = (h * h) * (1.0 - 1e-9)
     for r in range(query.shape[0]):
         qx, qy, qz = np.float64(query[r, 0]), np.float64(query[r, 1]), np.float64(query[r, 2])
-        cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
-        cy = min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
+        cx, cy = _home_cell(grid, qx, qy)
         s = start[cx * gy + cy]
         n = start[cx * gy + cy + 1] - s
         a1 = a2 = a3 = np.inf
@@ -318,7 +343,7 @@ def _three_nearest_columns(grid, query: np.ndarray, out: np.ndarray) -> None:
     search's answer (the extra rings a run walks for its other members hold nothing within its
     bound). The kernel lattice's nodes come as columns (about 5 a column): 1.9 -> 1.1 ms for 3,900.
     """
-    x, y, z, order, cstart, lx, ly, h, gx, gy = grid
+    x, y, z, order, cstart, cells = grid[0], grid[1], grid[2], grid[3], grid[4], grid[10]
     n = query.shape[0]
     bd, bq, bi = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3), np.int64)  # d, d2, index
     found, limit = np.zeros(n, np.int64), np.full(n, np.inf)
@@ -328,55 +353,47 @@ def _three_nearest_columns(grid, query: np.ndarray, out: np.ndarray) -> None:
         while r1 < n and query[r1, 0] == query[r0, 0] and query[r1, 1] == query[r0, 1]:
             r1 += 1
         qx, qy = np.float64(query[r0, 0]), np.float64(query[r0, 1])
-        cx = min(max(int(np.floor((qx - lx) / h)), 0), gx - 1)
-        cy = min(max(int(np.floor((qy - ly) / h)), 0), gy - 1)
+        cx, cy = _home_cell(grid, qx, qy)
         ring = 0
         while True:
-            reach = 0.0
+            reach = 0.0  # the ring search's stops, for the member that reaches farthest
             for r in range(r0, r1):
                 reach = max(reach, limit[r])
-            # The ring search's two stops, for the member that reaches farthest.
-            if ring > 1 and ((ring - 1) * h) ** 2 * (1.0 - 1e-9) > reach:
+            if _rings_done(grid, cx, cy, ring, reach):
                 break
-            if cx - ring < 0 and cy - ring < 0 and cx + ring >= gx and cy + ring >= gy:
-                break
-            for ix in range(max(cx - ring, 0), min(cx + ring, gx - 1) + 1):
-                x_edge = ix == cx - ring or ix == cx + ring
-                for iy in range(max(cy - ring, 0), min(cy + ring, gy - 1) + 1):
-                    if not x_edge and iy != cy - ring and iy != cy + ring:
-                        continue  # inside the ring: visited before
-                    c = ix * gy + iy
-                    for j in range(cstart[c], cstart[c + 1]):
-                        dx, dy = x[j] - qx, y[j] - qy
-                        dxy = dx * dx + dy * dy
-                        if dxy > reach:
-                            continue  # beyond every member's bound
-                        oj = order[j]
-                        for r in range(r0, r1):
-                            dz = z[j] - np.float64(query[r, 2])
-                            d2 = dxy + dz * dz
-                            if d2 > limit[r]:
-                                continue
-                            # _nearest_in_grid's ranked insertion, per member (see
-                            # _three_nearest_rows on why it is written out).
-                            d, f = np.sqrt(d2), found[r]
-                            if f < 3:
-                                p = f
-                                found[r] = f + 1
-                            elif d < bd[r, 2] or (d == bd[r, 2] and oj < bi[r, 2]):
-                                p = 2
-                            else:
-                                continue
-                            while p > 0 and (bd[r, p - 1] > d or (bd[r, p - 1] == d and bi[r, p - 1] > oj)):
-                                bd[r, p], bq[r, p], bi[r, p] = (
-                                    bd[r, p - 1],
-                                    bq[r, p - 1],
-                                    bi[r, p - 1],
-                                )
-                                p -= 1
-                            bd[r, p], bq[r, p], bi[r, p] = d, d2, oj
-                            if found[r] == 3:
-                                limit[r] = min(limit[r], bq[r, 2] * (1.0 + _TIE_SLACK) + 1e-300)
+            for t in range(_ring_cells(grid, cx, cy, ring)):
+                c = cells[t]
+                for j in range(cstart[c], cstart[c + 1]):
+                    dx, dy = x[j] - qx, y[j] - qy
+                    dxy = dx * dx + dy * dy
+                    if dxy > reach:
+                        continue  # beyond every member's bound
+                    oj = order[j]
+                    for r in range(r0, r1):
+                        dz = z[j] - np.float64(query[r, 2])
+                        d2 = dxy + dz * dz
+                        if d2 > limit[r]:
+                            continue
+                        # _nearest_in_grid's ranked insertion, per member (see
+                        # _three_nearest_rows on why it is written out).
+                        d, f = np.sqrt(d2), found[r]
+                        if f < 3:
+                            p = f
+                            found[r] = f + 1
+                        elif d < bd[r, 2] or (d == bd[r, 2] and oj < bi[r, 2]):
+                            p = 2
+                        else:
+                            continue
+                        while p > 0 and (bd[r, p - 1] > d or (bd[r, p - 1] == d and bi[r, p - 1] > oj)):
+                            bd[r, p], bq[r, p], bi[r, p] = (
+                                bd[r, p - 1],
+                                bq[r, p - 1],
+                                bi[r, p - 1],
+                            )
+                            p -= 1
+                        bd[r, p], bq[r, p], bi[r, p] = d, d2, oj
+                        if found[r] == 3:
+                            limit[r] = min(limit[r], bq[r, 2] * (1.0 + _TIE_SLACK) + 1e-300)
             ring += 1
         r0 = r1
     out[:, :] = bi
