@@ -1,4 +1,4 @@
-"""glibc malloc settings for CPU inference: keep freed memory in the process.
+"""glibc malloc settings for CPU inference and training: keep freed memory in the process.
 
 Why: a dense prediction allocates and frees tensors of 1-16 MB some hundred times (the kernel
 head's 16,384 x 64 blocks, the backbones' groups). glibc's defaults serve large blocks from mmap
@@ -11,6 +11,8 @@ Measured on a 2-core AMD EPYC: in one process, interleaved, cold dense inference
 time it took with thresholds fixed where glibc's dynamic ones end up (16 and 32 MB), warm
 0.95-0.98x; across processes (6 alternating pairs, the ratio to an sgemm probe in each) the median
 was 4.75x the FLOP floor against 5.06x with glibc's own behaviour, so about 6 %, on a noisy host.
+Training steps (`bench_affordance.py --steps 20` on generated data, 3 alternating pairs): 200-225
+labelled trials/s against 189-210 (paired 1.06-1.16x), so `training.train` sets it on CPU too.
 A trim threshold of 128 MB already reaches the plateau; 256 MB leaves room. The cost: up to that
 much freed memory stays in the process's resident size. The values are the same to the bit either way.
 """
