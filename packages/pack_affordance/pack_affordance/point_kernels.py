@@ -158,8 +158,8 @@ def _home_cell(grid, qx: float, qy: float) -> tuple[int, int]:
 
 @njit(cache=True, nogil=True)
 def _ring_cells(grid, cx: int, cy: int, ring: int) -> int:
-    """How many cells ring `ring` (the cells ring steps from (cx, cy) along x or y) has inside the
-    grid; those cells go into the grid's scratch buffer, grid[10] (the inside was visited before)."""
+    """How many cells of ring `ring` (the cells `ring` steps from (cx, cy) in x or y, whichever is
+    farther) lie inside the grid; they go into the grid's scratch buffer, grid[10]."""
     gx, gy, cells = grid[8], grid[9], grid[10]
     n = 0
     for ix in range(max(cx - ring, 0), min(cx + ring, gx - 1) + 1):
@@ -274,16 +274,16 @@ def _three_nearest_rows(grid, query, out, best, best2, best_idx) -> None:
     """out (Q, 3) = the three nearest grid points of each query, as the ring search finds them.
 
     The ring search always visits the 3 x 3 cells around the query and stops there when the third
-    nearest is within one cell size (its own rule at ring 2). So this scans that neighbourhood
+    nearest is within one cell size or those cells are the whole grid (`_rings_done` at ring 2).
+    So this scans that neighbourhood
     (one flat run per cell, `_neighbourhoods`), keeping the three smallest squared distances with
     min/max (no branches, no square roots), and where the rule holds ranks the few points within
     the third's bound (plus the ties' slack) exactly, as the ring search does; elsewhere (a third
     neighbour farther than a cell, fewer than three points near) it runs the ring search.
     """
-    order, h, gx, gy = grid[3], grid[7], grid[8], grid[9]
+    order, gy = grid[3], grid[9]
     start, nx, ny, nz, slot = _neighbourhoods(grid)
     d2s = np.empty(max(1, np.max(start[1:] - start[:-1])))
-    stop = (h * h) * (1.0 - 1e-9)
     for r in range(query.shape[0]):
         qx, qy, qz = np.float64(query[r, 0]), np.float64(query[r, 1]), np.float64(query[r, 2])
         cx, cy = _home_cell(grid, qx, qy)
@@ -298,8 +298,7 @@ def _three_nearest_rows(grid, query, out, best, best2, best_idx) -> None:
             a2 = min(a2, max(a1, d2))
             a1 = min(a1, d2)
         limit = a3 * (1.0 + _TIE_SLACK) + 1e-300
-        whole = cx <= 1 and cy <= 1 and cx + 2 >= gx and cy + 2 >= gy  # the ring search's other stop
-        if n < 3 or not (whole or stop > limit):
+        if n < 3 or not _rings_done(grid, cx, cy, 2, limit):
             _nearest_in_grid(grid, qx, qy, qz, 3, np.inf, best, best2, best_idx)
         else:
             found = 0
