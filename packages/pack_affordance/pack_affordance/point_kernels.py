@@ -275,11 +275,11 @@ def _three_nearest_rows(grid, query, out, best, best2, best_idx) -> None:
 
     The ring search always visits the 3 x 3 cells around the query and stops there when the third
     nearest is within one cell size or those cells are the whole grid (`_rings_done` at ring 2).
-    So this scans that neighbourhood
-    (one flat run per cell, `_neighbourhoods`), keeping the three smallest squared distances with
-    min/max (no branches, no square roots), and where the rule holds ranks the few points within
-    the third's bound (plus the ties' slack) exactly, as the ring search does; elsewhere (a third
-    neighbour farther than a cell, fewer than three points near) it runs the ring search.
+    So this scans that neighbourhood (one flat run per cell, `_neighbourhoods`), keeping the three
+    smallest squared distances with min/max (no branches, no square roots), and where the rule
+    holds ranks the few points within the third's bound (plus the ties' slack) exactly, as the ring
+    search does; elsewhere (a third neighbour farther than a cell, fewer than three points near)
+    it runs the ring search.
     """
     order, gy = grid[3], grid[9]
     start, nx, ny, nz, slot = _neighbourhoods(grid)
