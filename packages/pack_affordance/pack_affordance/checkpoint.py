@@ -3,11 +3,13 @@
 A checkpoint is a torch file holding plain data only (loaded with weights_only=True, so a file
 cannot run code): the format tag, the model config, the weights, and what produced them (training
 config, dataset manifest digest, metrics). Anything that does not match the network this code
-builds raises CheckpointError naming the file and the mismatch.
+builds raises CheckpointError naming the file and the mismatch. An ensemble checkpoint
+(save_ensemble) holds its members' configs and weights the same way, each member checked alike.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import pickle
 import zipfile
@@ -15,11 +17,14 @@ from pathlib import Path
 
 import torch
 
+from pack_affordance.ensemble import EnsembleNet
 from pack_affordance.model import ARCHITECTURE, AffordanceNet, ModelConfig
 from pack_msgs_py.cloud_files import atomic_write
 
 FORMAT = "pack_affordance/checkpoint"
 VERSION = 1
+# The model_config architecture tag of a checkpoint that holds an ensemble of networks.
+ENSEMBLE_ARCHITECTURE = "pack_affordance/ensemble"
 
 
 class CheckpointError(ValueError):
@@ -63,10 +68,37 @@ def read_checkpoint(path: str | Path) -> dict:
     return payload
 
 
-def load_checkpoint(path: str | Path) -> tuple[AffordanceNet, dict]:
-    """The model (in eval mode, on CPU) and the checkpoint's info."""
+def load_checkpoint(path: str | Path) -> tuple[AffordanceNet | EnsembleNet, dict]:
+    """The model (in eval mode, on CPU) and the checkpoint's info: an AffordanceNet, or an
+    EnsembleNet for a checkpoint written by save_ensemble."""
     payload = read_checkpoint(path)
     raw = payload["model_config"]
+    state = payload["state_dict"]
+    if isinstance(raw, dict) and raw.get("architecture") == ENSEMBLE_ARCHITECTURE:
+        configs = raw.get("members")
+        if not isinstance(configs, list) or len(configs) < 2:
+            raise CheckpointError(f"checkpoint {path}: an ensemble needs the configs of two or more members")
+        members = []
+        for i, member_config in enumerate(configs):
+            prefix = f"members.{i}."
+            member_state = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
+            members.append(_network(f"{path} (member {i})", member_config, member_state))
+        try:
+            model: AffordanceNet | EnsembleNet = EnsembleNet(members)
+        except ValueError as exc:
+            raise CheckpointError(f"checkpoint {path}: {exc}") from exc
+        prefixes = tuple(f"members.{i}." for i in range(len(configs)))
+        stray = sorted(k for k in state if not k.startswith(prefixes))
+        if stray:
+            raise CheckpointError(f"checkpoint {path}: weights of no member ({stray[:3]})")
+    else:
+        model = _network(path, raw, state)
+    model.eval()
+    return model, dict(payload.get("info", {}))
+
+
+def _network(path: str | Path, raw: object, state: dict) -> AffordanceNet:
+    """One network from its config dict and weights, each checked against this code."""
     if not isinstance(raw, dict) or raw.get("architecture") != ARCHITECTURE:
         got = raw.get("architecture") if isinstance(raw, dict) else None
         raise CheckpointError(
@@ -77,7 +109,6 @@ def load_checkpoint(path: str | Path) -> tuple[AffordanceNet, dict]:
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"checkpoint {path}: model config does not fit this code: {exc}") from exc
     model = AffordanceNet(config)
-    state = payload["state_dict"]
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -95,8 +126,52 @@ def load_checkpoint(path: str | Path) -> tuple[AffordanceNet, dict]:
         if state[name].is_floating_point() and not torch.isfinite(state[name]).all():
             raise CheckpointError(f"checkpoint {path}: {name} holds NaN or infinite weights")
     model.load_state_dict(state)
-    model.eval()
-    return model, dict(payload.get("info", {}))
+    return model
+
+
+def save_ensemble(path: str | Path, sources: list[str | Path], info: dict | None = None) -> Path:
+    """One checkpoint holding the networks of these checkpoints, scoring as the mean of their
+    logits (pack_affordance.ensemble). Its info names each source (path, sha256, its own info)."""
+    if len(sources) < 2:
+        raise CheckpointError(f"an ensemble needs at least two checkpoints, got {len(sources)}")
+    members, described = [], []
+    for source in sources:
+        model, member_info = load_checkpoint(source)
+        if isinstance(model, EnsembleNet):
+            raise CheckpointError(f"checkpoint {source} is an ensemble already; list its members instead")
+        members.append(model)
+        digest = hashlib.sha256(Path(source).read_bytes()).hexdigest()
+        described.append({"path": str(source), "sha256": digest, "info": member_info})
+    try:
+        ensemble = EnsembleNet(members)
+    except ValueError as exc:
+        raise CheckpointError(f"checkpoints {[str(s) for s in sources]}: {exc}") from exc
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "model_config": {
+            "architecture": ENSEMBLE_ARCHITECTURE,
+            "members": [m.config.to_dict() for m in members],
+        },
+        "state_dict": {k: v.detach().cpu() for k, v in ensemble.state_dict().items()},
+        "info": {**(info or {}), **_shared_labels(described), "ensemble": described},
+    }
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    return atomic_write(path, lambda tmp: tmp.write_bytes(buf.getvalue()))
+
+
+def _shared_labels(described: list[dict]) -> dict:
+    """The training labels every member was trained on, as a checkpoint's info has them (so
+    validation relabels an ensemble of baselines as it does a baseline); nothing if they differ."""
+    labels = {
+        (d["info"].get("data", {}).get("labels"), bool(d["info"].get("data", {}).get("relabelled")))
+        for d in described
+    }
+    if len(labels) != 1 or next(iter(labels))[0] is None:
+        return {}
+    ((name, relabelled),) = labels
+    return {"data": {"labels": name, "relabelled": relabelled}}
 
 
 SHIPPED = ("developed", "baseline")  # checkpoints committed with the package (see checkpoints/MODEL_CARD.md)

@@ -33,10 +33,16 @@ import torch
 from pack_affordance import allocator, point_kernels
 from pack_affordance.box_fit import WALL_MARGIN, check_box_turns, inside_walls, quarter_turn
 from pack_affordance.checkpoint import load_checkpoint
+from pack_affordance.ensemble import EnsembleNet, members_of
 from pack_affordance.model import AffordanceNet, ItemEncoding, input_features
 from pack_affordance.point_ops import farthest_point_sample, gather_points, interpolate, three_nn_weights
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.payloads import PlacementCandidate
+
+# What scores a cloud: one network, or an ensemble of them (pack_affordance.ensemble).
+Network = AffordanceNet | EnsembleNet
+# An item's backbone output: one network's, or one per ensemble member.
+ItemOutput = ItemEncoding | tuple[ItemEncoding, ...]
 
 
 class CloudInputError(ValueError):
@@ -191,7 +197,7 @@ def _tensor(a: np.ndarray, device: torch.device) -> torch.Tensor:
 
 
 def _item_input(
-    model: AffordanceNet, item_xyz: np.ndarray, item_rgb: np.ndarray | None, rng: np.random.Generator
+    model: Network, item_xyz: np.ndarray, item_rgb: np.ndarray | None, rng: np.random.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The item backbone's input: a seeded subset of item_points (drawn from rng first, before the
     scene's subset, so the scene subset does not depend on whether the item encoding is cached)."""
@@ -205,8 +211,8 @@ def _item_input(
 
 @torch.no_grad()
 def encode_item(
-    model: AffordanceNet, item_xyz: np.ndarray, item_rgb: np.ndarray | None, seed: int = 0
-) -> ItemEncoding:
+    model: Network, item_xyz: np.ndarray, item_rgb: np.ndarray | None, seed: int = 0
+) -> ItemOutput:
     """The item backbone's output for this item cloud, as dense_affordance(seed=seed) computes it."""
     check_cloud(item_xyz, item_rgb, "item", model.config.features == "xyzrgb")
     in_eval_mode(model)
@@ -215,7 +221,7 @@ def encode_item(
 
 @torch.no_grad()
 def dense_affordance(
-    model: AffordanceNet,
+    model: Network,
     scene_xyz: np.ndarray,
     scene_rgb: np.ndarray | None,
     item_xyz: np.ndarray,
@@ -224,7 +230,7 @@ def dense_affordance(
     query_points: int | None = None,
     seed: int = 0,
     timings: dict[str, float] | None = None,
-    item_encoding: ItemEncoding | None = None,
+    item_encoding: ItemOutput | None = None,
     allowed: np.ndarray | None = None,
     box_turns: int = 1,
 ) -> Heatmap:
@@ -294,15 +300,16 @@ def dense_affordance(
     )
 
 
-def compile_head(model: AffordanceNet) -> AffordanceNet:
+def compile_head(model: Network) -> Network:
     """Hand the kernel head (its MLP, max pool and critic: most of the network's FLOPs) to
     torch.compile, for dense inference (`head_block`) and for trial scoring (`kernel_tail`, what
     validation runs). Opt-in: the first call compiles (tens of seconds here); later processes load
     inductor's cache (TORCHINDUCTOR_CACHE_DIR, default /tmp/torchinductor_$USER). On this 2-core
     CPU it measured 1.0-1.05x the eager time (the head's products are MKL calls either way, and the
     neighbour searches are outside torch); it is there for devices where fusion pays."""
-    model.head_block = torch.compile(model.head_block)
-    model.kernel_tail.compile()
+    for member in members_of(model):  # each network of an ensemble
+        member.head_block = torch.compile(member.head_block)
+        member.kernel_tail.compile()
     return model
 
 
@@ -310,7 +317,7 @@ def compile_head(model: AffordanceNet) -> AffordanceNet:
 class ItemFeatures:
     """An item cloud's backbone output, reusable for every scene it is scored against."""
 
-    encoding: ItemEncoding
+    encoding: ItemOutput
     key: str  # digest of the item cloud, the seed and the model features it was computed for
     seed: int
 
