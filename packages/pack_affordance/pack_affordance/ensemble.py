@@ -34,15 +34,13 @@ class EnsembleNet(nn.Module):
         if len(members) < 2:
             raise ValueError(f"an ensemble needs at least two members, got {len(members)}")
         first = members[0].config
-        for i, member in enumerate(members[1:], 1):
+        for i, member in enumerate(members):
             for field in INPUT_FIELDS:
                 a, b = getattr(first, field), getattr(member.config, field)
                 if a != b:
                     raise ValueError(f"ensemble member {i} has {field} {b!r}, member 0 has {a!r}")
             if member.config.factored:
                 raise ValueError(f"ensemble member {i} is a factored model; members score one logit")
-        if first.factored:
-            raise ValueError("ensemble member 0 is a factored model; members score one logit")
         self.members = nn.ModuleList(members)
 
     @property
