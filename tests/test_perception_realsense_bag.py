@@ -23,9 +23,9 @@ from pack_perception.realsense_bag import (
     open_recording,
     pair_nearest,
     read_realsense_bag,
-    read_recording,
     write_realsense_bag,
 )
+from pack_perception.realsense_reader import read_recording
 
 K = np.array([[300.0, 0, 79.5], [0, 300.0, 59.5], [0, 0, 1]])
 

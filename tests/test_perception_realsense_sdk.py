@@ -30,7 +30,8 @@ from pack_perception.conditioning import (
     condition_cloud,
     pose_matrix,
 )
-from pack_perception.realsense_bag import Intrinsics, RealSenseFrame, read_recording, write_realsense_bag
+from pack_perception.realsense_bag import Intrinsics, RealSenseFrame, write_realsense_bag
+from pack_perception.realsense_reader import read_recording
 from pack_perception.realsense_sdk import SdkPlayback, sdk_version, write_sdk_recording
 from pack_perception.sim_recording import Block, box_scene_frames
 
@@ -291,7 +292,7 @@ def test_the_reader_falls_back_to_pure_python_without_the_sdk(tmp_path: Path) ->
 import sys
 sys.modules["pyrealsense2"] = None  # this interpreter has no RealSense SDK
 from pack_perception.bags import BagError
-from pack_perception.realsense_bag import read_recording
+from pack_perception.realsense_reader import read_recording
 from pack_perception.realsense_sdk import sdk_version
 frames = list(read_recording({str(db3)!r}))
 print(sdk_version(), len(frames), len(frames[0].xyz))

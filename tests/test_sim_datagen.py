@@ -237,10 +237,13 @@ def test_variety_data_has_variants_order_prefixes_and_aimed_drops(tmp_path):
 
 def test_order_prefixes_packed_by_a_model_are_its_own_boxes(tmp_path):
     """--order-packer: the checkpoint packs the order prefixes through the cell's placement loop;
-    the dataset records which checkpoint (path and sha256), and a changed checkpoint is refused."""
-    from pack_cell.order_prefixes import ModelOrderPacker, checkpoint_tag
+    the dataset records which checkpoint (path and sha256), and a changed checkpoint is refused.
+    pack_sim finds the packer through its entry point (it does not import pack_cell)."""
+    from pack_cell.order_prefixes import ModelOrderPacker
+    from pack_sim.datagen.order_packers import order_packer_class
 
-    tag = checkpoint_tag("developed")
+    assert order_packer_class() is ModelOrderPacker
+    tag = ModelOrderPacker.tag("developed")
     config = DatasetConfig(
         labels="semantic",
         scenes=2,

@@ -31,5 +31,7 @@ setup(
             "pack_cell = pack_cell.bringup:main",
             "evaluate_affordance = pack_cell.evaluation.cli:main",
         ],
+        # data generation (pack_sim) finds the model order packer here, without importing pack_cell
+        "pack_sim.order_packers": ["model = pack_cell.order_prefixes:ModelOrderPacker"],
     },
 )

@@ -56,7 +56,8 @@ from pack_perception.conditioning import (
     condition_cloud,
     pose_matrix,
 )
-from pack_perception.realsense_bag import READERS, is_realsense_recording, read_recording
+from pack_perception.realsense_bag import is_realsense_recording
+from pack_perception.realsense_reader import READERS, read_recording
 from pack_perception.realsense_sdk import sdk_version
 
 SOURCES = ("topic", "bag", "realsense_bag")

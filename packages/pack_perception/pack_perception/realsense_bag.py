@@ -23,7 +23,7 @@ colour camera removed (the SDK's occlusion heuristic), coloured from the colour 
 time; points that miss the colour image are dropped. So this reader and the SDK's
 (``pack_perception.realsense_sdk``) give the same cloud for the same recording.
 
-``read_recording`` picks the SDK where pyrealsense2 is installed and this reader elsewhere.
+``realsense_reader.read_recording`` picks the SDK where pyrealsense2 is installed and this reader elsewhere.
 ``write_realsense_bag`` writes a ROS 1 .bag in the SDK's own layout (what the recorder writes up to
 2.57), which pyrealsense2 2.59 plays back frame for frame; the current recorder writes .db3 only.
 """
@@ -47,7 +47,6 @@ from pack_perception.bags import BagError
 
 DEFAULT_DEPTH_UNITS = 0.001
 FILE_VERSION = 4  # librealsense's ROS 1 recording format, as 2.55-2.57 write it
-READERS = ("auto", "sdk", "python")
 DEVICE_NAME = "Simulated RealSense (pack_perception)"
 DEVICE_SERIAL = "000000000000"  # a recording's device needs one for the SDK's pipeline to pick it
 
@@ -694,18 +693,6 @@ def read_realsense_bag(path: str | Path) -> Iterator[RealSenseFrame]:
             yield RealSenseFrame(xyz, rgb, t, int(depth.size), number)
     finally:
         rec.close()
-
-
-def read_recording(path: str | Path, reader: str = "auto") -> Iterator[RealSenseFrame]:
-    """A RealSense recording's frames: with the RealSense SDK (``sdk``), the pure-Python reader
-    (``python``), or the SDK where pyrealsense2 is installed and the pure-Python reader elsewhere."""
-    from pack_perception import realsense_sdk
-
-    if reader not in READERS:
-        raise BagError(f"reader must be one of {READERS}, got {reader!r}")
-    if reader == "sdk" or (reader == "auto" and realsense_sdk.sdk_version() is not None):
-        return realsense_sdk.read_sdk_recording(path)
-    return read_realsense_bag(path)
 
 
 # --- writing: a ROS 1 .bag in the SDK's layout --------------------------------------------------------

@@ -9,61 +9,18 @@ the footprint, z the height, all in the box frame's axes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from dataclasses import replace
 
-from pack_sim.geometry import footprint_radius
-
-ShapeKind = Literal[
-    "box", "cylinder", "bottle", "sphere", "ellipsoid", "pear", "strawberry", "banana", "bag", "mesh"
-]
-RGB = tuple[int, int, int]
-
-
-class UnknownItemError(KeyError):
-    """Raised for an item name that is not in the catalogue; the message lists the known names."""
-
-    def __str__(self) -> str:  # KeyError would otherwise print the repr with quotes
-        return str(self.args[0])
-
-
-@dataclass(frozen=True)
-class ItemSpec:
-    """One catalogue entry: labels, physical size and mass, and how to draw it."""
-
-    name: str
-    hard: bool
-    stackable: bool
-    size: tuple[float, float, float]  # x, y, z extents of the resting pose (m)
-    mass: float  # kg
-    shape: ShapeKind
-    colors: tuple[RGB, ...]  # base colour first, then print / accent colours
-    novel: bool = False  # held out of training data
-    ycb_id: str = ""  # YCB folder name (e.g. "003_cracker_box") for the real-model loader
-    friction: float = 0.6
-    extra: dict[str, float] = field(default_factory=dict)  # shape-specific parameters
-    mesh_path: str = ""  # a user's own mesh file (catalogue file), instead of the generator
-    mesh_pose: str = "auto"  # auto (most stable resting pose), as_is, or "rx,ry,rz" degrees
-    mesh_scale: float = 1.0  # metres per mesh unit
-
-    @property
-    def label(self) -> str:
-        """Human-readable labels, e.g. 'hard stackable'."""
-        return label_text(self.hard, self.stackable)
-
-    @property
-    def height(self) -> float:
-        return self.size[2]
-
-    @property
-    def footprint_radius(self) -> float:
-        return footprint_radius(self.size)
-
-
-def label_text(hard: bool, stackable: bool) -> str:
-    """The table 2.1 labels as text, e.g. 'hard stackable'."""
-    return f"{'hard' if hard else 'soft'} {'stackable' if stackable else 'nonstackable'}"
-
+from pack_sim.assets import variants
+from pack_sim.assets.item_spec import (  # noqa: F401 - the catalogue's vocabulary, re-exported
+    RGB,
+    VARIANT_SEPARATOR,
+    ItemSpec,
+    ShapeKind,
+    UnknownItemError,
+    family_of,
+    label_text,
+)
 
 # Base colour first, then print / accent colours (what the procedural textures are painted with).
 COLOURS: dict[str, tuple[RGB, ...]] = {
@@ -236,8 +193,6 @@ def get_item(name: str, catalogue: dict[str, ItemSpec] | None = None) -> ItemSpe
         pass
     family, sep, k = name.partition(VARIANT_SEPARATOR)
     if sep and family in cat:
-        from pack_sim.assets import variants
-
         if k.isdigit():
             return variants.variant_spec(cat[family], int(k))
         if k.startswith("solid_"):
@@ -246,12 +201,3 @@ def get_item(name: str, catalogue: dict[str, ItemSpec] | None = None) -> ItemSpe
         f"unknown item {name!r}; known items: {', '.join(sorted(cat))} (and their variants, "
         f"e.g. {next(iter(sorted(cat)))}{VARIANT_SEPARATOR}3)"
     ) from None
-
-
-VARIANT_SEPARATOR = "~"
-"""``apple~7``: variant 7 of the apple family (see pack_sim.assets.variants)."""
-
-
-def family_of(name: str) -> str:
-    """``apple~7`` -> ``apple``; a family name stays as it is."""
-    return name.split(VARIANT_SEPARATOR, 1)[0]

@@ -19,7 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pack_sim.assets.catalogue import RGB, VARIANT_SEPARATOR, ItemSpec
+from pack_sim.assets.item_spec import RGB, VARIANT_SEPARATOR, ItemSpec
 
 VARIANTS_PER_FAMILY = 32
 """Variant numbers 0..31 exist for every generated family (assets are cached per variant)."""

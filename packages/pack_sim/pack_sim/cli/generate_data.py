@@ -43,9 +43,9 @@ def packer_tag(checkpoint: str) -> str:
     """The --order-packer checkpoint as the dataset records it (path and sha256 prefix)."""
     if not checkpoint:
         return ""
-    from pack_cell.order_prefixes import checkpoint_tag
+    from pack_sim.datagen.order_packers import order_packer_class
 
-    return checkpoint_tag(checkpoint)
+    return order_packer_class().tag(checkpoint)
 
 
 def catalogue_pool(catalogue: str, variety: bool = False) -> dict:

@@ -41,6 +41,7 @@ from pack_sim.datagen.dataset import (
     validate_shard_arrays,
     write_shard,
 )
+from pack_sim.datagen.order_packers import OrderPacker, order_packer_class
 from pack_sim.datagen.proposals import applicable_kinds, nearest_point, propose
 from pack_sim.geometry import footprint_half_extents
 from pack_sim.labels import judge_trial, label_of
@@ -129,19 +130,15 @@ def with_variants(
     return [variant_name(n, int(rng.choice(variants))) if n in CATALOGUE else n for n in names]
 
 
-_ORDER_PACKER: tuple[str, object] | None = None  # per worker process: (tag, ModelOrderPacker)
+_ORDER_PACKER: tuple[str, OrderPacker] | None = None  # per worker process: (tag, packer)
 
 
-def order_packer(tag: str):
-    """The checkpoint that packs model order prefixes, loaded once per process. It packs through
-    the cell's placement loop, so it lives in pack_cell, imported only for such datasets."""
+def order_packer(tag: str) -> OrderPacker:
+    """The checkpoint that packs model order prefixes, loaded once per process (the ``model``
+    entry point of ``pack_sim.order_packers``: it packs through the cell's placement loop)."""
     global _ORDER_PACKER
     if _ORDER_PACKER is None or _ORDER_PACKER[0] != tag:
-        try:
-            from pack_cell.order_prefixes import ModelOrderPacker
-        except ImportError as exc:  # pragma: no cover - pack_cell is part of this workspace
-            raise DatasetError(f"order_packer needs the pack_cell package: {exc}") from exc
-        _ORDER_PACKER = (tag, ModelOrderPacker(tag))
+        _ORDER_PACKER = (tag, order_packer_class()(tag))
     return _ORDER_PACKER[1]
 
 
