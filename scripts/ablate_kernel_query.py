@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pack_affordance.checkpoint import load_checkpoint
 from pack_affordance.cli.train import load_config
-from pack_affordance.inference import dense_affordance
-from pack_affordance.model import ModelConfig
-from pack_affordance.training import TrainConfig, train
-from pack_affordance.training_data import TrialSet, load_datasets, split_scenes
+from pack_affordance.inference.predictor import dense_affordance
+from pack_affordance.network.checkpoint import load_checkpoint
+from pack_affordance.network.model import ModelConfig
+from pack_affordance.training.data import TrialSet, load_datasets, split_scenes
+from pack_affordance.training.loop import TrainConfig, train
 from pack_sim.geometry import wall_gaps
 from pack_sim.packing_sim import PackingSim
 

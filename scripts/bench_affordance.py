@@ -35,11 +35,11 @@ import torch
 from bench_foundation import machine
 from torch.utils.flop_counter import FlopCounterMode
 
-from pack_affordance.checkpoint import load_checkpoint, resolve_checkpoint
-from pack_affordance.inference import AffordancePredictor, dense_affordance
-from pack_affordance.model import AffordanceNet, head_macs, parameter_count, with_kernel_lattice
-from pack_affordance.training import TrainConfig, batch_loss
-from pack_affordance.training_data import load_dataset, make_batch
+from pack_affordance.inference.predictor import AffordancePredictor, dense_affordance
+from pack_affordance.network.checkpoint import load_checkpoint, resolve_checkpoint
+from pack_affordance.network.model import AffordanceNet, head_macs, parameter_count, with_kernel_lattice
+from pack_affordance.training.data import load_dataset, make_batch
+from pack_affordance.training.loop import TrainConfig, batch_loss
 
 YAWS = {1: (0.0,), 2: (0.0, np.pi / 2)}
 

@@ -18,9 +18,9 @@ import argparse
 import numpy as np
 from tqdm import tqdm
 
-from pack_affordance.checkpoint import load_checkpoint, resolve_checkpoint
-from pack_affordance.inference import dense_affordance
-from pack_affordance.model import with_kernel_lattice
+from pack_affordance.inference.predictor import dense_affordance
+from pack_affordance.network.checkpoint import load_checkpoint, resolve_checkpoint
+from pack_affordance.network.model import with_kernel_lattice
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 
 

@@ -4,7 +4,7 @@
 The members keep their weights; the new checkpoint holds each one's config and weights and names
 its source (path, sha256, the training run's info). It loads wherever a checkpoint does (the
 affordance node's `checkpoint`, `evaluate_affordance --developed`, `validate_affordance`), and
-each prediction costs one scene backbone and kernel pass per member (pack_affordance.ensemble).
+each prediction costs one scene backbone and kernel pass per member (pack_affordance.network.ensemble).
 
     .venv/bin/python scripts/make_ensemble.py developed out/train/developed_seed1/best.pt \\
         --out out/ensemble.pt --validate data/variety
@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from pack_affordance.checkpoint import CheckpointError, resolve_checkpoint, save_ensemble
 from pack_affordance.cli.validate import validate
+from pack_affordance.network.checkpoint import CheckpointError, resolve_checkpoint, save_ensemble
 
 
 def main() -> None:

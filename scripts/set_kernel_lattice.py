@@ -2,7 +2,7 @@
 """A checkpoint's network with the kernel reading its scene through a lattice (or exactly again).
 
 `ModelConfig.kernel_lattice` changes how the kernel points find their scene features
-(pack_affordance.lattice), not the weights: a network trained with the exact read keeps its
+(pack_affordance.network.lattice), not the weights: a network trained with the exact read keeps its
 weights and reads through the lattice, and the validation metrics say whether that changed what
 it learned. With --validate both reads are validated on the dataset's held-out scenes and the
 figures are stored in the new checkpoint's info (`kernel_lattice`), beside the source checkpoint's
@@ -19,9 +19,9 @@ import hashlib
 import tempfile
 from pathlib import Path
 
-from pack_affordance.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
 from pack_affordance.cli.validate import validate
-from pack_affordance.model import with_kernel_lattice
+from pack_affordance.network.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
+from pack_affordance.network.model import with_kernel_lattice
 
 
 def main() -> None:

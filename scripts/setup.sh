@@ -64,7 +64,7 @@ else
   log "venv up to date"
 fi
 # The compiled point kernels, into numba's cache (seconds the first time, then a cache check).
-"$VENV/bin/python" -c "from pack_affordance.point_kernels import warm_up; warm_up()"
+"$VENV/bin/python" -c "from pack_affordance.network.point_kernels import warm_up; warm_up()"
 
 # --- 3. Vulkan for SAPIEN's renderer -----------------------------------------------------
 vulkan_ok() {

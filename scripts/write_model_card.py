@@ -19,9 +19,9 @@ from pathlib import Path
 
 from bench_foundation import machine
 
-from pack_affordance.checkpoint import load_checkpoint, shipped_checkpoint
 from pack_affordance.cli.validate import validate
-from pack_affordance.model import parameter_count
+from pack_affordance.network.checkpoint import load_checkpoint, shipped_checkpoint
+from pack_affordance.network.model import parameter_count
 from pack_msgs_py.cloud_files import atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]

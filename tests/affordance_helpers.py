@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pack_affordance.model import ModelConfig, SALayer
+from pack_affordance.network.model import ModelConfig, SALayer
 
 SMALL = ModelConfig(
     f1=32,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
+from pack_affordance.training.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
 
 
 def floor_cloud(n: int = 4000) -> np.ndarray:

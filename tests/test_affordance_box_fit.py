@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from pack_affordance.box_fit import WALL_MARGIN, footprint_extent, inside_walls
-from pack_affordance.checkpoint import shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor, dense_affordance
+from pack_affordance.inference.box_fit import footprint_extent, inside_walls
+from pack_affordance.inference.defaults import WALL_MARGIN
+from pack_affordance.inference.predictor import AffordancePredictor, dense_affordance
+from pack_affordance.network.checkpoint import shipped_checkpoint
 from pack_msgs_py.box import BoxSpec
 
 BOX = BoxSpec()  # 0.4 x 0.4 m inside

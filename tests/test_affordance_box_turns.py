@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from pack_affordance.box_fit import quarter_turn
-from pack_affordance.checkpoint import shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor, dense_affordance
-from pack_affordance.placement_scoring import ScoringConfig
+from pack_affordance.inference.box_fit import quarter_turn
+from pack_affordance.inference.predictor import AffordancePredictor, dense_affordance
+from pack_affordance.inference.scoring import ScoringConfig
+from pack_affordance.network.checkpoint import shipped_checkpoint
 from pack_msgs_py.box import BoxSpec
 
 YAWS = (0.0, math.pi / 2)

@@ -155,7 +155,7 @@ def test_training_on_several_datasets_holds_out_shards_of_each(tiny_dataset, sma
 
 
 def test_concatenated_trial_sets_keep_every_scene_its_item(tiny_dataset):
-    from pack_affordance.training_data import concat_trial_sets, load_dataset
+    from pack_affordance.training.data import concat_trial_sets, load_dataset
 
     data, _ = load_dataset(tiny_dataset, progress=False)
     halves = [data.subset(np.arange(5, 10)), data.subset(np.arange(0, 5))]
@@ -255,9 +255,9 @@ def test_training_refuses_data_with_one_class_only(tiny_dataset, tmp_path):
 
     import numpy as np
 
-    from pack_affordance.model import ModelConfig
-    from pack_affordance.training import TrainConfig, train
-    from pack_affordance.training_data import load_dataset
+    from pack_affordance.network.model import ModelConfig
+    from pack_affordance.training.data import load_dataset
+    from pack_affordance.training.loop import TrainConfig, train
 
     data, _ = load_dataset(tiny_dataset, progress=False)
     negative = dataclasses.replace(data, label=np.zeros_like(data.label))

@@ -1,4 +1,4 @@
-"""Ensembles (pack_affordance.ensemble): the mean of their members' logits wherever a network scores,
+"""Ensembles (pack_affordance.network.ensemble): the mean of their members' logits wherever a network scores,
 one checkpoint on disk, and clear errors for members that cannot score together."""
 
 from __future__ import annotations
@@ -10,12 +10,17 @@ import pytest
 import torch
 from affordance_helpers import SMALL
 
-from pack_affordance.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, save_ensemble
-from pack_affordance.ensemble import EnsembleNet
-from pack_affordance.inference import AffordancePredictor, dense_affordance
-from pack_affordance.model import AffordanceNet, ModelConfig
-from pack_affordance.training import evaluate
-from pack_affordance.training_data import load_dataset
+from pack_affordance.inference.predictor import AffordancePredictor, dense_affordance
+from pack_affordance.network.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    save_checkpoint,
+    save_ensemble,
+)
+from pack_affordance.network.ensemble import EnsembleNet
+from pack_affordance.network.model import AffordanceNet, ModelConfig
+from pack_affordance.training.data import load_dataset
+from pack_affordance.training.loop import evaluate
 
 YAWS = (0.0, math.pi / 2)
 

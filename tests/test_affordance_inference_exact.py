@@ -15,9 +15,14 @@ import numpy as np
 import pytest
 import torch
 
-from pack_affordance.checkpoint import load_checkpoint, shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor, dense_affordance, subsample, top_k_positions
-from pack_affordance.model import AffordanceNet, input_features, with_kernel_lattice, yaw_rotate
+from pack_affordance.inference.predictor import (
+    AffordancePredictor,
+    dense_affordance,
+    subsample,
+    top_k_positions,
+)
+from pack_affordance.network.checkpoint import load_checkpoint, shipped_checkpoint
+from pack_affordance.network.model import AffordanceNet, input_features, with_kernel_lattice, yaw_rotate
 from pack_sim.assets.item_cloud import item_cloud
 
 # --- the reference: today's code path, unoptimised -------------------------------------------
@@ -268,7 +273,7 @@ CASES = [(11, "sugar_box", "developed"), (12, "apple", "baseline"), (13, "chips_
 
 def exact_read(model: AffordanceNet) -> AffordanceNet:
     """The network with the kernel's exact three-nearest read, the one the reference knows: the
-    lattice read (pack_affordance.lattice) is a different function, tested on its own."""
+    lattice read (pack_affordance.network.lattice) is a different function, tested on its own."""
     return with_kernel_lattice(model, 0.0) if model.config.kernel_lattice else model
 
 

@@ -1,4 +1,4 @@
-"""The kernel's lattice read (pack_affordance.lattice): what it computes, and that it is one function
+"""The kernel's lattice read (pack_affordance.network.lattice): what it computes, and that it is one function
 whichever way it is indexed and whatever else is read with it."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from pack_affordance import lattice
-from pack_affordance.lattice import lattice_read
-from pack_affordance.point_kernels import lattice_layout
-from pack_affordance.point_ops import three_nn_interpolate
+from pack_affordance.network import lattice
+from pack_affordance.network.lattice import lattice_read
+from pack_affordance.network.point_kernels import lattice_layout
+from pack_affordance.network.point_ops import three_nn_interpolate
 
 
 def centres_and_values(seed: int, n: int = 200, channels: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
@@ -84,7 +84,7 @@ def test_spacing_must_be_positive():
 
 def test_the_read_is_not_a_weight():
     """with_kernel_lattice keeps every weight; back at spacing 0 the network is the exact one again."""
-    from pack_affordance.model import AffordanceNet, ModelConfig, with_kernel_lattice
+    from pack_affordance.network.model import AffordanceNet, ModelConfig, with_kernel_lattice
 
     torch.manual_seed(0)
     exact = AffordanceNet(ModelConfig()).eval()

@@ -10,15 +10,20 @@ import torch
 from affordance_helpers import SMALL
 from scipy.spatial import cKDTree
 
-from pack_affordance import augment
-from pack_affordance.augment import AugmentConfig
-from pack_affordance.box_fit import quarter_turn
-from pack_affordance.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
-from pack_affordance.inference import CloudInputError, Heatmap, dense_affordance, top_k_positions
-from pack_affordance.metrics import average_precision, binary_metrics
-from pack_affordance.model import AffordanceNet, ModelConfig, yaw_rotate
-from pack_affordance.training import batch_loss, positive_weight
-from pack_affordance.training_data import load_dataset, make_batch, split_scenes
+from pack_affordance.inference.box_fit import quarter_turn
+from pack_affordance.inference.predictor import CloudInputError, Heatmap, dense_affordance, top_k_positions
+from pack_affordance.network.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    read_checkpoint,
+    save_checkpoint,
+)
+from pack_affordance.network.model import AffordanceNet, ModelConfig, yaw_rotate
+from pack_affordance.training import augment
+from pack_affordance.training.augment import AugmentConfig
+from pack_affordance.training.data import load_dataset, make_batch, split_scenes
+from pack_affordance.training.loop import batch_loss, positive_weight
+from pack_affordance.training.metrics import average_precision, binary_metrics
 from pack_msgs_py.box import BoxSpec
 
 
@@ -208,8 +213,8 @@ def test_a_factored_network_learns_trials_and_the_rule_at_dense_points(tiny_data
     """Rule points carry the rule's verdict at the item's expected rest there (computed from the
     unaugmented cloud), are among the points the backbone sees, and a factored network fits both
     its trials' scores and those points."""
-    from pack_affordance.rule_targets import rule_targets
-    from pack_affordance.training import training_loss_sum
+    from pack_affordance.training.loop import training_loss_sum
+    from pack_affordance.training.rule_targets import rule_targets
 
     data, _ = load_dataset(tiny_dataset, progress=False)
     config = ModelConfig.from_dict({**SMALL.to_dict(), "factored": True})
@@ -293,7 +298,7 @@ def test_score_yaws_equals_score_with_every_query_at_each_yaw(scene, apple, kern
     the same logits as the trial-scoring path with the yaw repeated per query; so does its
     unfused form (what runs while gradients are recorded); with and without the query position
     in the kernel MLP, with the factored critic, and with the kernel reading a lattice."""
-    from pack_affordance import model as model_module
+    from pack_affordance.network import model as model_module
 
     model = small_model(kernel_query=kernel_query, factored=factored, kernel_lattice=lattice)
     if kernel_query or factored or lattice:  # random batch-norm statistics, so the folding is exercised
@@ -348,7 +353,7 @@ def test_compile_is_opt_in_and_reaches_the_kernel_head(monkeypatch, scene, apple
     nothing is compiled. torch.compile is stubbed here (a real compile takes tens of seconds; see
     the PACK_TEST_COMPILE test below)."""
     from pack_affordance.cli import predict as predict_cli
-    from pack_affordance.inference import AffordancePredictor
+    from pack_affordance.inference.predictor import AffordancePredictor
     from pack_msgs_py.cloud_files import CloudFile, save_cloud
 
     compiled = []
@@ -377,7 +382,7 @@ def test_compile_is_opt_in_and_reaches_the_kernel_head(monkeypatch, scene, apple
     not os.environ.get("PACK_TEST_COMPILE"), reason="set PACK_TEST_COMPILE=1 (compiles, ~30 s)"
 )
 def test_compiled_predictor_gives_the_eager_heatmap(scene, apple, tmp_path):
-    from pack_affordance.inference import AffordancePredictor
+    from pack_affordance.inference.predictor import AffordancePredictor
 
     path = save_checkpoint(tmp_path / "m.pt", small_model())
     eager = AffordancePredictor(path).predict(scene.xyz, scene.rgb, apple.xyz, apple.rgb, (0.0, np.pi / 2))
@@ -388,7 +393,7 @@ def test_compiled_predictor_gives_the_eager_heatmap(scene, apple, tmp_path):
 
 
 def test_a_factored_score_is_the_product_of_its_two_probabilities():
-    from pack_affordance.model import score_logit
+    from pack_affordance.network.model import score_logit
 
     parts = torch.tensor([[0.3, -1.2], [4.0, 2.5], [-30.0, 40.0], [60.0, 60.0]])
     p = torch.sigmoid(score_logit(parts))

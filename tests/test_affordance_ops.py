@@ -7,9 +7,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from pack_affordance import point_kernels, point_ops
-from pack_affordance.lattice import lattice_read
-from pack_affordance.point_ops import (
+from pack_affordance.network import point_kernels, point_ops
+from pack_affordance.network.lattice import lattice_read
+from pack_affordance.network.point_ops import (
     ball_query,
     farthest_point_sample,
     gather_points,
@@ -17,7 +17,7 @@ from pack_affordance.point_ops import (
     three_nn_interpolate,
     three_nn_weights,
 )
-from pack_affordance.pointnet2 import FeaturePropagation, SetAbstraction, max_pool, mlp_tail, run_tail
+from pack_affordance.network.pointnet2 import FeaturePropagation, SetAbstraction, max_pool, mlp_tail, run_tail
 
 
 def reference_fps(xyz: np.ndarray, k: int, start: int = 0) -> list[int]:

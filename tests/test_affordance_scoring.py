@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from pack_affordance.checkpoint import shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor
-from pack_affordance.placement_scoring import (
+from pack_affordance.inference.predictor import AffordancePredictor
+from pack_affordance.inference.scoring import (
     PlacementScorer,
     ReceivedCloud,
     ScoringConfig,
     cloud_problem,
     pair_problem,
 )
+from pack_affordance.network.checkpoint import shipped_checkpoint
 from pack_msgs_py.pointcloud2 import Cloud
 
 

@@ -8,11 +8,11 @@ import pytest
 import torch
 from affordance_helpers import SMALL
 
-from pack_affordance.checkpoint import load_checkpoint, save_checkpoint
-from pack_affordance.model import AffordanceNet, ModelConfig
-from pack_affordance.semantic_aux import BOX, FIELD_RANGE, HARD, SOFT, class_distances, point_classes
-from pack_affordance.training import batch_loss, model_outputs, training_loss_sum
-from pack_affordance.training_data import load_dataset, make_batch
+from pack_affordance.network.checkpoint import load_checkpoint, save_checkpoint
+from pack_affordance.network.model import AffordanceNet, ModelConfig
+from pack_affordance.network.semantic_aux import BOX, FIELD_RANGE, HARD, SOFT, class_distances, point_classes
+from pack_affordance.training.data import load_dataset, make_batch
+from pack_affordance.training.loop import batch_loss, model_outputs, training_loss_sum
 
 
 def test_point_classes_follow_each_points_item():

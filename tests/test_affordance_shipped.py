@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pack_affordance.checkpoint import CheckpointError, load_checkpoint, shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor
+from pack_affordance.inference.predictor import AffordancePredictor
+from pack_affordance.network.checkpoint import CheckpointError, load_checkpoint, shipped_checkpoint
 
 
 @pytest.mark.parametrize(

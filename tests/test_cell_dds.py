@@ -39,6 +39,15 @@ pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures
 RELIABLE_10 = 10
 
 
+def _mapped_libraries(pid: int) -> set[str]:
+    """The shared objects a process has mapped now (empty once it has exited)."""
+    try:
+        maps = Path(f"/proc/{pid}/maps").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return set()
+    return {line.split()[-1] for line in maps.splitlines() if ".so" in line}
+
+
 def _reliable() -> object:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -57,10 +66,19 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
         report_dir=str(tmp_path / "reports"),
         exit_when_done=True,
     )
-    assert listener.spin_until(lambda: bool(results), 180.0), cell.log(packer)
+    libraries: set[str] = set()  # what the packer process has mapped, sampled while it packs
+
+    def done() -> bool:
+        libraries.update(_mapped_libraries(packer.proc.pid))
+        return bool(results)
+
+    assert listener.spin_until(done, 180.0), cell.log(packer)
     packed = [from_string_msg(m, PackedItem) for m in items]
     result = from_string_msg(results[0], OrderResult)
     assert [p.item for p in packed] == ["cracker_box", "apple", "chips_can"]
+    # The packer only reads and draws heatmaps: it never loads torch (nor SAPIEN), figures included.
+    assert any("rclpy" in lib or "rcl" in Path(lib).name for lib in libraries), sorted(libraries)[:5]
+    assert not [lib for lib in libraries if "torch" in lib or "sapien" in lib]
     assert result.completed and [p.item for p in result.items] == [p.item for p in packed]
     first, second, third = packed
     assert all(p.placed and p.attempts >= 1 and 0.0 <= p.score <= 1.0 for p in packed)

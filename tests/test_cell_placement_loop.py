@@ -7,11 +7,20 @@ import math
 
 import pytest
 
-from pack_affordance.checkpoint import shipped_checkpoint
-from pack_affordance.inference import AffordancePredictor
+from pack_affordance.inference.defaults import PlacementSettings
+from pack_affordance.inference.predictor import AffordancePredictor
+from pack_affordance.network.checkpoint import shipped_checkpoint
 from pack_cell.evaluation.placers import ModelPlacer
 from pack_cell.judgement import judge_placement
-from pack_cell.placement_loop import PlacementFailed, pack_order, place_item
+from pack_cell.placement_loop import (
+    BOX_FULL,
+    PlacementFailed,
+    box_full,
+    failed_item,
+    pack_cell_order,
+    pack_order,
+    place_item,
+)
 from pack_cell.sim_cell import SimCell
 from pack_msgs_py.payloads import PlacementCommand, PlacementResult
 from pack_sim.assets.catalogue import UnknownItemError, get_item
@@ -25,7 +34,9 @@ def predictor() -> AffordancePredictor:
 
 def test_an_order_is_packed_and_every_item_judged(sim, predictor) -> None:
     sim.reset(21, [], "semantic")
-    results = pack_order(SimCell(sim, predictor), ["sugar_box", "apple", "chips_can"], retries=1, seed=21)
+    results = pack_cell_order(
+        SimCell(sim, predictor), ["sugar_box", "apple", "chips_can"], retries=1, seed=21
+    )
     items = [item for item, _ in results]
     assert [i.item for i in items] == ["sugar_box", "apple", "chips_can"] and all(i.placed for i in items)
     assert len(sim.item_states()) == 3
@@ -41,7 +52,7 @@ def test_an_order_is_packed_and_every_item_judged(sim, predictor) -> None:
         assert item.predict_s > 0 and item.total_s >= item.predict_s + item.place_s
         assert step.prediction.heatmap is not None
     with pytest.raises(UnknownItemError, match="durian"):
-        pack_order(SimCell(sim, predictor), ["apple", "durian"])
+        pack_cell_order(SimCell(sim, predictor), ["apple", "durian"])
     assert len(sim.item_states()) == 3  # nothing placed before the unknown item was found
 
 
@@ -50,7 +61,7 @@ def test_the_evaluation_and_the_packer_judge_a_placement_alike(sim, predictor) -
     sim.reset(4, ["sugar_box", "orange", "chips_can"], "semantic")
     placement = ModelPlacer("developed", predictor).place(sim, "peach", seed=4)
     sim.reset(4, ["sugar_box", "orange", "chips_can"], "semantic")  # the same scene again
-    item = place_item(SimCell(sim, predictor, top_k=1), 0, "peach", seed=4).packed_item("o")
+    item = place_item(SimCell(sim, predictor, PlacementSettings(k=1)), 0, "peach", seed=4).packed_item("o")
     assert (item.x, item.y) == pytest.approx(placement.xy)
     assert (item.ms, item.md) == (placement.distances.ms, placement.distances.md)
     assert (item.plausible, item.clause) == (placement.plausible, placement.clause)
@@ -112,9 +123,45 @@ class _SilentCell:
 
 def test_an_item_without_prediction_is_reported_and_the_order_goes_on(sim) -> None:
     cell = _SilentCell(sim)
-    results = pack_order(cell, ["apple", "orange"], order_id="quiet")
+    results = pack_cell_order(cell, ["apple", "orange"], order_id="quiet")
     assert [(i.item, i.placed, i.error) for i, _ in results] == [
         ("apple", False, "no prediction"),
         ("orange", False, "no prediction"),
     ]
     assert all(step is None for _, step in results)
+
+
+def test_the_order_loop_stops_records_the_rest_and_resumes() -> None:
+    """pack_order's hooks: a stop after an item (the box is full) or before one (the simulator
+    restarted) records every later item through not_packed; start resumes mid-order; on_item sees
+    every record in order."""
+    items = ["a", "b", "c", "d"]
+    seen: list[tuple[int, str]] = []
+    records, stop = pack_order(
+        items,
+        lambda i, name: f"placed {name}",
+        stop_after=lambda record: "full" if record == "placed b" else "",
+        not_packed=lambda i, name, why: f"{name} not packed: {why}",
+        on_item=lambda i, record: seen.append((i, record)),
+    )
+    assert records == ["placed a", "placed b", "c not packed: full", "d not packed: full"] and stop == "full"
+    assert [i for i, _ in seen] == [0, 1, 2, 3] and [r for _, r in seen] == records
+    restarted = iter(["", "restarted"])
+    records, stop = pack_order(
+        items,
+        lambda i, name: name,
+        start=2,
+        stop_before=lambda: next(restarted),
+        not_packed=lambda i, name, why: f"{i}: {why}",
+    )
+    assert records == ["c", "3: restarted"] and stop == "restarted"
+    assert pack_order(items, lambda i, name: i) == ([0, 1, 2, 3], "")
+    with pytest.raises(ValueError, match="not_packed"):
+        pack_order(items, lambda i, name: name, stop_after=lambda r: "")
+
+
+def test_box_full_is_told_from_other_failures(sim) -> None:
+    spec = sim.library.spec("apple")
+    full = failed_item("o", 0, spec, f"{BOX_FULL}: none of 3 candidate(s) left apple in the box", 1.0)
+    assert box_full(full) == "the box is full"
+    assert box_full(failed_item("o", 0, spec, "no prediction", 1.0)) == ""

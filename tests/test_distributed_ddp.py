@@ -16,10 +16,10 @@ import numpy as np
 import torch
 from affordance_helpers import SMALL as SMALL_CONFIG
 
-from pack_affordance.distributed import rank_shards
-from pack_affordance.model import AffordanceNet
-from pack_affordance.training import TrainConfig, train_epoch_parts
-from pack_affordance.training_data import VALIDATION_EVERY, load_dataset
+from pack_affordance.network.model import AffordanceNet
+from pack_affordance.training.data import VALIDATION_EVERY, load_dataset
+from pack_affordance.training.distributed import rank_shards
+from pack_affordance.training.loop import TrainConfig, train_epoch_parts
 from pack_sim.datagen.dataset import Manifest
 
 BIN = Path(sys.executable).parent
@@ -30,10 +30,10 @@ RANK_SCRIPT = textwrap.dedent(
     import json, sys
     from pathlib import Path
     import torch
-    from pack_affordance import distributed as dm
-    from pack_affordance.model import AffordanceNet, ModelConfig
-    from pack_affordance.training import TrainConfig, train_epoch_parts
-    from pack_affordance.training_data import VALIDATION_EVERY, load_dataset
+    from pack_affordance.training import distributed as dm
+    from pack_affordance.network.model import AffordanceNet, ModelConfig
+    from pack_affordance.training.loop import TrainConfig, train_epoch_parts
+    from pack_affordance.training.data import VALIDATION_EVERY, load_dataset
     from pack_sim.datagen.dataset import Manifest
     from torch.nn.parallel import DistributedDataParallel
 

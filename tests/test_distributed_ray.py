@@ -135,7 +135,7 @@ def test_the_nodes_and_the_default_paths_never_import_ray():
         "import sys\n"
         "import pack_affordance.affordance_node, pack_sim.sim_node, pack_cell.packer_node\n"
         "import pack_sim.cli.generate_data, pack_sim.datagen.generator, pack_cell.evaluation.cli\n"
-        "off = ('ray', 'pack_sim.datagen.ray_engine', 'pack_affordance.distributed')\n"
+        "off = ('ray', 'pack_sim.datagen.ray_engine', 'pack_affordance.training.distributed')\n"
         "bad = [m for m in sys.modules if m in off or m.startswith('ray.')]\n"
         "assert not bad, bad\n"
     )
@@ -146,9 +146,9 @@ def test_the_nodes_and_the_default_paths_never_import_ray():
 def test_evaluation_placements_on_the_cluster_equal_the_local_ones(cluster, tmp_path):
     """evaluate_affordance --engine ray: the rates scenes and a whole order as Ray tasks give the
     very rows of the local run (same checkpoints, seed and torch threads)."""
-    from pack_affordance.checkpoint import resolve_checkpoint
+    from pack_affordance.network.checkpoint import resolve_checkpoint
     from pack_cell.evaluation.fanout import EvalSetup, RayRunner, build
-    from pack_cell.evaluation.orders import pack_order
+    from pack_cell.evaluation.orders import order_run
     from pack_cell.evaluation.rates import rate_scene
     from pack_msgs_py.box import BoxSpec
 
@@ -165,7 +165,7 @@ def test_evaluation_placements_on_the_cluster_equal_the_local_ones(cluster, tmp_
     ev, placers, order_placers = build(setup, tmp_path)
     local = [rate_scene(ev, placers, "held_out", i) for i in range(3)]
     order = ["sugar_box", "apple", "chips_can"]
-    local_order = pack_order(ev, order_placers["developed+retries"], order, 0)
+    local_order = order_run(ev, order_placers["developed+retries"], order, 0)
     runner = RayRunner(setup)  # joins the test cluster the fixture connected to
     try:
         assert list(runner.run_scenes("held_out", [0, 1, 2], list(placers))) == local

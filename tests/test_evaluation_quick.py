@@ -185,7 +185,7 @@ def test_a_new_developed_checkpoint_reruns_only_its_own_rows(report: Path, tmp_p
     random and oracle rows and places only with the new model, whose rows are then the baseline's."""
     import shutil
 
-    from pack_affordance.checkpoint import resolve_checkpoint
+    from pack_affordance.network.checkpoint import resolve_checkpoint
 
     first = json.loads((report / "results.json").read_text())["experiments"]
     lines = (report / "journal.jsonl").read_text().splitlines()

@@ -19,9 +19,11 @@ from typing import Any
 
 import pytest
 
+from pack_affordance.inference.defaults import DEFAULT_SETTINGS
 from pack_cell.bringup import nested, write_params_file
 from pack_cell.config import CellConfigError, load_cell_config, parse_cell_config
 from pack_cell.launch_plan import SIM_SCENE_CLOUD_TOPIC, cell_nodes
+from pack_cell.placement_loop import RETRIES
 from pack_msgs_py.names import SCENE_CLOUD_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -148,8 +150,11 @@ def test_launch_file_refuses_an_unknown_scene_source(monkeypatch) -> None:
 
 def test_config_file_given_to_the_launch_file_sets_the_box_and_defaults(monkeypatch, tmp_path) -> None:
     text = (ROOT / "packages/pack_cell/pack_cell/config/cell.yaml").read_text()
-    text = text.replace("inner_x: 0.4", "inner_x: 0.5").replace(
-        "default: pack_reports", "default: my_reports"
+    assert "box: {}" in text and "  affordance_node: {}" in text  # the shipped config: defaults
+    text = (
+        text.replace("box: {}", "box: {inner_x: 0.5}")
+        .replace("default: pack_reports", "default: my_reports")
+        .replace("  affordance_node: {}", "  affordance_node: {k: 7, yaws_deg: [0.0, 45.0]}")
     )
     (tmp_path / "cell.yaml").write_text(text)
     launched = _launch(monkeypatch, config=str(tmp_path / "cell.yaml"))
@@ -158,6 +163,20 @@ def test_config_file_given_to_the_launch_file_sets_the_box_and_defaults(monkeypa
             assert n["parameters"][0]["box.inner_x"] == 0.5
     packer = next(n for n in launched if n["executable"] == "packer_node")
     assert packer["parameters"][0]["report_dir"] == "my_reports"
+    assert packer["parameters"][0]["retries"] == RETRIES  # the argument's default is the node's
+    affordance = next(n for n in launched if n["executable"] == "affordance_node")
+    assert affordance["parameters"][0]["k"] == 7
+    # the in-process cell and the evaluation score with what the node gets
+    settings = load_cell_config(tmp_path / "cell.yaml").placement_settings()
+    assert (settings.k, settings.yaws_deg) == (7, (0.0, 45.0))
+    assert load_cell_config().placement_settings() == DEFAULT_SETTINGS
+
+
+def test_a_bad_scoring_override_in_the_config_is_refused_by_name(tmp_path) -> None:
+    text = (ROOT / "packages/pack_cell/pack_cell/config/cell.yaml").read_text()
+    (tmp_path / "cell.yaml").write_text(text.replace("  affordance_node: {}", "  affordance_node: {k: 0}"))
+    with pytest.raises(CellConfigError, match="affordance_node: k must be >= 1"):
+        load_cell_config(tmp_path / "cell.yaml")
 
 
 @pytest.mark.parametrize("source", SOURCES)

@@ -37,7 +37,7 @@ def test_rule_geometry_figures_and_judgement_import_without_sapien() -> None:
             "pack_sim.topview",
             "pack_msgs_py.box",
             "pack_msgs_py.poses",
-            "pack_affordance.figures",
+            "pack_affordance.inference.heatmap_figure",
             "pack_cell.judgement",
             "pack_cell.order_report",
             "pack_cell.launch_plan",

@@ -1,5 +1,5 @@
 # The developed model (thesis 2.4): xyz + rgb on the variety datasets' semantic labels, with camera
-# augmentation and auxiliary semantic heads (pack_affordance.semantic_aux): besides the trials'
+# augmentation and auxiliary semantic heads (pack_affordance.network.semantic_aux): besides the trials'
 # placement loss, the scene features learn each sampled point's class (box, hard, soft) and its
 # distance to the nearest hard and soft item, and the item's global feature its labels (hard,
 # stackable): the quantities the rule decides by, learned from geometry on variety data. The heads

@@ -1,7 +1,7 @@
-# The developed model with a factored score (pack_affordance.model.ModelConfig.factored): a
+# The developed model with a factored score (pack_affordance.network.model.ModelConfig.factored): a
 # stability logit learned from every trial's simulated outcome and a plausibility logit learned from
 # the trials that stayed put and from the rule at 32 more points of each scene per batch
-# (pack_affordance.rule_targets); the placement score is the product of the two probabilities.
+# (pack_affordance.training.rule_targets); the placement score is the product of the two probabilities.
 # train_affordance data/variety --config packages/pack_affordance/config/factored.yaml --out out/train/factored
 model:
   features: xyzrgb

@@ -52,15 +52,15 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from pack_affordance.box_fit import WALL_MARGIN
-from pack_affordance.checkpoint import resolve_checkpoint
-from pack_affordance.inference import AffordancePredictor
-from pack_affordance.placement_scoring import (
+from pack_affordance.inference import defaults
+from pack_affordance.inference.predictor import AffordancePredictor
+from pack_affordance.inference.scoring import (
     PlacementScorer,
     ReceivedCloud,
     ScoredPair,
     ScoringConfig,
 )
+from pack_affordance.network.checkpoint import resolve_checkpoint
 from pack_msgs_py import (
     BEST_PLACEMENT_TOPIC,
     BOX_FRAME,
@@ -103,11 +103,19 @@ PARAMETERS = (
         "Expected model input, xyzrgb or xyz; empty = whatever the checkpoint uses.",
         read_only=True,
     ),
-    Param("scene_points", 10000, "Scene points scored (larger clouds are subsampled, seeded); 0 = all."),
-    Param("item_points", 10000, "Item points used (larger clouds are subsampled, seeded); 0 = all."),
-    Param("k", 5, "Placements in the top-k PoseArray (distinct by min_distance)."),
-    Param("min_distance", 0.03, "Minimum xy distance (m) between top-k placements."),
-    Param("yaws_deg", [0.0, 90.0], "Item yaws scored (degrees); each point keeps its best yaw."),
+    Param(
+        "scene_points",
+        defaults.SCENE_POINTS,
+        "Scene points scored (larger clouds are subsampled, seeded); 0 = all.",
+    ),
+    Param(
+        "item_points",
+        defaults.ITEM_POINTS,
+        "Item points used (larger clouds are subsampled, seeded); 0 = all.",
+    ),
+    Param("k", defaults.TOP_K, "Placements in the top-k PoseArray (distinct by min_distance)."),
+    Param("min_distance", defaults.MIN_DISTANCE, "Minimum xy distance (m) between top-k placements."),
+    Param("yaws_deg", list(defaults.YAWS_DEG), "Item yaws scored (degrees); each point keeps its best yaw."),
     Param("device", "cpu", "Torch device: cpu or cuda.", read_only=True),
     Param("threads", 0, "Torch CPU threads; 0 = torch's default.", read_only=True),
     Param(
@@ -141,17 +149,17 @@ PARAMETERS = (
     Param("box_margin", 0.05, "Margin around the box (m) within which scene points count as in it."),
     Param(
         "keep_inside_walls",
-        True,
+        defaults.KEEP_INSIDE_WALLS,
         "Score 0 where the item's footprint (its cloud turned by the yaw) would cross the box's inner walls.",
     ),
     Param(
         "wall_margin",
-        WALL_MARGIN,
+        defaults.WALL_MARGIN,
         "Clearance (m) the footprint keeps from the inner walls (where keep_inside_walls applies).",
     ),
     Param(
         "box_turns",
-        1,
+        defaults.BOX_TURNS,
         "2 (4: square box) = scores averaged over the box turned by half (quarter) turns; 1.5-2x the time.",
     ),
     *box_parameter_table(),

@@ -14,9 +14,15 @@ from typing import Any
 
 import yaml
 
+from pack_affordance.inference.defaults import PlacementSettings
+from pack_cell.placement_loop import RETRIES
 from pack_msgs_py.box import BoxSpec
 
 NODES = ("sim_node", "affordance_node", "packer_node", "camera_node")
+
+CODE_DEFAULTS: dict[str, Any] = {"retries": RETRIES}
+"""Launch arguments whose default is the node's own (written once, in code): cell.yaml may leave
+their ``default`` out, and then the bring-ups and the evaluation get this one."""
 
 
 class CellConfigError(ValueError):
@@ -44,6 +50,19 @@ class CellConfig:
     def defaults(self) -> dict[str, Any]:
         return {name: a.default for name, a in self.arguments.items()}
 
+    @property
+    def retries(self) -> int:
+        """The packer's retries after an unstable drop (the ``retries`` launch argument)."""
+        return int(self.arguments["retries"].default) if "retries" in self.arguments else RETRIES
+
+    def placement_settings(self) -> PlacementSettings:
+        """The scoring settings the affordance node gets from this config (its defaults with the
+        config's ``nodes: affordance_node:`` overrides), for the in-process cell and the evaluation."""
+        try:
+            return PlacementSettings.from_parameters(self.node_parameters["affordance_node"])
+        except (TypeError, ValueError) as exc:
+            raise CellConfigError(f"{self.path}: nodes: affordance_node: {exc}") from exc
+
 
 def default_config_path() -> Path:
     """The shipped config (inside the package, so a venv and a colcon install find it alike)."""
@@ -70,18 +89,21 @@ def parse_cell_config(data: Any, path: str = "<config>") -> CellConfig:
     order = tuple(str(i) for i in _section(data, "thesis_order", list, path))
     arguments: dict[str, Argument] = {}
     for name, spec in _section(data, "arguments", Mapping, path).items():
-        if not isinstance(spec, Mapping) or "default" not in spec:
+        if not isinstance(spec, Mapping) or ("default" not in spec and name not in CODE_DEFAULTS):
             raise CellConfigError(f"{path}: argument {name!r} needs a default")
+        default = spec["default"] if "default" in spec else CODE_DEFAULTS[name]
         choices = tuple(str(c) for c in spec["choices"]) if "choices" in spec else None
-        if choices is not None and str(spec["default"]) not in choices:
-            raise CellConfigError(f"{path}: argument {name!r}: default {spec['default']!r} not in {choices}")
-        arguments[name] = Argument(name, spec["default"], str(spec.get("description", "")), choices)
+        if choices is not None and str(default) not in choices:
+            raise CellConfigError(f"{path}: argument {name!r}: default {default!r} not in {choices}")
+        arguments[name] = Argument(name, default, str(spec.get("description", "")), choices)
     nodes = _section(data, "nodes", Mapping, path)
     unknown = sorted(set(nodes) - set(NODES))
     if unknown:
         raise CellConfigError(f"{path}: unknown node(s) {unknown}; the cell's nodes are {list(NODES)}")
     node_parameters = {n: dict(nodes.get(n) or {}) for n in NODES}
-    return CellConfig(box, order, arguments, node_parameters, path)
+    config = CellConfig(box, order, arguments, node_parameters, path)
+    config.placement_settings()  # a bad override of the scoring settings fails here, named
+    return config
 
 
 def load_cell_config(path: str | Path | None = None) -> CellConfig:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_msgs_py.cloud_files import atomic_write
 from pack_msgs_py.payloads import PackedItem, SceneItemState
 
@@ -119,7 +119,7 @@ def save_packed_box_png(
     rgb: np.ndarray | None,
     state: Sequence[SceneItemState],
     items: Sequence[PackedItem],
-    box: BoxSpec | None = None,
+    box: BoxSpec = DEFAULT_BOX,
     title: str = "",
 ) -> Path:
     """The box from above after the order: the scene cloud, every item labelled with its class, and
@@ -127,7 +127,6 @@ def save_packed_box_png(
 
     from pack_sim.topview import frame_box_axes, new_figure, save_figure
 
-    box = box or BoxSpec()
     fig, ax = new_figure(figsize=(6.4, 6))
     order = np.argsort(xyz[:, 2])
     colours = np.asarray(rgb)[order] / 255.0 if rgb is not None else "0.6"

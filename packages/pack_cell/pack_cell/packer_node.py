@@ -30,11 +30,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from pack_affordance.figures import save_heatmap_png
-from pack_affordance.inference import Heatmap
+from pack_affordance.inference.heatmap import Heatmap
+from pack_affordance.inference.heatmap_figure import save_heatmap_png
 from pack_cell.order_journal import JournalError, OrderJournal
 from pack_cell.order_report import save_packed_box_png, write_order_report
-from pack_cell.placement_loop import BoxFull, PlacementFailed, Prediction, failed_item, place_item
+from pack_cell.placement_loop import (
+    RETRIES,
+    PlacementFailed,
+    Prediction,
+    box_full,
+    failed_item,
+    pack_order,
+    place_item,
+)
 from pack_msgs_py import (
     HEATMAP_TOPIC,
     ORDER_TOPIC,
@@ -96,7 +104,7 @@ PARAMETERS = (
     Param("report_dir", "pack_reports", "Folder for the order reports (one subfolder per order)."),
     Param(
         "retries",
-        2,
+        RETRIES,
         "Further top-k candidates tried after an unstable drop (0 = keep the first).",
         limits=(0, 100),
     ),
@@ -360,20 +368,17 @@ class PackerNode(Node):
         self._packing = (order_id, folder, items)
         self.get_logger().info(f"order {order_id}: {len(order.items)} items -> {folder}")
         heatmaps: list[tuple[int, str, PointCloud2]] = []
-        stop = ""  # why the rest of the order is not packed: the box is full, the sim restarted
-        for index in range(len(items), len(order.items)):
-            name = order.items[index]
-            spec = self.library.spec(name)
-            stop = stop or self._sim_restarted(header["generation"])
-            if stop:
-                item = failed_item(order_id, index, spec, f"not packed: {stop}", 0.0)
-            else:
-                item, heatmap, full = self.pack_item(order_id, index, name)
-                stop = self._sim_restarted(header["generation"])
-                if stop and item.placed:  # it went into a box that is no longer this order's
-                    item = failed_item(order_id, index, spec, f"lost: {stop}", item.total_s)
-                stop = stop or ("the box is full" if full else "")
-                heatmaps += [(index, name, heatmap)] if heatmap is not None else []
+        restarted = lambda: self._sim_restarted(header["generation"])  # noqa: E731
+
+        def place(index: int, name: str) -> PackedItem:
+            item, heatmap = self.pack_item(order_id, index, name)
+            if heatmap is not None:
+                heatmaps.append((index, name, heatmap))
+            if (why := restarted()) and item.placed:  # it went into a box that is no longer this order's
+                item = failed_item(order_id, index, self.library.spec(name), f"lost: {why}", item.total_s)
+            return item
+
+        def landed(index: int, item: PackedItem) -> None:
             items.append(item)
             journal.add_item(item)
             self._write_report(folder, order_id, order.items, items, {"seconds": time.perf_counter() - t0})
@@ -384,6 +389,19 @@ class PackerNode(Node):
             else:
                 self.health.problem(self._describe(item))
                 self.get_logger().error(self._describe(item))
+
+        # why the rest of the order is not packed: the simulator restarted, the box is full
+        _, stop = pack_order(
+            order.items,
+            place,
+            start=len(items),
+            stop_before=restarted,
+            stop_after=lambda item: restarted() or box_full(item),
+            not_packed=lambda i, name, why: failed_item(
+                order_id, i, self.library.spec(name), f"not packed: {why}", 0.0
+            ),
+            on_item=landed,
+        )
         seconds = time.perf_counter() - t0
         # Figures after the order, so drawing them never adds to an item's latency.
         figures = [
@@ -557,12 +575,10 @@ class PackerNode(Node):
             raise PlacementFailed(str(exc)) from exc
         return result
 
-    def pack_item(self, order_id: str, index: int, name: str) -> tuple[PackedItem, PointCloud2 | None, bool]:
-        """One item through the placement loop; the heatmap cloud its prediction came with; whether
-        the box was full."""
+    def pack_item(self, order_id: str, index: int, name: str) -> tuple[PackedItem, PointCloud2 | None]:
+        """One item through algorithm 1; the heatmap cloud its prediction came with."""
         t0 = time.perf_counter()
         self._step_heatmap = None
-        full = False
         try:
             step = place_item(
                 self,
@@ -574,9 +590,8 @@ class PackerNode(Node):
             )
             item = step.packed_item(order_id)
         except PlacementFailed as exc:
-            full = isinstance(exc, BoxFull)
             item = failed_item(order_id, index, self.library.spec(name), str(exc), time.perf_counter() - t0)
-        return item, self._step_heatmap, full
+        return item, self._step_heatmap
 
     @staticmethod
     def _describe(i: PackedItem) -> str:

@@ -1,4 +1,13 @@
-"""Thesis algorithm 1, once: sense, predict, place at the best point, retry the next, judge.
+"""Thesis algorithm 1 and the one order loop, written once.
+
+``pack_order`` walks an order's items; what differs between its callers comes in as hooks: how one
+item is placed, what ends the order early (a full box, a restarted simulator), what happens after
+each item (journal, report, publish). The packer node, the evaluation's whole orders and packing
+lists, data generation's model-packed order prefixes and ``pack_cell_order`` (the in-process cell)
+all call it; nothing else iterates over an order's items.
+
+``place_item`` is algorithm 1 for one item: sense, predict, place at the best point, retry the
+next, judge.
 
 The loop talks to a cell through ``CellClient``, a small interface with two implementations: the
 in-process ``SimCell`` (a PackingSim and an AffordancePredictor: the evaluation, tests, scripts)
@@ -17,20 +26,30 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 
-from pack_affordance.inference import Heatmap
+from pack_affordance.inference.heatmap import Heatmap
 from pack_cell.judgement import Judgement, judge_placement
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.payloads import PackedItem, PlacementCandidate, PlacementCommand, PlacementResult
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.plausibility import SceneItem
 
+RETRIES = 2
+"""Further candidates the cell tries after an unstable drop (0 = keep the first: algorithm 1 as the
+thesis states it): the packer node's ``retries`` and the cell config's launch argument default."""
+
+R = TypeVar("R")  # what one caller records of a packed item
+
 
 class PlacementFailed(RuntimeError):
     """The cell could not place the item (no prediction, a timeout, a simulator error): says why."""
+
+
+BOX_FULL = "box full"
+"""How a BoxFull's message (and so a failed PackedItem's error) begins."""
 
 
 class BoxFull(PlacementFailed):
@@ -200,7 +219,7 @@ def place_item(
             )
     if result.outside:
         raise BoxFull(
-            f"box full: none of {len(candidates)} candidate(s) left {name} in the box "
+            f"{BOX_FULL}: none of {len(candidates)} candidate(s) left {name} in the box "
             f"(last: {result.outside})",
             result,
             PlacementCandidate(x=x, y=y, z=c.z, yaw=c.yaw, score=c.score),
@@ -218,11 +237,67 @@ def place_item(
 
 
 def pack_order(
+    items: Sequence[str],
+    place: Callable[[int, str], R],
+    *,
+    start: int = 0,
+    stop_before: Callable[[], str] | None = None,
+    stop_after: Callable[[R], str] | None = None,
+    not_packed: Callable[[int, str, str], R] | None = None,
+    on_item: Callable[[int, R], None] | None = None,
+) -> tuple[list[R], str]:
+    """The one loop over an order's items, from index ``start`` (a resumed order) to the end: the
+    records of the items walked, and why the order stopped early ("" if it did not).
+
+    ``place(index, name)`` packs one item and returns what the caller records of it.
+    ``stop_before()`` (before each item) and ``stop_after(record)`` (after it) say why the rest of
+    the order cannot be packed ("" = go on); once one has, each later item is recorded by
+    ``not_packed(index, name, why)``. ``on_item(index, record)`` runs after every item, packed or
+    not (journal, report, publish, a progress bar).
+    """
+    if (stop_before or stop_after) and not_packed is None:
+        raise ValueError("an order that can stop needs not_packed to record the items it leaves out")
+    out: list[R] = []
+    stop = ""
+    for index in range(start, len(items)):
+        name = items[index]
+        stop = stop or (stop_before() if stop_before else "")
+        if stop:
+            assert not_packed is not None
+            record = not_packed(index, name, stop)
+        else:
+            record = place(index, name)
+            stop = stop_after(record) if stop_after else ""
+        out.append(record)
+        if on_item is not None:
+            on_item(index, record)
+    return out, stop
+
+
+def cell_step(
+    client: CellClient, order_id: str, index: int, name: str, *, retries: int = RETRIES, seed: int = 0
+) -> tuple[PackedItem, PackStep | None]:
+    """One item of an order through algorithm 1: its PackedItem (with the reason if it failed) and
+    its PackStep (None if it failed)."""
+    t0 = time.perf_counter()
+    try:
+        step = place_item(client, index, name, retries=retries, request_id=f"{order_id}/{index}", seed=seed)
+    except PlacementFailed as exc:
+        return failed_item(order_id, index, client.item_spec(name), str(exc), time.perf_counter() - t0), None
+    return step.packed_item(order_id), step
+
+
+def box_full(item: PackedItem) -> str:
+    """The stop of an order whose box is full (no candidate left the item inside it), else ""."""
+    return "the box is full" if not item.placed and item.error.startswith(BOX_FULL) else ""
+
+
+def pack_cell_order(
     client: CellClient,
     items: Sequence[str],
     *,
     order_id: str = "order",
-    retries: int = 0,
+    retries: int = RETRIES,
     seed: int = 0,
     on_item: Callable[[PackedItem, PackStep | None], None] | None = None,
 ) -> list[tuple[PackedItem, PackStep | None]]:
@@ -232,23 +307,15 @@ def pack_order(
     unless the box is full: then that item and every later one are reported as not packed.
     Unknown items fail before anything is placed.
     """
-    specs = [client.item_spec(name) for name in items]
-    out: list[tuple[PackedItem, PackStep | None]] = []
-    full = ""
-    for index, spec in enumerate(specs):
-        t0 = time.perf_counter()
-        if full:
-            out.append((failed_item(order_id, index, spec, f"not packed: {full}", 0.0), None))
-            continue
-        try:
-            step: PackStep | None = place_item(
-                client, index, spec.name, retries=retries, request_id=f"{order_id}/{index}", seed=seed + index
-            )
-            item = step.packed_item(order_id)
-        except PlacementFailed as exc:
-            step, item = None, failed_item(order_id, index, spec, str(exc), time.perf_counter() - t0)
-            full = "the box is full" if isinstance(exc, BoxFull) else ""
-        out.append((item, step))
-        if on_item is not None:
-            on_item(item, step)
-    return out
+    specs = {name: client.item_spec(name) for name in items}
+    records, _ = pack_order(
+        items,
+        lambda i, name: cell_step(client, order_id, i, name, retries=retries, seed=seed + i),
+        stop_after=lambda record: box_full(record[0]),
+        not_packed=lambda i, name, why: (
+            failed_item(order_id, i, specs[name], f"not packed: {why}", 0.0),
+            None,
+        ),
+        on_item=(lambda _i, record: on_item(*record)) if on_item else None,
+    )
+    return records

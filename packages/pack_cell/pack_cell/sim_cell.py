@@ -6,13 +6,11 @@ cell's topics. Predictions are seeded (the scene observation and the network's s
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Sequence
 from dataclasses import replace
 
-from pack_affordance.box_fit import WALL_MARGIN
-from pack_affordance.inference import AffordancePredictor
+from pack_affordance.inference.defaults import DEFAULT_SETTINGS, PlacementSettings
+from pack_affordance.inference.predictor import AffordancePredictor
 from pack_cell.placement_loop import Prediction
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.payloads import PlacementCommand, PlacementResult
@@ -20,29 +18,19 @@ from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.packing_sim import PackingSim, placement_result
 from pack_sim.plausibility import SceneItem
 
-YAWS = (0.0, math.pi / 2)
-"""The item yaws the models score (the affordance node's default, 0 and 90 degrees)."""
-
 
 class SimCell:
-    """CellClient over an in-process simulator and model."""
+    """CellClient over an in-process simulator and model, scoring as the affordance node does with
+    the same settings (``pack_cell.config.CellConfig.placement_settings``: the node's defaults and
+    the cell config's overrides)."""
 
     def __init__(
         self,
         sim: PackingSim,
         predictor: AffordancePredictor,
-        yaws: Sequence[float] = YAWS,
-        top_k: int = 5,
-        min_distance: float = 0.03,
-        item_points: int = 10000,
-        keep_inside_walls: bool = True,
-        wall_margin: float = WALL_MARGIN,
+        settings: PlacementSettings = DEFAULT_SETTINGS,
     ) -> None:
-        self.sim, self.predictor = sim, predictor
-        self.yaws, self.top_k, self.min_distance = tuple(yaws), top_k, min_distance
-        self.item_points = item_points
-        self.keep_inside_walls = keep_inside_walls  # as the affordance node's parameters of these names
-        self.wall_margin = wall_margin
+        self.sim, self.predictor, self.settings = sim, predictor, settings
 
     @property
     def box(self) -> BoxSpec:
@@ -57,21 +45,21 @@ class SimCell:
     def predict(self, name: str, request_id: str, seed: int) -> Prediction:
         t = time.perf_counter()
         cloud = self.sim.observe(seed=seed, instances=False).cloud  # xyz and rgb: no segmentation
-        item = self.sim.item_cloud(name, self.item_points)
+        item = self.sim.item_cloud(name, self.settings.item_points)
         present_s = time.perf_counter() - t
         t = time.perf_counter()
-        box = self.box if self.keep_inside_walls else None
+        s = self.settings
         heatmap = self.predictor.predict(
             cloud.xyz,
             cloud.rgb,
             item.xyz,
             item.rgb,
-            self.yaws,
+            s.yaws,
             seed=seed,
-            box=box,
-            wall_margin=self.wall_margin,
+            box=self.box if s.keep_inside_walls else None,
+            wall_margin=s.wall_margin,
         )
-        candidates = heatmap.candidates(self.top_k, self.min_distance)
+        candidates = heatmap.candidates(s.k, s.min_distance)
         return Prediction(
             candidates,
             time.perf_counter() - t,

@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 __all__ = [
+    "DEFAULT_BOX",
     "BoxSpec",
     "PositionOutsideBoxError",
     "box_from_parameters",
@@ -76,6 +77,11 @@ class BoxSpec:
         return min(max(float(x), -self.half_x), self.half_x), min(max(float(y), -self.half_y), self.half_y)
 
 
+DEFAULT_BOX = BoxSpec()
+"""The default carton (BoxSpec's field defaults): what a function given no box uses, and what the
+cell config's empty ``box:`` section means. The one way to say "the default box"."""
+
+
 def box_parameters(box: BoxSpec) -> dict[str, Any]:
     """The box as node parameters (``box.inner_x`` ...), what the bring-ups pass to every node."""
     return {
@@ -84,14 +90,24 @@ def box_parameters(box: BoxSpec) -> dict[str, Any]:
     }
 
 
+BOX_PARAMETER_MEANINGS = {
+    "box.inner_x": "Inner size along x (m).",
+    "box.inner_y": "Inner size along y (m).",
+    "box.inner_z": "Inner height (m).",
+    "box.wall": "Wall thickness (m).",
+    "box.floor": "Floor thickness (m).",
+    "box.color": "Cardboard colour (rgb, 0..1).",
+}
+"""What each ``box.*`` parameter means (``ros2 param describe``, docs/cell.md)."""
+
+
 def box_parameter_table() -> tuple[Any, ...]:
     """The ``box.*`` rows of a node's parameter table (read-only: the box does not change at run time)."""
     from .node_support import Param
 
-    default = BoxSpec()
     return tuple(
-        Param(name, value, f"The carton: {name.removeprefix('box.')} (m; color rgb 0..1).", read_only=True)
-        for name, value in box_parameters(default).items()
+        Param(name, value, BOX_PARAMETER_MEANINGS[name], read_only=True)
+        for name, value in box_parameters(DEFAULT_BOX).items()
     )
 
 

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_msgs_py.poses import wxyz_to_yaw
 from pack_sim.plausibility import ActingItem, RuleConfig, SceneItem, Verdict, is_plausible
 
@@ -24,7 +24,7 @@ def judge_trial(
     final_quaternion_wxyz: Sequence[float],
     support: str,
     scene: Sequence[SceneItem],
-    box: BoxSpec | None = None,
+    box: BoxSpec = DEFAULT_BOX,
     rule: RuleConfig | None = None,
     *,
     stable: bool = True,
@@ -73,7 +73,7 @@ def shard_scenes(arrays: dict[str, np.ndarray]) -> tuple[list[ActingItem], list[
 
 
 def relabel_shard(
-    arrays: dict[str, np.ndarray], labels: str, rule: RuleConfig | None = None, box: BoxSpec | None = None
+    arrays: dict[str, np.ndarray], labels: str, rule: RuleConfig | None = None, box: BoxSpec = DEFAULT_BOX
 ) -> dict[str, np.ndarray]:
     """A copy of the shard's arrays with plausible / clause / ms / md / label recomputed."""
     acting, scenes = shard_scenes(arrays)

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_msgs_py.payloads import PlacementResult, SceneItemState, SceneState
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.assets.item_cloud import ItemCloud, item_cloud
@@ -50,7 +50,7 @@ class PackingSim:
         ycb_root: str | Path | None = None,
         trial: TrialConfig | None = None,
         library: ItemLibrary | None = None,
-        box: BoxSpec | None = None,
+        box: BoxSpec = DEFAULT_BOX,
         catalogue: str | Path | None = None,
     ) -> None:
         """``catalogue``: a YAML file of your own items (pack_sim.assets.mesh_items)."""

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_msgs_py.poses import wxyz_to_yaw
 from pack_sim.assets.catalogue import family_of
 from pack_sim.geometry import footprint_corners, footprint_gap, footprint_radius, in_corner
@@ -213,7 +213,7 @@ def is_plausible(
     rest_position: Sequence[float],
     support: str,
     scene: Sequence[SceneItem],
-    box: BoxSpec | None = None,
+    box: BoxSpec = DEFAULT_BOX,
     yaw: float = 0.0,
     config: RuleConfig | None = None,
     *,
@@ -228,7 +228,6 @@ def is_plausible(
     `support`) and `touching` every partner it touches at all. `scene` holds the items in the box
     other than the acting item. An unstable placement is never plausible.
     """
-    box = box or BoxSpec()
     cfg = config or RuleConfig()
     if not stable:
         return Verdict(False, "unstable", "not stable: a placement must stay where it was put")
@@ -350,7 +349,7 @@ def rule_at_rest(
     xy: Sequence[float],
     yaw: float,
     scene: Sequence[SceneItem],
-    box: BoxSpec | None = None,
+    box: BoxSpec = DEFAULT_BOX,
     config: RuleConfig | None = None,
 ) -> Verdict:
     """The rule's verdict on the acting item resting at ``xy`` with ``yaw``, at its expected rest
@@ -360,7 +359,6 @@ def rule_at_rest(
     it where the wall would push it agrees with a few more simulated verdicts, the drops that slid
     in, but a model trained so scored the walls as plausible as the corners they lead to and, its
     stability estimate being the weaker half, put a fifth of its items into the walls.)"""
-    box = box or BoxSpec()
     x, y = float(xy[0]), float(xy[1])
     rest = expected_rest(acting.size, (x, y), yaw, scene, box)
     return is_plausible(

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import sapien
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_msgs_py.poses import xyzw_to_wxyz, yaw_to_quaternion
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.assets.item_library import ItemLibrary
@@ -67,14 +67,14 @@ class PackingWorld:
     def __init__(
         self,
         library: ItemLibrary | None = None,
-        box: BoxSpec | None = None,
+        box: BoxSpec = DEFAULT_BOX,
         physics: PhysicsConfig | None = None,
         visual: bool = True,
     ) -> None:
         """``visual=False``: a physics-only world (no render system, no visual meshes), for a world
         that is never rendered itself, such as PackingSim's, whose camera looks at a mirror."""
         self.library = library or ItemLibrary()
-        self.box = box or BoxSpec()
+        self.box = box
         self.physics = physics or PhysicsConfig()
         self.visual = visual
         scene_config = sapien.physx.PhysxSceneConfig()

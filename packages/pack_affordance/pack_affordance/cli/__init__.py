@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pack_affordance.box_fit import BOX_TURNS
+from pack_affordance.inference.box_fit import BOX_TURNS
 
 
 def add_box_turns_option(parser: argparse.ArgumentParser, whose: str = "the model's") -> None:

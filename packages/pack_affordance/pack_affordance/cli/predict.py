@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pack_affordance.checkpoint import CheckpointError, resolve_checkpoint
 from pack_affordance.cli import add_box_turns_option
-from pack_affordance.figures import save_heatmap_png
-from pack_affordance.inference import AffordancePredictor, CloudInputError
+from pack_affordance.inference.heatmap_figure import save_heatmap_png
+from pack_affordance.inference.predictor import AffordancePredictor, CloudInputError
+from pack_affordance.network.checkpoint import CheckpointError, resolve_checkpoint
 from pack_msgs_py.cloud_files import CloudFileError, atomic_write, load_cloud
 from pack_sim.assets.catalogue import UnknownItemError
 

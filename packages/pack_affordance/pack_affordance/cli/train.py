@@ -9,8 +9,8 @@ train_affordance data/variety --config ... --out out/train/developed --resume  #
 train_affordance data/variety data/variety_r2 data/mine --out out/train/mine  # several datasets as one
 torchrun --nproc-per-node 2 -m pack_affordance.cli.train data/variety --out out/train/ddp  # 2 DDP ranks
 
-The config is YAML with a `model:` section (pack_affordance.model.ModelConfig fields) and a
-`train:` section (pack_affordance.training.TrainConfig fields, `augment:` nested); command-line
+The config is YAML with a `model:` section (pack_affordance.network.model.ModelConfig fields) and a
+`train:` section (pack_affordance.training.loop.TrainConfig fields, `augment:` nested); command-line
 options override it. Writes best.pt, last.pt, log.csv, curves.png and summary.json to --out.
 Several datasets train as one: every 10th shard of each is held out for validation.
 Under torchrun (any --nnodes, --nproc-per-node) each rank reads its share of the training shards and
@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pack_affordance import distributed as dist_mod
-from pack_affordance.checkpoint import CheckpointError
-from pack_affordance.model import ModelConfig
-from pack_affordance.training import TrainConfig, train
-from pack_affordance.training_data import VALIDATION_EVERY, load_datasets, manifest_digest, split_scenes
+from pack_affordance.network.checkpoint import CheckpointError
+from pack_affordance.network.model import ModelConfig
+from pack_affordance.training import distributed as dist_mod
+from pack_affordance.training.data import VALIDATION_EVERY, load_datasets, manifest_digest, split_scenes
+from pack_affordance.training.loop import TrainConfig, train
 from pack_sim.datagen.dataset import DatasetError, Manifest
 
 

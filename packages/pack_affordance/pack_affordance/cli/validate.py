@@ -17,11 +17,11 @@ import sys
 
 import numpy as np
 
-from pack_affordance.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
-from pack_affordance.inference import compile_head
-from pack_affordance.metrics import binary_metrics
-from pack_affordance.training import evaluate
-from pack_affordance.training_data import load_dataset, split_scenes
+from pack_affordance.inference.predictor import compile_head
+from pack_affordance.network.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from pack_affordance.training.data import load_dataset, split_scenes
+from pack_affordance.training.loop import evaluate
+from pack_affordance.training.metrics import binary_metrics
 from pack_sim.assets.catalogue import family_of
 from pack_sim.datagen.dataset import DatasetError
 

@@ -7,7 +7,7 @@ data/variety_v2), 89 were aimed with the footprint past a wall. The packer knows
 (``BoxSpec``) and has the complete item cloud, so it rules those out exactly, by geometry alone
 (no rule, no simulation): the same for every model.
 
-The footprint keeps ``WALL_MARGIN`` from the walls: the item cloud's extent falls short of the
+The footprint keeps ``defaults.WALL_MARGIN`` from the walls: the item cloud's extent falls short of the
 item's own by up to the gap between its points, and an item aimed flush against a wall by that
 estimate reached over it (the simulator, like a real box, holds the true footprint; it is
 dropped onto the rim). A gripper needs that clearance anyway.
@@ -24,11 +24,6 @@ import torch
 from pack_msgs_py.box import BoxSpec
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
-
-WALL_MARGIN = 0.005
-"""m the footprint keeps inside the inner walls when the packer rules placements out: the wall's
-thickness. Of the shipped model's 11 unstable placements over the 200 in-distribution rates
-scenes, 2 were aimed within 1 mm of a wall by the cloud's extent and past it by the item's."""
 
 BOX_TURNS = (1, 2, 4)
 """Turns of the box onto itself that inference averages over and training draws (1 = none): the box

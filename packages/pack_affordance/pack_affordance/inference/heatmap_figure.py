@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pack_affordance.inference import Heatmap
-from pack_msgs_py.box import BoxSpec
+from pack_affordance.inference.heatmap import Heatmap
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 
 
 def draw_affordance(fig, ax, heatmap: Heatmap, size: float = 2.0) -> None:
@@ -32,14 +32,13 @@ def save_heatmap_png(
     heatmap: Heatmap,
     rgb: np.ndarray | None,
     title: str = "",
-    box: BoxSpec | None = None,
+    box: BoxSpec = DEFAULT_BOX,
     top_k: int = 5,
 ) -> Path:
     """Left: the scene's colours from above (if given); right: affordance, best (star) and top k."""
 
     from pack_sim.topview import frame_box_axes, new_figure, save_figure
 
-    box = box or BoxSpec()
     xyz = heatmap.xyz
     order = np.argsort(xyz[:, 2])  # draw higher points last, as seen from above
     panels = 2 if rgb is not None else 1

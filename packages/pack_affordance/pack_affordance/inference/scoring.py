@@ -13,8 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pack_affordance.box_fit import WALL_MARGIN, check_box_turns
-from pack_affordance.inference import AffordancePredictor, Heatmap, subsample
+from pack_affordance.inference import defaults
+from pack_affordance.inference.box_fit import check_box_turns
+from pack_affordance.inference.heatmap import Heatmap
+from pack_affordance.inference.predictor import AffordancePredictor, subsample
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.names import BOX_FRAME, ITEM_FRAME
 from pack_msgs_py.payloads import AffordancePrediction
@@ -25,11 +27,11 @@ from pack_msgs_py.pointcloud2 import Cloud
 class ScoringConfig:
     """What the node's parameters set; defaults are the ones the shipped models were checked with."""
 
-    yaws_deg: tuple[float, ...] = (0.0, 90.0)
-    top_k: int = 5
-    min_distance: float = 0.03
-    scene_points: int = 10000  # larger scene clouds are subsampled (seeded); 0 = use all
-    item_points: int = 10000
+    yaws_deg: tuple[float, ...] = defaults.YAWS_DEG
+    top_k: int = defaults.TOP_K
+    min_distance: float = defaults.MIN_DISTANCE
+    scene_points: int = defaults.SCENE_POINTS  # larger scene clouds are subsampled (seeded); 0 = use all
+    item_points: int = defaults.ITEM_POINTS
     scene_frame: str = BOX_FRAME
     item_frame: str = ITEM_FRAME
     item_must_follow_scene: bool = True
@@ -40,9 +42,13 @@ class ScoringConfig:
     box_margin: float = 0.05  # m around the box (and above the rim, up to one box height)
     max_outside_fraction: float = 0.5  # scene clouds with more points outside are refused
     min_extent: float = 0.01  # m: a cloud spanning less than this in x and y is degenerate
-    keep_inside_walls: bool = True  # score 0 where the item's footprint would cross the box's walls
-    wall_margin: float = WALL_MARGIN  # m the footprint keeps from the walls (keep_inside_walls)
-    box_turns: int = 1  # 2 or 4: average over the box's half (quarter) turns (box_fit.BOX_TURNS)
+    keep_inside_walls: bool = (
+        defaults.KEEP_INSIDE_WALLS
+    )  # score 0 where the item's footprint would cross the box's walls
+    wall_margin: float = defaults.WALL_MARGIN  # m the footprint keeps from the walls (keep_inside_walls)
+    box_turns: int = (
+        defaults.BOX_TURNS
+    )  # 2 or 4: average over the box's half (quarter) turns (box_fit.BOX_TURNS)
 
     def __post_init__(self) -> None:
         if not self.yaws_deg or not all(math.isfinite(y) for y in self.yaws_deg):

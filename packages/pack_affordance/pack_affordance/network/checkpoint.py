@@ -17,8 +17,8 @@ from pathlib import Path
 
 import torch
 
-from pack_affordance.ensemble import EnsembleNet
-from pack_affordance.model import ARCHITECTURE, AffordanceNet, ModelConfig
+from pack_affordance.network.ensemble import EnsembleNet
+from pack_affordance.network.model import ARCHITECTURE, AffordanceNet, ModelConfig
 from pack_msgs_py.cloud_files import atomic_write
 
 FORMAT = "pack_affordance/checkpoint"
@@ -131,7 +131,7 @@ def _network(path: str | Path, raw: object, state: dict) -> AffordanceNet:
 
 def save_ensemble(path: str | Path, sources: list[str | Path], info: dict | None = None) -> Path:
     """One checkpoint holding the networks of these checkpoints, scoring as the mean of their
-    logits (pack_affordance.ensemble). Its info names each source (path, sha256, its own info)."""
+    logits (pack_affordance.network.ensemble). Its info names each source (path, sha256, its own info)."""
     if len(sources) < 2:
         raise CheckpointError(f"an ensemble needs at least two checkpoints, got {len(sources)}")
     members, described = [], []
@@ -181,7 +181,7 @@ def shipped_checkpoint(name: str) -> Path:
     """Path of a checkpoint shipped with the package: 'developed' (xyzrgb, semantic) or 'baseline'."""
     if name not in SHIPPED:
         raise CheckpointError(f"no shipped checkpoint {name!r}; choose one of {list(SHIPPED)}")
-    return Path(__file__).resolve().parent / "checkpoints" / f"{name}.pt"
+    return Path(__file__).resolve().parents[1] / "checkpoints" / f"{name}.pt"
 
 
 def resolve_checkpoint(name_or_path: str | Path) -> Path:

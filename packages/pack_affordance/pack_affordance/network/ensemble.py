@@ -5,7 +5,7 @@ on a share of the scenes (retrains moved the success rates by several points eit
 different scenes), and averaging their logits removes part of that disagreement. An ensemble
 costs one scene backbone and kernel pass per member. It is a network like any other to its users:
 `dense_affordance`, `AffordancePredictor`, validation and the evaluation take it as they take an
-`AffordanceNet`, and it is saved as one checkpoint (`pack_affordance.checkpoint.save_ensemble`,
+`AffordanceNet`, and it is saved as one checkpoint (`pack_affordance.network.checkpoint.save_ensemble`,
 `scripts/make_ensemble.py`), so the node's `checkpoint` parameter and `--developed` take it too.
 
 The members see the same inputs: one scene subset, one item subset, one set of query points, so
@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from pack_affordance.model import AffordanceNet, ItemEncoding, ModelConfig, SceneEncoding
+from pack_affordance.network.model import AffordanceNet, ItemEncoding, ModelConfig, SceneEncoding
 
 # The config fields that decide what a network is given (features and point counts): equal in every member.
 INPUT_FIELDS = ("features", "scene_points", "item_points", "query_points")

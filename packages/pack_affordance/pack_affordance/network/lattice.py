@@ -23,8 +23,8 @@ from typing import NamedTuple
 
 import torch
 
-from pack_affordance.point_kernels import lattice_layout
-from pack_affordance.point_ops import kernel_input, three_nn_weights, weighted_rows
+from pack_affordance.network.point_kernels import lattice_layout
+from pack_affordance.network.point_ops import kernel_input, three_nn_weights, weighted_rows
 
 # Corner offsets of a lattice cell, z fastest (the order of the corner weights below).
 _CORNERS = torch.tensor([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=torch.long)

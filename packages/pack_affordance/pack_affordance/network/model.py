@@ -32,9 +32,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from pack_affordance.lattice import lattice_read
-from pack_affordance.point_ops import gather_points, interpolate, three_nn_weights, weighted_rows
-from pack_affordance.pointnet2 import (
+from pack_affordance.network.lattice import lattice_read
+from pack_affordance.network.point_ops import gather_points, interpolate, three_nn_weights, weighted_rows
+from pack_affordance.network.pointnet2 import (
     BatchNormLast,
     FeaturePropagation,
     GlobalSetAbstraction,
@@ -45,7 +45,7 @@ from pack_affordance.pointnet2 import (
     run_folded,
     run_tail,
 )
-from pack_affordance.semantic_aux import SemanticOutputs, item_head, scene_head
+from pack_affordance.network.semantic_aux import SemanticOutputs, item_head, scene_head
 
 # Rows (query x kernel points) per block of the dense kernel MLP: 16384 x 64 channels is 4 MB, in
 # cache; MKL's sgemm runs these 64-wide products at full speed from about 8192 rows (2 threads).
@@ -99,12 +99,12 @@ class ModelConfig:
     # Two critic outputs instead of one: a stability logit and a plausibility logit (plausible if it
     # stays put), the score being their product P(stable) * P(plausible | stable). Training gives
     # the first every trial's simulated stability and the second the rule at many more points of
-    # each scene than were dropped on (pack_affordance.rule_targets); the score is still one logit.
+    # each scene than were dropped on (pack_affordance.training.rule_targets); the score is still one logit.
     factored: bool = False
     # Training-only heads that learn each scene point's class and distance to either class, and the
-    # acting item's labels (pack_affordance.semantic_aux); inference is the same network without them.
+    # acting item's labels (pack_affordance.network.semantic_aux); inference is the same network without them.
     semantic_aux: bool = False
-    # Lattice spacing (m) at which the kernel reads the scene (pack_affordance.lattice): each kernel
+    # Lattice spacing (m) at which the kernel reads the scene (pack_affordance.network.lattice): each kernel
     # point blends the values of its eight lattice corners, each corner's the three-nearest-centre
     # interpolation; 0: that interpolation at every kernel point itself (O2O-Afford), exact and
     # the costliest search of dense inference.

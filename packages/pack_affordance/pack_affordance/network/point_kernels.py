@@ -1,6 +1,6 @@
 """Compiled CPU loops of the point operations (numba), by spatial bucketing: farthest point
 sampling, exact k-nearest neighbours, ball-query groups and their squared distances on one cloud,
-and the kernel lattice's layout (pack_affordance.lattice).
+and the kernel lattice's layout (pack_affordance.network.lattice).
 
 Why our own loops: PointNet++ on CPU spends most of its time outside matrix products, in these
 searches; the field's libraries either return FPS picks in index order (Open3D, whose order then
@@ -10,7 +10,7 @@ loops once and caches them next to this file (or, where that is read-only, in nu
 cache, NUMBA_CACHE_DIR to choose). They do not check their indices: callers pass finite
 coordinates (point_ops.kernel_input checks).
 
-All are exact to the definitions in pack_affordance.point_ops, bit for bit: every distance is
+All are exact to the definitions in pack_affordance.network.point_ops, bit for bit: every distance is
 ((dx^2 + dy^2) + dz^2) in float64 from the float32 coordinates, in that order (no fast-math, no
 fused multiply-add); FPS takes the first index among equally far points; k-NN ranks by
 (sqrt(distance^2), index). Buckets only skip work that provably cannot change the answer (a box
@@ -417,7 +417,7 @@ def squared_distances(query: np.ndarray, points: np.ndarray, idx: np.ndarray) ->
 def ball_groups(
     centres: np.ndarray, points: np.ndarray, radius: float, nsample: int, per_cell: int
 ) -> np.ndarray:
-    """pack_affordance.point_ops.ball_query on float32 clouds, bit for bit: each centre's nsample
+    """pack_affordance.network.point_ops.ball_query on float32 clouds, bit for bit: each centre's nsample
     nearest points (the k-NN order), those whose float32 squared distance ((dx^2 + dy^2) + dz^2,
     as torch computes it) exceeds the float32 radius^2 replaced by the nearest point.
 
@@ -448,7 +448,7 @@ def ball_groups(
 
 @njit(cache=True, nogil=True)
 def lattice_layout(positions: np.ndarray, spacing: float, dense_nodes: int):
-    """pack_affordance.lattice's layout of float32 positions (B, P, 3) on a lattice of this spacing,
+    """pack_affordance.network.lattice's layout of float32 positions (B, P, 3) on a lattice of this spacing,
     computed exactly as its torch version (the same roundings, in the same order): corner rows
     (B, P, 8) of the node table, trilinear weights (B, P, 8), the node table's used rows (sorted),
     each used node's scene and position (float32), and the table's row count."""

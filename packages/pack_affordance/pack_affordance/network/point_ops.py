@@ -10,7 +10,7 @@ distance sqrt((dx^2 + dy^2) + dz^2) computed in float64 from the float32 coordin
 the lower index. Ties are common: a camera cloud is a pixel grid on planes, so mirror-image points
 are exactly as far from a query (the old |a|^2 + |b|^2 - 2ab ranking in float32 broke them, and
 near-ties up to 1e-5 relative, by rounding noise). On CPU every search and every farthest point
-sample runs in pack_affordance.point_kernels (compiled, bucketed loops, bit for bit the same
+sample runs in pack_affordance.network.point_kernels (compiled, bucketed loops, bit for bit the same
 answers; their inputs must be finite); on a GPU they are chunked brute force with a stable sort and
 a torch loop. Returned distances are float32, computed from the chosen points as torch computes
 them (by torch where a gradient may flow from them).
@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from pack_affordance.point_kernels import (
+from pack_affordance.network.point_kernels import (
     FPS_POINTS_PER_BUCKET,
     ball_groups,
     farthest_point_order,

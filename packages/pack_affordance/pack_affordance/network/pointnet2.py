@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from pack_affordance.point_ops import (
+from pack_affordance.network.point_ops import (
     ball_query,
     farthest_point_sample,
     gather_points,

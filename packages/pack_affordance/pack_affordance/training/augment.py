@@ -9,8 +9,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from pack_affordance.box_fit import check_box_turns
-from pack_msgs_py.box import BoxSpec
+from pack_affordance.inference.box_fit import check_box_turns
+from pack_msgs_py.box import DEFAULT_BOX
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ class AugmentConfig:
     def __post_init__(self) -> None:
         # against the box the data is packed in: pack_sim generates every scene in the default
         # BoxSpec, so a quarter turn is refused the day that box stops being square
-        check_box_turns(self.box_turns, BoxSpec())
+        check_box_turns(self.box_turns, DEFAULT_BOX)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -18,11 +18,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from pack_affordance.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
-from pack_affordance.box_fit import quarter_turn
-from pack_affordance.model import ModelConfig, input_features
-from pack_affordance.rule_targets import RuleScene, pick_rule_points, rule_scenes_of, rule_targets
-from pack_affordance.semantic_aux import point_classes
+from pack_affordance.inference.box_fit import quarter_turn
+from pack_affordance.network.model import ModelConfig, input_features
+from pack_affordance.network.semantic_aux import point_classes
+from pack_affordance.training.augment import AugmentConfig, colour_jitter, depth_noise, kept_points
+from pack_affordance.training.rule_targets import RuleScene, pick_rule_points, rule_scenes_of, rule_targets
 from pack_sim.datagen.dataset import MANIFEST, DatasetReader
 from pack_sim.labels import relabel_shard
 
@@ -253,8 +253,8 @@ def make_batch(
 ) -> Batch:
     """Assemble scenes (and all their trials) into tensors, augmenting when `augment` is enabled;
     with ``rule_points``, also that many scene points per scene with the rule's verdict there
-    (``pack_affordance.rule_targets``; needs a TrialSet with stability and rule scenes); with
-    ``semantic``, the targets of pack_affordance.semantic_aux (needs classes and rule scenes)."""
+    (``pack_affordance.training.rule_targets``; needs a TrialSet with stability and rule scenes); with
+    ``semantic``, the targets of pack_affordance.network.semantic_aux (needs classes and rule scenes)."""
     aug = augment if augment is not None and augment.enabled else None
     k = max(len(data.trials_of(s)) for s in scenes)
     dense = rule_points > 0

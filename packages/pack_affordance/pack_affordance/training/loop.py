@@ -9,7 +9,7 @@ Output folder:
 Deterministic from the seed: epoch e draws its batches and augmentation from (seed, e), so a
 resumed run continues exactly as an uninterrupted one would.
 
-Under torchrun (see pack_affordance.distributed) each rank trains on its share of the shards with
+Under torchrun (see pack_affordance.training.distributed) each rank trains on its share of the shards with
 DistributedDataParallel; rank 0 alone validates and writes the output folder.
 """
 
@@ -29,13 +29,13 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from pack_affordance import allocator
-from pack_affordance import distributed as dist_mod
-from pack_affordance.augment import AugmentConfig
-from pack_affordance.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
-from pack_affordance.metrics import binary_metrics
-from pack_affordance.model import AffordanceNet, ModelConfig, parameter_count, score_logit
-from pack_affordance.semantic_aux import SemanticOutputs, semantic_loss
-from pack_affordance.training_data import TrialSet, make_batch
+from pack_affordance.network.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
+from pack_affordance.network.model import AffordanceNet, ModelConfig, parameter_count, score_logit
+from pack_affordance.network.semantic_aux import SemanticOutputs, semantic_loss
+from pack_affordance.training import distributed as dist_mod
+from pack_affordance.training.augment import AugmentConfig
+from pack_affordance.training.data import TrialSet, make_batch
+from pack_affordance.training.metrics import binary_metrics
 from pack_msgs_py.cloud_files import atomic_write
 
 ClassBalance = Literal["none", "sqrt", "balanced"]
@@ -67,9 +67,9 @@ class TrainConfig:
     seed: int = 0
     threads: int | None = None  # torch threads (default: torch's choice)
     # Factored models only: scene points per scene and batch whose plausibility target is the rule
-    # at the item's expected rest there (pack_affordance.rule_targets); 0: trials alone.
+    # at the item's expected rest there (pack_affordance.training.rule_targets); 0: trials alone.
     rule_points: int = 0
-    # Models with semantic_aux only: the weight of pack_affordance.semantic_aux's loss (a mean per
+    # Models with semantic_aux only: the weight of pack_affordance.network.semantic_aux's loss (a mean per
     # scene point and item) against the placement loss (a mean per trial).
     semantic_weight: float = 1.0
     # Wall-clock budget of the epochs (training + validation, log.csv's wall_s): no epoch starts
@@ -223,7 +223,7 @@ def training_loss_sum(
     model: torch.nn.Module, batch, pos_weight: float, semantic_weight: float = 1.0
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(sum of the training loss over the batch, the trials' total weight): `placement_loss_sum`,
-    plus for a model with semantic_aux its auxiliary loss (pack_affordance.semantic_aux, a mean)
+    plus for a model with semantic_aux its auxiliary loss (pack_affordance.network.semantic_aux, a mean)
     times ``semantic_weight`` times the trials' weight, so that it counts against the trials' mean.
     Normalised by the trials' weight alone, a plain model's loss is exactly batch_loss's."""
     weight = batch_weight(batch, pos_weight)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_sim.labels import shard_scenes
 from pack_sim.plausibility import ActingItem, SceneItem, rule_at_rest
 
@@ -54,9 +54,8 @@ def pick_rule_points(
     return np.concatenate(picks).astype(np.int64)
 
 
-def rule_targets(scene: RuleScene, xy: np.ndarray, yaw: np.ndarray, box: BoxSpec | None = None) -> np.ndarray:
+def rule_targets(scene: RuleScene, xy: np.ndarray, yaw: np.ndarray, box: BoxSpec = DEFAULT_BOX) -> np.ndarray:
     """The rule's verdict (bool, (R,)) with the acting item resting at each xy (R, 2) turned by yaw (R,)."""
-    box = box or BoxSpec()
     return np.array(
         [rule_at_rest(scene.acting, p, float(y), scene.items, box).plausible for p, y in zip(xy, yaw)], bool
     )

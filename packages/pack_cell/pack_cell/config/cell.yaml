@@ -5,14 +5,9 @@
 # `pack_cell --config FILE` or `ros2 launch pack_cell pack_cell.launch.py config:=FILE`.
 
 # The carton (m; box frame: origin at the inner floor centre, z up). Every node gets it as its
-# box.* parameters.
-box:
-  inner_x: 0.4
-  inner_y: 0.4
-  inner_z: 0.3
-  wall: 0.005
-  floor: 0.005
-  color: [0.72, 0.55, 0.36]
+# box.* parameters. Keys: inner_x, inner_y, inner_z, wall, floor (m) and color (rgb 0..1); a key
+# left out keeps the default carton's value (pack_msgs_py.box.BoxSpec; docs/cell.md lists them).
+box: {}
 
 # Thesis section 3.6: the 7-item order of the list experiment and of `make demo`.
 thesis_order: &thesis_order [sugar_box, apple, bleach_cleanser, pudding_box, chips_can, peach, orange]
@@ -46,7 +41,7 @@ arguments:
     default: []
     description: Items in the box before the order (the simulator builds that scene).
   retries:
-    default: 2
+    # default: the packer node's (pack_cell.placement_loop.RETRIES)
     description: Further top-k candidates tried after an unstable drop.
   bag_path:
     default: ""
@@ -68,15 +63,12 @@ arguments:
       ROS namespace of every node of this cell (e.g. cell_a); cells in different namespaces share
       a ROS domain without cross-talk. Empty = the root namespace.
 
-# Fixed parameters per node (each node's table in the README lists them all); the launch
-# arguments above set the ones they name.
+# Parameters per node that differ from the node's own defaults (docs/cell.md lists every node's
+# parameters and defaults); the launch arguments above set the ones they name. The scoring settings
+# given to affordance_node here (k, yaws_deg, min_distance, item_points, keep_inside_walls,
+# wall_margin) are the ones the evaluation and the in-process cell use too.
 nodes:
   sim_node: {}
-  affordance_node:
-    k: 5
-    yaws_deg: [0.0, 90.0]
-  packer_node:
-    reset_before_order: true
-    prediction_attempts: 3
-    heatmap_png: true
+  affordance_node: {}
+  packer_node: {}
   camera_node: {}

@@ -78,7 +78,7 @@ def _machine() -> str:
 
 
 def run(args: argparse.Namespace) -> Path:
-    from pack_affordance.checkpoint import resolve_checkpoint
+    from pack_affordance.network.checkpoint import resolve_checkpoint
     from pack_cell.config import load_cell_config
     from pack_cell.evaluation import experiments as ex
     from pack_cell.evaluation.fanout import EvalSetup, RayRunner, build, setup_dict
@@ -110,9 +110,10 @@ def run(args: argparse.Namespace) -> Path:
         catalogue=args.catalogue,
         seed=args.seed,
         quick=args.quick,
-        retries=int(cell_config.defaults()["retries"]),
+        retries=cell_config.retries,
         threads=args.threads,
         box_turns=args.box_turns,
+        settings=cell_config.placement_settings(),
     )
     ev, rate_placers, order_placers = build(setup, out)
     for _, item in recordings:

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.patches import Circle
 
-from pack_affordance.figures import draw_affordance
+from pack_affordance.inference.heatmap_figure import draw_affordance
 from pack_cell.evaluation.placers import Placement
 from pack_cell.evaluation.statistics import ClusterCentres
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_sim.plausibility import (
     SceneItem,
     nearest_of_each_class,
@@ -32,11 +32,10 @@ def draw_items(ax, items: Sequence[SceneItem], label: bool = True) -> None:
 
 
 def save_placement_png(
-    path: str | Path, placements: Sequence[Placement], title: str = "", box: BoxSpec | None = None
+    path: str | Path, placements: Sequence[Placement], title: str = "", box: BoxSpec = DEFAULT_BOX
 ) -> Path:
     """One panel per placer: the scene (its cloud where the placer saw one), the position it chose
     (star), and the MS (green) and MD (red) arrows to the nearest item of each class."""
-    box = box or BoxSpec()
     fig, axes = new_figure(1, len(placements), figsize=(5.2 * len(placements), 5.2), squeeze=False)
     for ax, p in zip(axes[0], placements):
         if p.heatmap is not None:
@@ -141,10 +140,9 @@ def save_clusters_png(
     path: str | Path,
     finals: dict[str, tuple[list[SceneItem], ClusterCentres]],
     title: str,
-    box: BoxSpec | None = None,
+    box: BoxSpec = DEFAULT_BOX,
 ) -> Path:
     """The box after a whole order, per placer, with the hard (blue) and soft (orange) cluster centres."""
-    box = box or BoxSpec()
     fig, axes = new_figure(1, len(finals), figsize=(5 * len(finals), 5), squeeze=False)
     for ax, (name, (items, centres)) in zip(axes[0], finals.items()):
         draw_items(ax, items)

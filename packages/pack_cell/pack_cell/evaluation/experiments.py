@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from pack_affordance.figures import save_heatmap_png
+from pack_affordance.inference.heatmap_figure import save_heatmap_png
 from pack_cell.evaluation import reference
 from pack_cell.evaluation.experiment_figures import save_clusters_png, save_placement_png
 from pack_cell.evaluation.placers import ModelPlacer, Placement, Placer, scene_items
@@ -26,7 +26,7 @@ from pack_cell.evaluation.statistics import (
     cluster_centres,
     mean_sd,
 )
-from pack_cell.sim_cell import YAWS
+from pack_cell.placement_loop import pack_order
 from pack_sim.packing_sim import PackingSim
 from pack_sim.plausibility import Distances, SceneItem, ms_md
 
@@ -88,7 +88,7 @@ def load_recording(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     where pyrealsense2 is installed, else in pure Python) or a ROS 2 bag folder."""
     from pack_msgs_py.names import REALSENSE_CLOUD_TOPIC
     from pack_perception.bags import read_cloud_bag
-    from pack_perception.realsense_bag import read_recording
+    from pack_perception.realsense_reader import read_recording
 
     if path.is_file():
         frame = next(iter(read_recording(path)))
@@ -263,7 +263,9 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
         result = {"item": case.item, "scene": list(case.scene), "bag": ev.rel(rec.bag), "models": {}}
         for model, placer in ev.models.items():
             for source, (xyz, rgb) in (("recording", rec.recorded), ("clean", rec.clean)):
-                heatmap = placer.predictor.predict(xyz, rgb, item.xyz, item.rgb, YAWS, seed=ev.seed)
+                heatmap = placer.predictor.predict(
+                    xyz, rgb, item.xyz, item.rgb, placer.settings.yaws, seed=ev.seed
+                )
                 d = ms_md(heatmap.best_xyz[:2], hard, rec.scene, special_case=True)
                 result["models"].setdefault(model, {})[source] = {
                     "best": [round(float(v), 4) for v in heatmap.best_xyz],
@@ -294,7 +296,9 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
         cloud = condition(ev, xyz, rgb)
         item = ev.sim.item_cloud(item_name, 10000)
         for model, placer in ev.models.items():
-            heatmap = placer.predictor.predict(cloud.xyz, cloud.rgb, item.xyz, item.rgb, YAWS, seed=ev.seed)
+            heatmap = placer.predictor.predict(
+                cloud.xyz, cloud.rgb, item.xyz, item.rgb, placer.settings.yaws, seed=ev.seed
+            )
             fig = ev.figure(f"user_{path.stem}_{item_name}_{model}.png")
             save_heatmap_png(fig, heatmap, cloud.rgb, f"{path.name}: {item_name} ({model})")
             section.figures.append(ev.rel(fig))
@@ -336,9 +340,12 @@ class ListRun:
 def pack_list(ev: Evaluation, placer: Placer, items: Sequence[str], desc: str) -> ListRun:
     """Pack the order item by item into an empty box at the placer's best point (no retries)."""
     ev.sim.reset(seed=ev.seed, items=[])
-    placements = [
-        placer.place(ev.sim, name, ev.seed + i) for i, name in enumerate(tqdm(items, desc=desc, leave=False))
-    ]
+    with tqdm(total=len(items), desc=desc, leave=False) as bar:
+        placements, _ = pack_order(
+            items,
+            lambda i, name: placer.place(ev.sim, name, ev.seed + i),
+            on_item=lambda _i, _p: bar.update(),
+        )
     final = scene_items(ev.sim)
     return ListRun(placements, final, after_all_ms_md(final), cluster_centres(final))
 

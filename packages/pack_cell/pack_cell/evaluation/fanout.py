@@ -5,7 +5,7 @@ seeded scene) and a whole order (one placer, one order from an empty box) are in
 units of work, so a cluster scheduler does the fan-out and this module only says what a task is.
 A task builds, once per Ray worker process, the same Evaluation the local run builds (the same
 checkpoints, box, catalogue, seed and torch threads) and runs ``rates.rate_scene`` or
-``orders.pack_order``, the very functions of the local path: the rows come back identical to a
+``orders.order_run``, the very functions of the local path: the rows come back identical to a
 local run with the same --threads. Ray is imported only here.
 """
 
@@ -16,6 +16,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from pack_affordance.inference.defaults import DEFAULT_SETTINGS, PlacementSettings
 from pack_cell.evaluation.experiments import Evaluation
 from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, Placer, RandomStablePlacer
 from pack_msgs_py.box import BoxSpec
@@ -39,11 +40,12 @@ class EvalSetup:
     retries: int  # the '+retries' placers of the orders
     threads: int  # torch threads per model
     box_turns: int = 1  # inference's symmetry average (AffordancePredictor box_turns), both models
+    settings: PlacementSettings = DEFAULT_SETTINGS  # the cell config's, as the affordance node gets them
 
 
 def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], dict[str, Placer]]:
     """(evaluation, rates placers, orders placers): what cli.run builds, from a setup."""
-    from pack_affordance.inference import AffordancePredictor
+    from pack_affordance.inference.predictor import AffordancePredictor
     from pack_sim.packing_sim import PackingSim
 
     sim = PackingSim(n_points=10000, box=setup.box, catalogue=setup.catalogue or None)
@@ -51,12 +53,16 @@ def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], d
         name: AffordancePredictor(path, threads=setup.threads or None, box_turns=setup.box_turns)
         for name, path in (("developed", setup.developed), ("baseline", setup.baseline))
     }
-    models: dict[str, ModelPlacer] = {name: ModelPlacer(name, p) for name, p in predictors.items()}
-    baselines: dict[str, Placer] = {"random_stable": RandomStablePlacer(), "oracle": OraclePlacer()}
+    settings = setup.settings
+    models: dict[str, ModelPlacer] = {name: ModelPlacer(name, p, settings) for name, p in predictors.items()}
+    baselines: dict[str, Placer] = {
+        "random_stable": RandomStablePlacer(yaws=settings.yaws),
+        "oracle": OraclePlacer(yaws=settings.yaws),
+    }
     order_placers: dict[str, Placer] = {}
     for name, predictor in predictors.items():
         order_placers[name] = models[name]
-        order_placers[f"{name}+retries"] = ModelPlacer(f"{name}+retries", predictor, retries=setup.retries)
+        order_placers[f"{name}+retries"] = ModelPlacer(f"{name}+retries", predictor, settings, setup.retries)
     order_placers["oracle"] = baselines["oracle"]
     ev = Evaluation(sim, dict(models), baselines, out, setup.quick, setup.seed)
     return ev, {**models, **baselines}, order_placers
@@ -85,10 +91,10 @@ def rates_task(
 
 def order_task(setup: EvalSetup, placer: str, order: list[str], index: int) -> dict:
     """Body of one Ray task: one whole order by one placer."""
-    from pack_cell.evaluation.orders import pack_order
+    from pack_cell.evaluation.orders import order_run
 
     ev, _, order_placers = _built(setup)
-    return pack_order(ev, order_placers[placer], order, index)
+    return order_run(ev, order_placers[placer], order, index)
 
 
 class RayRunner:

@@ -5,7 +5,8 @@ item into an empty box by each placer, on past a failure (a failed item stays wh
 a cell without a person to fix it). Per order: which items were placed stably and plausibly, how
 many before the first failure, whether the first item went into a corner. An order the oracle
 cannot complete counts as infeasible; the models' completion is reported against the feasible
-orders. ``pack_order`` is the unit of work (one order, one placer), a plain function of its
+orders. ``order_run`` is the unit of work (one order, one placer: the cell's one order loop,
+``placement_loop.pack_order``, with the placer placing each item), a plain function of its
 indices, so a Ray cluster can run the orders (pack_cell.evaluation.fanout).
 """
 
@@ -27,6 +28,7 @@ from pack_cell.evaluation.journal import Journal, NoJournal
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.rates import against, cell, rate_with_interval
 from pack_cell.evaluation.statistics import mean_interval
+from pack_cell.placement_loop import pack_order
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.geometry import wall_gaps
 from pack_sim.plausibility import RuleConfig, SceneItem
@@ -52,14 +54,20 @@ def first_wall_gap(ev: Evaluation) -> float | None:
     return float(max(wall_gaps(first.position, first.size, first.yaw, ev.sim.world.box)))
 
 
-def pack_order(ev: Evaluation, placer: Placer, items: Sequence[str], index: int) -> dict:
-    """Pack one order from an empty box; every item's result row."""
+def order_run(ev: Evaluation, placer: Placer, items: Sequence[str], index: int) -> dict:
+    """Pack one order from an empty box, on past a failure; every item's result row."""
     ev.sim.reset(seed=ev.seed + ORDER_SEED + index, items=[])
-    rows, gap = [], None
-    for i, item in enumerate(items):
-        rows.append(placer.place(ev.sim, item, ev.seed + ORDER_SEED + 100 * index + i).row())
+    gap: list[float | None] = [None]
+
+    def after(i: int, _row: dict) -> None:
         if i == 0:
-            gap = first_wall_gap(ev)
+            gap[0] = first_wall_gap(ev)
+
+    rows, _ = pack_order(
+        items,
+        lambda i, item: placer.place(ev.sim, item, ev.seed + ORDER_SEED + 100 * index + i).row(),
+        on_item=after,
+    )
     ok = [r["stable"] and r["plausible"] for r in rows]
     return {
         "order": list(items),
@@ -67,13 +75,13 @@ def pack_order(ev: Evaluation, placer: Placer, items: Sequence[str], index: int)
         "before_failure": ok.index(False) if False in ok else len(ok),
         "completed": all(ok),
         "first_in_corner": bool(ok[0] and rows[0]["clause"] == "corner"),
-        "first_wall_gap": gap,
+        "first_wall_gap": gap[0],
         "rows": rows,
     }
 
 
 RunOrders = Callable[[str, list[tuple[int, list[str]]]], Iterable[dict]]
-"""(placer name, (index, order) pairs) -> one pack_order result per pair, in order, as each lands."""
+"""(placer name, (index, order) pairs) -> one order_run result per pair, in order, as each lands."""
 
 
 def mean_cell(m: dict) -> str:
@@ -164,7 +172,7 @@ def whole_orders(
 ) -> Section:
     n_orders, length = (2, 4) if ev.quick else (30, 10)
     orders = random_orders(ev.seed, n_orders, length)
-    run_orders = run_orders or (lambda name, todo: (pack_order(ev, placers[name], o, j) for j, o in todo))
+    run_orders = run_orders or (lambda name, todo: (order_run(ev, placers[name], o, j) for j, o in todo))
     journal = NoJournal() if journal is None else journal
 
     def packed(name: str, todo: list[tuple[int, list[str]]]) -> list[dict]:

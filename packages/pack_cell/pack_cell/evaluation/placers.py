@@ -12,10 +12,12 @@ from typing import Protocol
 
 import numpy as np
 
-from pack_affordance.inference import AffordancePredictor, Heatmap
+from pack_affordance.inference.defaults import DEFAULT_SETTINGS, PlacementSettings
+from pack_affordance.inference.heatmap import Heatmap
+from pack_affordance.inference.predictor import AffordancePredictor
 from pack_cell.judgement import judge_placement
 from pack_cell.placement_loop import BoxFull, place_item
-from pack_cell.sim_cell import YAWS, SimCell
+from pack_cell.sim_cell import SimCell
 from pack_msgs_py.payloads import PlacementResult
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.geometry import footprint_half_extents
@@ -123,12 +125,16 @@ class ModelPlacer:
     the next candidates after an unstable drop (as packer_node does)."""
 
     def __init__(
-        self, name: str, predictor: AffordancePredictor, item_points: int = 10000, retries: int = 0
+        self,
+        name: str,
+        predictor: AffordancePredictor,
+        settings: PlacementSettings = DEFAULT_SETTINGS,
+        retries: int = 0,
     ) -> None:
-        self.name, self.predictor, self.item_points, self.retries = name, predictor, item_points, retries
+        self.name, self.predictor, self.settings, self.retries = name, predictor, settings, retries
 
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
-        cell = SimCell(sim, self.predictor, YAWS, top_k=self.retries + 1, item_points=self.item_points)
+        cell = SimCell(sim, self.predictor, self.settings)
         scene = scene_items(sim)
         try:
             step = place_item(cell, 0, item, retries=self.retries, seed=seed)
@@ -175,15 +181,15 @@ class RandomStablePlacer:
 
     name = "random_stable"
 
-    def __init__(self, max_tries: int = 50) -> None:
-        self.max_tries = max_tries
+    def __init__(self, max_tries: int = 50, yaws: tuple[float, ...] = DEFAULT_SETTINGS.yaws) -> None:
+        self.max_tries, self.yaws = max_tries, yaws
 
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
         rng = np.random.default_rng(seed)
         box, scene = sim.world.box, scene_items(sim)
         for tries in range(1, self.max_tries + 1):
             x, y = rng.uniform(-box.half_x, box.half_x), rng.uniform(-box.half_y, box.half_y)
-            yaw = float(rng.choice(YAWS))
+            yaw = float(rng.choice(self.yaws))
             if sim.trial(item, x, y, yaw).stable or tries == self.max_tries:
                 return _drop(self.name, sim, item, float(x), float(y), yaw, scene, trials=tries)
         raise AssertionError("unreachable")
@@ -214,15 +220,20 @@ class OraclePlacer:
 
     name = "oracle"
 
-    def __init__(self, grid_step: float = 0.01, max_trials: int = 40) -> None:
-        self.grid_step, self.max_trials = grid_step, max_trials
+    def __init__(
+        self,
+        grid_step: float = 0.01,
+        max_trials: int = 40,
+        yaws: tuple[float, ...] = DEFAULT_SETTINGS.yaws,
+    ) -> None:
+        self.grid_step, self.max_trials, self.yaws = grid_step, max_trials, yaws
 
     def candidates(self, sim: PackingSim, spec: ItemSpec, scene: list[SceneItem]) -> list[tuple]:
         """(rank key, x, y, yaw) of every candidate the rule accepts at its expected rest, best first."""
         box, world = sim.world.box, sim.world
         planner = ScenePlanner(world, np.random.default_rng(0))
         acting = ActingItem(spec.name, spec.hard, spec.stackable, spec.size)
-        yaws = (0.0,) if spec.shape in ROUND_SHAPES else YAWS
+        yaws = (0.0,) if spec.shape in ROUND_SHAPES else self.yaws
         step = max(1, int(round(self.grid_step / 0.005)))  # the planner's grid is 5 mm
         aims: list[tuple[float, float, float, float, str]] = []  # x, y, z, yaw, support
         for yaw in yaws:

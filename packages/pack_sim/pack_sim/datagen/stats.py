@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX
 from pack_sim.assets.catalogue import family_of
 from pack_sim.datagen.dataset import DatasetReader
 from pack_sim.topview import draw_box_outline, new_figure, save_figure
@@ -163,7 +163,7 @@ def save_stats_png(path: str | Path, reader: DatasetReader, stats: dict) -> Path
     ax_scene.scatter(
         t_xyz[~t_label, 0], t_xyz[~t_label, 1], marker="x", s=50, c="red", label="negative trial"
     )
-    draw_box_outline(ax_scene, BoxSpec())
+    draw_box_outline(ax_scene, DEFAULT_BOX)
     ax_scene.set_aspect("equal")
     ax_scene.set_title(
         f"scene {int(arrays['scene_index'][k])}: acting item {arrays['acting'][k]}", fontsize=10
