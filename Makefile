@@ -30,7 +30,7 @@ demo: setup
 	@echo "demo report: $(OUT)/thesis_order/report.md (node logs: $(OUT)/logs)"
 
 test: setup
-	$(PY) -m pytest tests
+	$(PY) -m pytest tests --durations=20
 
 bench: setup
 	$(PY) scripts/bench_foundation.py

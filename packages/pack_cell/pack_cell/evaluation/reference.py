@@ -1,6 +1,6 @@
 """The thesis's experiment cases and its own reported figures (chapter 3), for side-by-side tables.
 
-These numbers are quoted from the thesis (../shared/reference/thesis.md), never computed here;
+These numbers are quoted from the thesis (docs/method.md cites it), never computed here;
 the report labels them "thesis". Where the thesis's items are not in this catalogue the closest
 one stands in, as noted: orion pie -> choco_pie_box, window spray -> bleach_cleanser.
 """
