@@ -52,7 +52,6 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from pack_affordance.inference import defaults
 from pack_affordance.inference.predictor import AffordancePredictor
 from pack_affordance.inference.scoring import (
     PlacementScorer,
@@ -63,10 +62,8 @@ from pack_affordance.inference.scoring import (
 from pack_affordance.network.checkpoint import resolve_checkpoint
 from pack_msgs_py import (
     BEST_PLACEMENT_TOPIC,
-    BOX_FRAME,
     HEATMAP_TOPIC,
     ITEM_CLOUD_TOPIC,
-    ITEM_FRAME,
     PREDICTION_TOPIC,
     SCENE_CLOUD_TOPIC,
     TOP_K_TOPIC,
@@ -90,6 +87,8 @@ from pack_msgs_py.node_support import (
     stamp_seconds,
 )
 
+_SCORING = ScoringConfig()  # the scoring core's defaults (inference.defaults), as the parameters' defaults
+
 PARAMETERS = (
     Param(
         "checkpoint",
@@ -105,17 +104,17 @@ PARAMETERS = (
     ),
     Param(
         "scene_points",
-        defaults.SCENE_POINTS,
+        _SCORING.scene_points,
         "Scene points scored (larger clouds are subsampled, seeded); 0 = all.",
     ),
     Param(
         "item_points",
-        defaults.ITEM_POINTS,
+        _SCORING.item_points,
         "Item points used (larger clouds are subsampled, seeded); 0 = all.",
     ),
-    Param("k", defaults.TOP_K, "Placements in the top-k PoseArray (distinct by min_distance)."),
-    Param("min_distance", defaults.MIN_DISTANCE, "Minimum xy distance (m) between top-k placements."),
-    Param("yaws_deg", list(defaults.YAWS_DEG), "Item yaws scored (degrees); each point keeps its best yaw."),
+    Param("k", _SCORING.top_k, "Placements in the top-k PoseArray (distinct by min_distance)."),
+    Param("min_distance", _SCORING.min_distance, "Minimum xy distance (m) between top-k placements."),
+    Param("yaws_deg", list(_SCORING.yaws_deg), "Item yaws scored (degrees); each point keeps its best yaw."),
     Param("device", "cpu", "Torch device: cpu or cuda.", read_only=True),
     Param("threads", 0, "Torch CPU threads; 0 = torch's default.", read_only=True),
     Param(
@@ -124,11 +123,11 @@ PARAMETERS = (
         "Run the kernel head through torch.compile (slow first call; cached in TORCHINDUCTOR_CACHE_DIR).",
         read_only=True,
     ),
-    Param("scene_frame", BOX_FRAME, "Required frame of scene clouds; empty = accept any."),
-    Param("item_frame", ITEM_FRAME, "Required frame of item clouds; empty = accept any."),
+    Param("scene_frame", _SCORING.scene_frame, "Required frame of scene clouds; empty = accept any."),
+    Param("item_frame", _SCORING.item_frame, "Required frame of item clouds; empty = accept any."),
     Param(
         "item_must_follow_scene",
-        True,
+        _SCORING.item_must_follow_scene,
         "Skip pairs whose item cloud is older than the scene (simulator protocol); false for streams.",
     ),
     Param(
@@ -138,28 +137,36 @@ PARAMETERS = (
         read_only=True,
     ),
     Param("item_qos", "auto", "Item subscription: auto, latched, sensor or reliable.", read_only=True),
-    Param("min_points", 256, "Clouds with fewer finite points are skipped."),
-    Param("max_invalid_fraction", 0.5, "Clouds with a larger share of NaN/inf points are skipped."),
-    Param("seed", 0, "Seed of the subsampling and the query points (results are reproducible)."),
+    Param("min_points", _SCORING.min_points, "Clouds with fewer finite points are skipped."),
+    Param(
+        "max_invalid_fraction",
+        _SCORING.max_invalid_fraction,
+        "Clouds with a larger share of NaN/inf points are skipped.",
+    ),
+    Param("seed", _SCORING.seed, "Seed of the subsampling and the query points (results are reproducible)."),
     Param(
         "max_outside_fraction",
-        0.5,
+        _SCORING.max_outside_fraction,
         "Scene clouds with a larger share of points outside the box (box_margin around it) are skipped.",
     ),
-    Param("box_margin", 0.05, "Margin around the box (m) within which scene points count as in it."),
+    Param(
+        "box_margin",
+        _SCORING.box_margin,
+        "Margin around the box (m) within which scene points count as in it.",
+    ),
     Param(
         "keep_inside_walls",
-        defaults.KEEP_INSIDE_WALLS,
+        _SCORING.keep_inside_walls,
         "Score 0 where the item's footprint (its cloud turned by the yaw) would cross the box's inner walls.",
     ),
     Param(
         "wall_margin",
-        defaults.WALL_MARGIN,
+        _SCORING.wall_margin,
         "Clearance (m) the footprint keeps from the inner walls (where keep_inside_walls applies).",
     ),
     Param(
         "box_turns",
-        defaults.BOX_TURNS,
+        _SCORING.box_turns,
         "2 (4: square box) = scores averaged over the box turned by half (quarter) turns; 1.5-2x the time.",
     ),
     *box_parameter_table(),

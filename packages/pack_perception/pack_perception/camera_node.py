@@ -61,6 +61,7 @@ from pack_perception.realsense_reader import READERS, read_recording
 from pack_perception.realsense_sdk import sdk_version
 
 SOURCES = ("topic", "bag", "realsense_bag")
+_CONDITIONING = ConditioningConfig()  # the conditioning's defaults, as the parameters' defaults
 
 PARAMETERS = (
     Param(
@@ -97,14 +98,24 @@ PARAMETERS = (
         "configured",
         "configured (camera_position, camera_rpy_deg) or detect (floor + wall tops in the first cloud).",
     ),
-    Param("wall_margin", 0.005, "Points closer than this to the inner walls are dropped (m)."),
-    Param("max_above_rim", 0.3, "Points up to this far above the rim are kept (m)."),
-    Param("outlier_neighbors", 16, "Statistical outlier removal: neighbours per point (0 = off)."),
-    Param("outlier_std", 2.0, "Statistical outlier removal: std-dev ratio."),
-    Param("n_points", 10000, "Points in each published scene cloud."),
-    Param("min_points", 100, "Fewer points inside the box than this: the cloud is skipped."),
+    Param(
+        "wall_margin",
+        _CONDITIONING.wall_margin,
+        "Points closer than this to the inner walls are dropped (m).",
+    ),
+    Param("max_above_rim", _CONDITIONING.max_above_rim, "Points up to this far above the rim are kept (m)."),
+    Param(
+        "outlier_neighbors",
+        _CONDITIONING.outlier_neighbors,
+        "Statistical outlier removal: neighbours per point (0 = off).",
+    ),
+    Param("outlier_std", _CONDITIONING.outlier_std, "Statistical outlier removal: std-dev ratio."),
+    Param("n_points", _CONDITIONING.n_points, "Points in each published scene cloud."),
+    Param(
+        "min_points", _CONDITIONING.min_points, "Fewer points inside the box than this: the cloud is skipped."
+    ),
     Param("stamp", "now", "Output stamp: now (publishing time) or source (the input's stamp)."),
-    Param("seed", 0, "Seed of the resampling."),
+    Param("seed", _CONDITIONING.seed, "Seed of the resampling."),
     *box_parameter_table(),
 )
 

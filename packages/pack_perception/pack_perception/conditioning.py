@@ -27,7 +27,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
+from pack_msgs_py.sensing import CAMERA_HEIGHT, SCENE_POINTS
 
 
 @contextmanager
@@ -48,13 +49,13 @@ class ConditioningError(ValueError):
 class ConditioningConfig:
     """The box (the cell's BoxSpec) and the filter settings."""
 
-    box: BoxSpec = field(default_factory=BoxSpec)
+    box: BoxSpec = DEFAULT_BOX
     wall_margin: float = 0.005  # drop points this close to the inner walls (the walls themselves)
     below_floor: float = 0.01  # keep points down to this far below the floor (depth noise)
     max_above_rim: float = 0.3  # and up to this far above the rim (stacked items)
     outlier_neighbors: int = 16  # statistical outlier removal; 0 = off
     outlier_std: float = 2.0
-    n_points: int = 10000  # exactly this many points out (seeded sampling; repeats if fewer)
+    n_points: int = SCENE_POINTS  # exactly this many points out (seeded sampling; repeats if fewer)
     min_points: int = 100  # fewer points inside the box than this is an error
     seed: int = 0
 
@@ -78,7 +79,7 @@ def pose_matrix(position: tuple[float, float, float], rpy_deg: tuple[float, floa
     return m
 
 
-DEFAULT_CAMERA_POSITION = (0.0, 0.0, 0.75)
+DEFAULT_CAMERA_POSITION = (0.0, 0.0, CAMERA_HEIGHT)
 """The simulated camera: 0.75 m above the box floor centre, looking straight down ..."""
 DEFAULT_CAMERA_RPY_DEG = (180.0, 0.0, 0.0)
 """... with image right along box +x (optical x = box x, y = -box y, z = -box z)."""

@@ -19,6 +19,7 @@ import numpy as np
 import sapien
 from scipy.spatial.transform import Rotation
 
+from pack_msgs_py.sensing import CAMERA_HEIGHT, SCENE_POINTS
 from pack_sim.camera_shader import add_camera
 from pack_sim.world import PackingWorld
 
@@ -41,7 +42,7 @@ class CameraConfig:
     fy: float = 615.0
     cx: float | None = None  # defaults to the image centre
     cy: float | None = None
-    height_above_floor: float = 0.75
+    height_above_floor: float = CAMERA_HEIGHT
     x: float = 0.0
     y: float = 0.0
     near: float = 0.05
@@ -224,7 +225,9 @@ def crop_to_box(
     )
 
 
-def scene_cloud(frame: CameraFrame, world: PackingWorld, n_points: int = 10000, seed: int = 0) -> SceneCloud:
+def scene_cloud(
+    frame: CameraFrame, world: PackingWorld, n_points: int = SCENE_POINTS, seed: int = 0
+) -> SceneCloud:
     """Crop a capture to the box and downsample it to exactly n_points (seeded, uniform over pixels)."""
     if n_points <= 0:
         raise ValueError(f"n_points must be positive, got {n_points}")

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_msgs_py.payloads import PlacementResult, SceneItemState, SceneState
+from pack_msgs_py.sensing import SCENE_POINTS
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.assets.item_cloud import ItemCloud, item_cloud
 from pack_sim.assets.item_library import ItemLibrary
@@ -46,7 +47,7 @@ class PackingSim:
     def __init__(
         self,
         camera: CameraConfig | None = None,
-        n_points: int = 10000,
+        n_points: int = SCENE_POINTS,
         ycb_root: str | Path | None = None,
         trial: TrialConfig | None = None,
         library: ItemLibrary | None = None,

@@ -63,9 +63,12 @@ from pack_msgs_py.node_support import (
     run_node,
     stamp_seconds,
 )
+from pack_msgs_py.sensing import ITEM_POINTS, SCENE_POINTS
 from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.camera import CameraConfig
 from pack_sim.packing_sim import PackingSim, placement_result
+
+_CAMERA = CameraConfig()  # the simulated camera's defaults, as the parameters' defaults
 
 PARAMETERS = (
     Param("seed", 0, "Seed of the initial scene and of the cloud sampling."),
@@ -73,13 +76,19 @@ PARAMETERS = (
         "scene_items", [], "Items of the initial scene, placed by the scene generator; [] = empty box.", str
     ),
     Param("scene_mode", "semantic", "Scene generator mode for sampled scenes: semantic or stability."),
-    Param("scene_points", 10000, "Points in each published scene cloud (uniform over the box pixels)."),
-    Param("item_points", 10000, "Points in each published item cloud (area-uniform on the surface)."),
-    Param("camera_z", 0.75, "Camera height above the box floor (m), looking straight down."),
-    Param("image_width", 640, "Image width (px)."),
-    Param("image_height", 480, "Image height (px)."),
-    Param("camera_fx", 615.0, "Focal length x (px)."),
-    Param("camera_fy", 615.0, "Focal length y (px)."),
+    Param(
+        "scene_points", SCENE_POINTS, "Points in each published scene cloud (uniform over the box pixels)."
+    ),
+    Param("item_points", ITEM_POINTS, "Points in each published item cloud (area-uniform on the surface)."),
+    Param(
+        "camera_z",
+        _CAMERA.height_above_floor,
+        "Camera height above the box floor (m), looking straight down.",
+    ),
+    Param("image_width", _CAMERA.width, "Image width (px)."),
+    Param("image_height", _CAMERA.height, "Image height (px)."),
+    Param("camera_fx", _CAMERA.fx, "Focal length x (px)."),
+    Param("camera_fy", _CAMERA.fy, "Focal length y (px)."),
     Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue."),
     Param("catalogue", "", "YAML file of your own items from meshes; empty = the built-in catalogue."),
     Param(

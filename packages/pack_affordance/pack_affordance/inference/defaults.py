@@ -15,16 +15,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+from pack_msgs_py import sensing
+
 YAWS_DEG = (0.0, 90.0)
 """Item yaws scored (degrees); each scene point keeps its best."""
 TOP_K = 5
 """Distinct placements proposed (the retries take the next ones)."""
 MIN_DISTANCE = 0.03
 """m in xy between two of the top k placements."""
-SCENE_POINTS = 10_000
-"""Scene points scored (larger clouds are subsampled, seeded); 0 = all."""
-ITEM_POINTS = 10_000
-"""Item points used (larger clouds are subsampled, seeded); 0 = all."""
+SCENE_POINTS = sensing.SCENE_POINTS
+"""Scene points scored (larger clouds are subsampled, seeded; 0 = all): the whole cloud the cell
+senses (pack_msgs_py.sensing)."""
+ITEM_POINTS = sensing.ITEM_POINTS
+"""Item points used (larger clouds are subsampled, seeded; 0 = all): the whole item cloud."""
 KEEP_INSIDE_WALLS = True
 """Score 0 where the item's footprint would cross the box's inner walls."""
 WALL_MARGIN = 0.005

@@ -11,13 +11,14 @@ import numpy as np
 
 from pack_affordance.inference.box_fit import check_box_turns
 from pack_msgs_py.box import DEFAULT_BOX
+from pack_msgs_py.sensing import CAMERA_HEIGHT
 
 
 @dataclass(frozen=True)
 class AugmentConfig:
     enabled: bool = True
     depth_noise: float = 0.002  # metres, std of noise along the viewing ray at 0.75 m (grows as depth^2)
-    camera_height: float = 0.75  # camera above the box floor, for the viewing rays
+    camera_height: float = CAMERA_HEIGHT  # camera above the box floor, for the viewing rays
     holes: int = 3  # at most this many patches of missing depth per scene
     hole_radius: float = 0.02
     drop_fraction: float = 0.1  # at most this share of points dropped at random

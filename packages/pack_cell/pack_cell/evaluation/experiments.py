@@ -27,6 +27,7 @@ from pack_cell.evaluation.statistics import (
     mean_sd,
 )
 from pack_cell.placement_loop import pack_order
+from pack_msgs_py.sensing import ITEM_POINTS
 from pack_sim.packing_sim import PackingSim
 from pack_sim.plausibility import Distances, SceneItem, ms_md
 
@@ -258,7 +259,7 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
     cases = reference.REAL_CASES[:1] if ev.quick else reference.REAL_CASES
     for k, case in enumerate(tqdm(cases, desc="real", leave=False)):
         rec = record_scene(ev, k, case, rec_dir)
-        item = ev.sim.item_cloud(case.item, 10000)
+        item = ev.sim.item_cloud(case.item, ITEM_POINTS)
         hard = ev.sim.library.spec(case.item).hard
         result = {"item": case.item, "scene": list(case.scene), "bag": ev.rel(rec.bag), "models": {}}
         for model, placer in ev.models.items():
@@ -294,7 +295,7 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
     for path, item_name in recordings:
         xyz, rgb = load_recording(path)
         cloud = condition(ev, xyz, rgb)
-        item = ev.sim.item_cloud(item_name, 10000)
+        item = ev.sim.item_cloud(item_name, ITEM_POINTS)
         for model, placer in ev.models.items():
             heatmap = placer.predictor.predict(
                 cloud.xyz, cloud.rgb, item.xyz, item.rgb, placer.settings.yaws, seed=ev.seed

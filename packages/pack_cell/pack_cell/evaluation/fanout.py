@@ -48,7 +48,7 @@ def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], d
     from pack_affordance.inference.predictor import AffordancePredictor
     from pack_sim.packing_sim import PackingSim
 
-    sim = PackingSim(n_points=10000, box=setup.box, catalogue=setup.catalogue or None)
+    sim = PackingSim(box=setup.box, catalogue=setup.catalogue or None)
     predictors = {
         name: AffordancePredictor(path, threads=setup.threads or None, box_turns=setup.box_turns)
         for name, path in (("developed", setup.developed), ("baseline", setup.baseline))
