@@ -15,12 +15,8 @@ import numpy as np
 import pytest
 import torch
 
-from pack_affordance.inference.predictor import (
-    AffordancePredictor,
-    dense_affordance,
-    subsample,
-    top_k_positions,
-)
+from pack_affordance.inference.heatmap import top_k_positions
+from pack_affordance.inference.predictor import AffordancePredictor, dense_affordance, subsample
 from pack_affordance.network.checkpoint import load_checkpoint, shipped_checkpoint
 from pack_affordance.network.model import AffordanceNet, input_features, with_kernel_lattice, yaw_rotate
 from pack_sim.assets.item_cloud import item_cloud

@@ -11,7 +11,8 @@ from affordance_helpers import SMALL
 from scipy.spatial import cKDTree
 
 from pack_affordance.inference.box_fit import quarter_turn
-from pack_affordance.inference.predictor import CloudInputError, Heatmap, dense_affordance, top_k_positions
+from pack_affordance.inference.heatmap import Heatmap, top_k_positions
+from pack_affordance.inference.predictor import CloudInputError, dense_affordance
 from pack_affordance.network.checkpoint import (
     CheckpointError,
     load_checkpoint,
