@@ -185,7 +185,7 @@ def test_box_turn_augmentation_turns_points_aims_and_yaws_together(tiny_dataset,
 
 def test_quarter_turn_augmentation_needs_the_data_box_square(monkeypatch):
     """A quarter turn maps only a square box onto itself: refused for data packed in an oblong one."""
-    monkeypatch.setattr(augment, "BoxSpec", lambda: BoxSpec(inner_x=0.4, inner_y=0.3))
+    monkeypatch.setattr(augment, "DEFAULT_BOX", BoxSpec(inner_x=0.4, inner_y=0.3))
     with pytest.raises(ValueError, match="needs a square box"):
         AugmentConfig(box_turns=4)
     assert AugmentConfig(box_turns=2).box_turns == 2  # every box has the half turn

@@ -151,7 +151,8 @@ def test_a_signal_while_the_node_scores_stops_it_cleanly(cell: Cell, listener: L
 
 def _small_box_config(tmp_path: Path) -> Path:
     text = (ROOT / "packages/pack_cell/pack_cell/config/cell.yaml").read_text()
-    text = text.replace("inner_z: 0.3", "inner_z: 0.06")  # one layer of cracker boxes
+    assert "box: {}" in text
+    text = text.replace("box: {}", "box: {inner_z: 0.06}")  # one layer of cracker boxes
     path = tmp_path / "small_box.yaml"
     path.write_text(text)
     return path

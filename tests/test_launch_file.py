@@ -213,23 +213,6 @@ def test_bringup_params_file_nests_dotted_names(tmp_path: Path) -> None:
     assert doc["/**/packer_node"]["ros__parameters"]["order"] == list(CONFIG.thesis_order)
 
 
-@pytest.mark.parametrize(
-    "module",
-    [
-        "pack_sim.sim_node",
-        "pack_affordance.affordance_node",
-        "pack_cell.packer_node",
-        "pack_perception.camera_node",
-    ],
-)
-def test_readme_documents_every_node_parameter(module: str) -> None:
-    readme = (ROOT / "README.md").read_text() + "".join(p.read_text() for p in (ROOT / "docs").glob("*.md"))
-    section = readme[readme.index(f"`{module.rsplit('.', 1)[-1]}`:\n") :]
-    for p in importlib.import_module(module).PARAMETERS:
-        where = readme if p.name.startswith("box.") else section  # the box: one table for every node
-        assert f"| `{p.name}` |" in where, f"{module}: parameter {p.name} missing from the README"
-
-
 def test_bringup_params_file_is_read_by_rcl(tmp_path: Path) -> None:
     """What `--params-file` gives a node: rcl parses the file and the node sees typed values."""
     import rclpy

@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from pack_affordance.inference.heatmap import Heatmap
+from pack_affordance.inference.heatmap_figure import save_heatmap_png
 from pack_msgs_py.box import DEFAULT_BOX, BoxSpec
 from pack_msgs_py.cloud_files import atomic_write
 from pack_msgs_py.payloads import PackedItem, SceneItemState
@@ -149,3 +153,78 @@ def save_packed_box_png(
     frame_box_axes(ax, box, title or "packed box (x: predicted positions, red hard, green soft)")
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+STAGING = ".staging"
+"""Subfolder of the reports folder where an order's files are written before they are moved in."""
+
+
+def safe_name(text: str) -> str:
+    """A file-name part from an item name (``apple~3`` -> ``apple_3``)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "order"
+
+
+def describe_item(i: PackedItem) -> str:
+    """One line for a log: where the item went and how it is judged, or why it was not placed."""
+    if not i.placed:
+        return f"#{i.index + 1} {i.item}: NOT PLACED ({i.error})"
+    return (
+        f"#{i.index + 1} {i.item} ({'hard' if i.hard else 'soft'}) at ({i.x:+.3f}, {i.y:+.3f}): "
+        f"{'stable' if i.stable else 'UNSTABLE'}, MS {_fmt(i.ms)} MD {_fmt(i.md)}, "
+        f"{'plausible' if i.plausible else 'implausible'} ({i.clause}); {i.total_s:.2f} s"
+    )
+
+
+class ReportFolder:
+    """One order's report folder (``reports/<order_id>``). Every file is written into a staging
+    folder beside it (``reports/.staging/<order_id>``) and moved in whole, so a kill never leaves
+    a temporary file in the report folder."""
+
+    def __init__(self, reports: str | Path, order_id: str, box: BoxSpec = DEFAULT_BOX) -> None:
+        self.order_id, self.box = order_id, box
+        self.path = Path(reports) / order_id
+        self._staging = Path(reports) / STAGING / order_id
+
+    @property
+    def staging(self) -> Path:
+        """The staging folder (created on first use)."""
+        self._staging.mkdir(parents=True, exist_ok=True)
+        return self._staging
+
+    def _move_in(self, name: str) -> Path:
+        os.replace(self._staging / name, self.path / name)
+        return self.path / name
+
+    def write(self, order: Sequence[str], items: Sequence[PackedItem], meta: dict) -> Path:
+        """report.md and results.json for the items so far; returns report.md's path."""
+        write_order_report(self.staging, self.order_id, order, items, meta)
+        self._move_in("results.json")
+        return self._move_in("report.md")
+
+    def heatmap_png(
+        self,
+        index: int,
+        name: str,
+        xyz: np.ndarray,
+        scores: np.ndarray,
+        yaw: np.ndarray,
+        rgb: np.ndarray | None,
+    ) -> Path:
+        """One step's heatmap (per-point score and best yaw, as the heatmap cloud carries them)."""
+        file = f"step_{index + 1:02d}_{safe_name(name)}.png"
+        heatmap = Heatmap.from_point_scores(xyz, scores, yaw)
+        save_heatmap_png(self.staging / file, heatmap, rgb, f"step {index + 1}: {name}", self.box)
+        return self._move_in(file)
+
+    def packed_box_png(
+        self,
+        xyz: np.ndarray,
+        rgb: np.ndarray | None,
+        state: Sequence[SceneItemState],
+        items: Sequence[PackedItem],
+    ) -> Path:
+        """The box from above after the order (save_packed_box_png)."""
+        save_packed_box_png(
+            self.staging / "packed_box.png", xyz, rgb, state, items, self.box, f"order {self.order_id}"
+        )
+        return self._move_in("packed_box.png")

@@ -16,7 +16,6 @@ tests run in-process: this node is its CellClient over the cell's topics.
 
 from __future__ import annotations
 
-import os
 import queue
 import re
 import threading
@@ -30,10 +29,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from pack_affordance.inference.heatmap import Heatmap
-from pack_affordance.inference.heatmap_figure import save_heatmap_png
 from pack_cell.order_journal import JournalError, OrderJournal
-from pack_cell.order_report import save_packed_box_png, write_order_report
+from pack_cell.order_report import ReportFolder, describe_item
 from pack_cell.placement_loop import (
     RETRIES,
     PlacementFailed,
@@ -142,10 +139,6 @@ class WaitTimeout(RuntimeError):
     """A wait ran past its deadline; the message says what was awaited."""
 
 
-STAGING = ".staging"
-"""Subfolder of report_dir where report files are written before they are moved into place."""
-
-
 class OrderRefused(RuntimeError):
     """An order that cannot run (a used id, a reset that was refused); the message says why."""
 
@@ -155,10 +148,6 @@ def order_id_problem(order_id: str) -> str | None:
     if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}", order_id) or order_id.strip(".") == "":
         return f"order_id {order_id!r} must be a plain name: letters, digits, _ . - (no path, at most 100)"
     return None
-
-
-def _safe_name(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "order"
 
 
 class PackerNode(Node):
@@ -331,7 +320,8 @@ class PackerNode(Node):
         order_id = order.order_id or time.strftime(f"order_%Y%m%d_%H%M%S_{count}")
         if problem := order_id_problem(order_id):
             return self._refuse(order_id, problem)
-        folder = Path(p["report_dir"]) / order_id
+        report = ReportFolder(p["report_dir"], order_id, self.box)
+        folder = report.path
         journal = OrderJournal(folder)
         t0 = time.perf_counter()
         self._wait(
@@ -381,14 +371,14 @@ class PackerNode(Node):
         def landed(index: int, item: PackedItem) -> None:
             items.append(item)
             journal.add_item(item)
-            self._write_report(folder, order_id, order.items, items, {"seconds": time.perf_counter() - t0})
+            report.write(order.items, items, {"seconds": time.perf_counter() - t0})
             self.item_result_pub.publish(to_string_msg(item))
             self.health.count("items_placed" if item.placed else "items_not_placed")
             if item.placed:
-                self.get_logger().info(self._describe(item))
+                self.get_logger().info(describe_item(item))
             else:
-                self.health.problem(self._describe(item))
-                self.get_logger().error(self._describe(item))
+                self.health.problem(describe_item(item))
+                self.get_logger().error(describe_item(item))
 
         # why the rest of the order is not packed: the simulator restarted, the box is full
         _, stop = pack_order(
@@ -405,9 +395,9 @@ class PackerNode(Node):
         seconds = time.perf_counter() - t0
         # Figures after the order, so drawing them never adds to an item's latency.
         figures = [
-            f for index, name, msg in heatmaps if (f := self._heatmap_figure(folder, index, name, msg))
+            f for index, name, msg in heatmaps if (f := self._heatmap_figure(report, index, name, msg))
         ]
-        figures += self._final_figure(folder, order_id, items)
+        figures += self._final_figure(report, items)
         meta = {
             "checkpoint": self.prediction.checkpoint if self.prediction else "",
             "reset": header["reset"],
@@ -415,7 +405,7 @@ class PackerNode(Node):
             "figures": figures,
             "stopped": stop,
         }
-        report = self._write_report(folder, order_id, order.items, items, meta)
+        report_md = report.write(order.items, items, meta)
         result = OrderResult(
             order_id=order_id,
             items=tuple(items),
@@ -430,7 +420,7 @@ class PackerNode(Node):
             f"order {order_id}: {sum(i.placed for i in items)}/{len(items)} placed, "
             f"{sum(i.placed and i.stable for i in items)} stable, in {seconds:.1f} s"
             + (f", incomplete: {stop}" if stop else "")
-            + f"; report {report}"
+            + f"; report {report_md}"
         )
         return result
 
@@ -492,22 +482,6 @@ class PackerNode(Node):
             str(folder.resolve()) if kept else "",
             what="stopped",
         )
-
-    def _write_report(
-        self, folder: Path, order_id: str, order: tuple[str, ...], items: list[PackedItem], meta: dict
-    ) -> Path:
-        """report.md + results.json, staged beside the report folder and moved in whole, so a kill
-        leaves no temporary file in the folder."""
-        staging = self._staging(order_id)
-        write_order_report(staging, order_id, order, items, meta)
-        for name in ("results.json", "report.md"):
-            os.replace(staging / name, folder / name)
-        return folder / "report.md"
-
-    def _staging(self, order_id: str) -> Path:
-        path = Path(self.p["report_dir"]) / STAGING / order_id
-        path.mkdir(parents=True, exist_ok=True)
-        return path
 
     def _prediction_for(self, t_request: float, scene_stamp: float) -> AffordancePrediction | None:
         pr = self.prediction
@@ -593,17 +567,6 @@ class PackerNode(Node):
             item = failed_item(order_id, index, self.library.spec(name), str(exc), time.perf_counter() - t0)
         return item, self._step_heatmap
 
-    @staticmethod
-    def _describe(i: PackedItem) -> str:
-        if not i.placed:
-            return f"#{i.index + 1} {i.item}: NOT PLACED ({i.error})"
-        fmt = lambda v: "n.a." if v is None else f"{v:.3f}"  # noqa: E731
-        return (
-            f"#{i.index + 1} {i.item} ({'hard' if i.hard else 'soft'}) at ({i.x:+.3f}, {i.y:+.3f}): "
-            f"{'stable' if i.stable else 'UNSTABLE'}, MS {fmt(i.ms)} MD {fmt(i.md)}, "
-            f"{'plausible' if i.plausible else 'implausible'} ({i.clause}); {i.total_s:.2f} s"
-        )
-
     # --- figures -------------------------------------------------------------------------------------
 
     def _heatmap_for(self, prediction: AffordancePrediction) -> PointCloud2 | None:
@@ -623,39 +586,26 @@ class PackerNode(Node):
             self.get_logger().warning(f"no heatmap figure for this step: {exc}")
             return None
 
-    def _heatmap_figure(self, folder: Path, index: int, name: str, msg: PointCloud2) -> str:
+    def _heatmap_figure(self, report: ReportFolder, index: int, name: str, msg: PointCloud2) -> str:
         """One step's heatmap as a PNG ("" with a warning if the cloud cannot be drawn)."""
         try:
             cloud = msg_to_cloud(msg, fields=("affordance", "yaw"))
-            heatmap = Heatmap.from_point_scores(cloud.xyz, cloud.fields["affordance"], cloud.fields["yaw"])
-            path = folder / f"step_{index + 1:02d}_{_safe_name(name)}.png"
-            staged = self._staging(folder.name) / path.name
-            save_heatmap_png(staged, heatmap, cloud.rgb, f"step {index + 1}: {name}", self.box)
-            os.replace(staged, path)
-            return str(path)
+            fields = cloud.fields
+            return str(
+                report.heatmap_png(index, name, cloud.xyz, fields["affordance"], fields["yaw"], cloud.rgb)
+            )
         except (CloudFormatError, ValueError, KeyError) as exc:
             self.get_logger().warning(f"no heatmap figure for step {index + 1}: {exc}")
             return ""
 
-    def _final_figure(self, folder: Path, order_id: str, items: list[PackedItem]) -> list[str]:
+    def _final_figure(self, report: ReportFolder, items: list[PackedItem]) -> list[str]:
         with self._cond:
             msg, state = self.scene_cloud, self.state
         if msg is None or state is None:
             return []
         try:
             cloud = msg_to_cloud(msg)
-            staged = save_packed_box_png(
-                self._staging(folder.name) / "packed_box.png",
-                cloud.xyz,
-                cloud.rgb,
-                state.items,
-                items,
-                self.box,
-                f"order {order_id}",
-            )
-            path = folder / "packed_box.png"
-            os.replace(staged, path)
-            return [str(path)]
+            return [str(report.packed_box_png(cloud.xyz, cloud.rgb, state.items, items))]
         except (CloudFormatError, ValueError) as exc:
             self.get_logger().warning(f"no packed-box figure: {exc}")
             return []
