@@ -32,6 +32,14 @@ def _yes(flag: bool | None) -> str:
     return "n.a." if flag is None else ("yes" if flag else "no")
 
 
+def twin_cell(i: PackedItem) -> str:
+    """What the twin said before the drop: candidates checked, the rank executed, its verdict."""
+    if not i.checked:
+        return "off"
+    verdict = "accepted" if i.twin_accepted else "none accepted"
+    return f"{i.checked} checked, #{i.chosen_rank} {verdict} ({i.twin_clause}), {i.verify_s:.2f} s"
+
+
 def order_summary(items: Sequence[PackedItem]) -> dict:
     """Rates and mean timings over an order's items (n.a. rates are over the items where defined)."""
     placed = [i for i in items if i.placed]
@@ -69,16 +77,19 @@ def markdown_report(order_id: str, order: Sequence[str], items: Sequence[PackedI
         "",
         "MS / MD (thesis eq. 3.1-3.2): xy distance (m) from the predicted position to the nearest centre "
         "of an item of the same / the other class already in the box; n.a. where the box holds none. "
-        "Plausible: the training data's rule, judged where the item came to rest.",
+        "Plausible: the training data's rule, judged where the item came to rest. Twin: the "
+        "candidates the physics twin of the box checked before the drop, the rank of the one executed "
+        "and the twin's verdict on it (beside it, stable / plausible: the real drop's).",
         "",
-        "| # | item | class | x | y | yaw (deg) | score | attempts | stable | MS | MD | MS < MD "
+        "| # | item | class | x | y | yaw (deg) | score | attempts | twin | stable | MS | MD | MS < MD "
         "| plausible | clause | predict (s) | total (s) | note |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for i in items:
         lines.append(
             f"| {i.index + 1} | {i.item} | {'hard' if i.hard else 'soft'} | {i.x:+.3f} | {i.y:+.3f} "
-            f"| {math.degrees(i.yaw):.0f} | {i.score:.2f} | {i.attempts} | {_yes(i.stable)} | {_fmt(i.ms)} "
+            f"| {math.degrees(i.yaw):.0f} | {i.score:.2f} | {i.attempts} | {twin_cell(i)} | {_yes(i.stable)} "
+            f"| {_fmt(i.ms)} "
             f"| {_fmt(i.md)} | {_yes(i.ms_lt_md)} | {_yes(i.plausible)} | {i.clause} | {i.predict_s:.2f} "
             f"| {i.total_s:.2f} | {i.error or ('' if i.placed else 'not placed')} |"
         )

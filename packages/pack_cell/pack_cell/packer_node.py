@@ -24,6 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
 import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
@@ -40,6 +41,7 @@ from pack_cell.placement_loop import (
     pack_order,
     place_item,
 )
+from pack_cell.verification import VERIFY_BUDGET_S, VERIFY_K, TwinVerifier, VerifyConfig
 from pack_msgs_py import (
     HEATMAP_TOPIC,
     ORDER_TOPIC,
@@ -128,6 +130,19 @@ PARAMETERS = (
         limits=(0.1, 86400),
     ),
     Param("heatmap_png", True, "Save the heatmap of every step as a PNG in the report."),
+    Param(
+        "verify",
+        True,
+        "Check the best candidates in a physics twin of the box before each drop (false: algorithm 1).",
+        read_only=True,
+    ),
+    Param("verify_k", VERIFY_K, "Candidates the twin may check per item (best first).", limits=(1, 100)),
+    Param(
+        "verify_budget_s",
+        VERIFY_BUDGET_S,
+        "Seconds of twin checks per item; then the best checked so far is taken.",
+        limits=(0.01, 3600.0),
+    ),
     Param("exit_when_done", False, "Shut the node down after the start-up order (for scripted runs)."),
     Param("ycb_root", "", "Folder with YCB meshes (must match the simulator's); empty = procedural."),
     Param("catalogue", "", "YAML file of your own items (must match the simulator's); empty = built-in."),
@@ -156,6 +171,12 @@ class PackerNode(Node):
         self.p = p = declare_parameters(self, PARAMETERS)
         self.library = ItemLibrary.from_files(p["catalogue"] or None, p["ycb_root"] or None)
         self.box = box_from_parameters(p)
+        # the twin's record of the box (what the cell's resets put in and what it released since)
+        self.verifier = (
+            TwinVerifier(self.library, self.box, VerifyConfig(p["verify_k"], p["verify_budget_s"]))
+            if p["verify"]
+            else None
+        )
         self._cond = threading.Condition()
         self.state: SceneState | None = None
         self.prediction: AffordancePrediction | None = None
@@ -340,6 +361,11 @@ class PackerNode(Node):
             self.get_logger().warning(
                 f"order {order_id}: resuming after item {len(items)}/{len(order.items)} from {journal.path}"
             )
+            if self.verifier is not None:  # the record of this box: its reset, then the journalled releases
+                self.verifier.record.reset(header.get("reset_items", ()))
+                for done in items:
+                    if done.placed:
+                        self.verifier.released(done.item, done.x, done.y, done.yaw)
         elif folder.exists() and any(folder.iterdir()):
             return self._refuse(order_id, f"{folder} already holds a report: give the order a new id")
         else:
@@ -350,6 +376,7 @@ class PackerNode(Node):
                 "order_id": order_id,
                 "items": list(order.items),
                 "reset": self._reset_text(),
+                "reset_items": list(p["reset_items"]) if p["reset_before_order"] else [],
                 "generation": self.state.generation,
                 "started": time.time(),
             }
@@ -439,6 +466,8 @@ class PackerNode(Node):
         state = self._state_after(t, p["state_timeout_s"], "scene state after the reset")
         if state.error and state.request_id == request.request_id:
             raise OrderRefused(state.error)
+        if self.verifier is not None:
+            self.verifier.record.reset(request.items)
 
     def _sim_restarted(self, generation: str) -> str:
         state = self.state
@@ -527,8 +556,15 @@ class PackerNode(Node):
                 )
                 continue
             self._step_heatmap = self._heatmap_for(prediction) if self.p["heatmap_png"] else None
+            scene_xyz = self._scene_xyz_for(prediction) if self.verifier is not None else None
             present_s = max(time.perf_counter() - t0 - prediction.seconds, 0.0)
-            return Prediction(prediction.candidates, prediction.seconds, present_s, prediction.checkpoint)
+            return Prediction(
+                prediction.candidates,
+                prediction.seconds,
+                present_s,
+                prediction.checkpoint,
+                scene_xyz=scene_xyz,
+            )
         raise PlacementFailed("no prediction")
 
     def place(self, command: PlacementCommand) -> PlacementResult:
@@ -561,6 +597,7 @@ class PackerNode(Node):
                 retries=self.p["retries"],
                 request_id=f"{order_id}/{index}",
                 on_unstable=self.get_logger().warning,
+                verifier=self.verifier,
             )
             item = step.packed_item(order_id)
         except PlacementFailed as exc:
@@ -585,6 +622,25 @@ class PackerNode(Node):
                 raise
             self.get_logger().warning(f"no heatmap figure for this step: {exc}")
             return None
+
+    def _scene_xyz_for(self, prediction: AffordancePrediction) -> np.ndarray:
+        """The scene cloud the prediction was made on (the twin is built from it)."""
+
+        def matching() -> PointCloud2 | None:
+            msg = self.scene_cloud
+            if (
+                msg is not None
+                and abs(stamp_seconds(msg.header.stamp) - prediction.scene_stamp) < STAMP_TOLERANCE_S
+            ):
+                return msg
+            return None
+
+        try:
+            return msg_to_cloud(self._wait(matching, 2.0, "the scene cloud of the prediction")).xyz
+        except (WaitTimeout, CloudFormatError) as exc:
+            if self._stopping:
+                raise
+            raise PlacementFailed(f"cannot verify: {exc}") from exc
 
     def _heatmap_figure(self, report: ReportFolder, index: int, name: str, msg: PointCloud2) -> str:
         """One step's heatmap as a PNG ("" with a warning if the cloud cannot be drawn)."""

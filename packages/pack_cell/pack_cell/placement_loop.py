@@ -73,6 +73,29 @@ class Prediction:
     checkpoint: str = ""
     heatmap: Heatmap | None = field(default=None, repr=False)  # for figures, where the client has it
     scene_rgb: np.ndarray | None = field(default=None, repr=False)
+    scene_xyz: np.ndarray | None = field(default=None, repr=False)  # the cloud it was made on (the twin's)
+
+
+@dataclass(frozen=True)
+class Verification:
+    """What the twin said before the drop (pack_cell.verification): plain data for reports."""
+
+    checked: int  # candidates checked, best first
+    chosen_rank: int  # 1 = the network's best: the rank of the one executed
+    accepted: bool  # the twin accepted the executed one (else none was: the best was taken)
+    clause: str  # the twin's deciding clause for it
+    reason: str
+    verdicts: tuple[tuple[float, float, float, bool, str], ...]  # x, y, yaw, accepted, clause: each checked
+    build_s: float  # building the twin
+    seconds: float  # building and checking
+
+
+class Verifier(Protocol):
+    """Checks a prediction's candidates before the drop; follows the box through the releases."""
+
+    def choose(self, name: str, prediction: Prediction) -> Verification: ...
+
+    def released(self, name: str, x: float, y: float, yaw: float) -> None: ...
 
 
 class CellClient(Protocol):
@@ -108,6 +131,7 @@ class PackStep:
     scene_before: list[SceneItem]
     prediction: Prediction
     seconds: dict[str, float]  # present, predict, place, sense, total
+    verification: Verification | None = None
 
     @property
     def stable(self) -> bool:
@@ -120,7 +144,7 @@ class PackStep:
 
     def packed_item(self, order_id: str) -> PackedItem:
         """This step as the cell's PackedItem payload (what the packer publishes and reports)."""
-        a, d, s = self.aimed, self.judgement.distances, self.seconds
+        a, d, s, v = self.aimed, self.judgement.distances, self.seconds, self.verification
         return PackedItem(
             order_id=order_id,
             index=self.index,
@@ -145,6 +169,11 @@ class PackStep:
             place_s=s["place"],
             sense_s=s["sense"],
             total_s=s["total"],
+            checked=v.checked if v else 0,
+            chosen_rank=v.chosen_rank if v else 0,
+            twin_accepted=v.accepted if v else None,
+            twin_clause=v.clause if v else "",
+            verify_s=v.seconds if v else 0.0,
         )
 
 
@@ -187,17 +216,23 @@ def place_item(
     request_id: str = "",
     seed: int = 0,
     on_unstable: Callable[[str], None] | None = None,
+    verifier: Verifier | None = None,
 ) -> PackStep:
-    """Algorithm 1 for one item: up to ``retries`` further candidates after an unstable drop."""
+    """Algorithm 1 for one item: up to ``retries`` further candidates after an unstable drop.
+    With a ``verifier``, the candidate it chooses is tried first, then the others best first."""
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
     spec = client.item_spec(name)
     t0 = time.perf_counter()
     scene_before = client.scene_items()
     prediction = client.predict(name, request_id or f"{index}", seed)
-    candidates = prediction.candidates[: retries + 1]
-    if not candidates:
+    if not prediction.candidates:
         raise PlacementFailed(f"the prediction for {name} has no candidates")
+    verification = verifier.choose(name, prediction) if verifier is not None else None
+    ranked = list(prediction.candidates)
+    if verification is not None:
+        ranked.insert(0, ranked.pop(verification.chosen_rank - 1))
+    candidates = ranked[: retries + 1]
     place_s = sense_s = 0.0
     for attempt, c in enumerate(candidates, start=1):
         x, y = client.box.clip_xy(c.x, c.y)
@@ -225,6 +260,8 @@ def place_item(
             PlacementCandidate(x=x, y=y, z=c.z, yaw=c.yaw, score=c.score),
         )
     aimed = PlacementCandidate(x=x, y=y, z=c.z, yaw=c.yaw, score=c.score)
+    if verifier is not None and result.kept:
+        verifier.released(name, x, y, c.yaw)
     judgement = judge_placement(spec, (x, y), result.to_dict(), scene_before, client.box)
     seconds = {
         "present": prediction.present_s,
@@ -233,7 +270,9 @@ def place_item(
         "sense": sense_s,
         "total": time.perf_counter() - t0,
     }
-    return PackStep(index, spec, aimed, attempt, result, judgement, scene_before, prediction, seconds)
+    return PackStep(
+        index, spec, aimed, attempt, result, judgement, scene_before, prediction, seconds, verification
+    )
 
 
 def pack_order(
@@ -275,13 +314,28 @@ def pack_order(
 
 
 def cell_step(
-    client: CellClient, order_id: str, index: int, name: str, *, retries: int = RETRIES, seed: int = 0
+    client: CellClient,
+    order_id: str,
+    index: int,
+    name: str,
+    *,
+    retries: int = RETRIES,
+    seed: int = 0,
+    verifier: Verifier | None = None,
 ) -> tuple[PackedItem, PackStep | None]:
     """One item of an order through algorithm 1: its PackedItem (with the reason if it failed) and
     its PackStep (None if it failed)."""
     t0 = time.perf_counter()
     try:
-        step = place_item(client, index, name, retries=retries, request_id=f"{order_id}/{index}", seed=seed)
+        step = place_item(
+            client,
+            index,
+            name,
+            retries=retries,
+            request_id=f"{order_id}/{index}",
+            seed=seed,
+            verifier=verifier,
+        )
     except PlacementFailed as exc:
         return failed_item(order_id, index, client.item_spec(name), str(exc), time.perf_counter() - t0), None
     return step.packed_item(order_id), step
@@ -300,6 +354,7 @@ def pack_cell_order(
     retries: int = RETRIES,
     seed: int = 0,
     on_item: Callable[[PackedItem, PackStep | None], None] | None = None,
+    verifier: Verifier | None = None,
 ) -> list[tuple[PackedItem, PackStep | None]]:
     """Place the items one after another into the client's current box (reset it first).
 
@@ -310,7 +365,9 @@ def pack_cell_order(
     specs = {name: client.item_spec(name) for name in items}
     records, _ = pack_order(
         items,
-        lambda i, name: cell_step(client, order_id, i, name, retries=retries, seed=seed + i),
+        lambda i, name: cell_step(
+            client, order_id, i, name, retries=retries, seed=seed + i, verifier=verifier
+        ),
         stop_after=lambda record: box_full(record[0]),
         not_packed=lambda i, name, why: (
             failed_item(order_id, i, specs[name], f"not packed: {why}", 0.0),

@@ -67,6 +67,7 @@ class SimCell:
             str(self.predictor.path),
             heatmap,
             cloud.rgb,
+            cloud.xyz,
         )
 
     def place(self, command: PlacementCommand) -> PlacementResult:

@@ -505,6 +505,16 @@ class PackedItem(Payload, name="packed_item"):
     total_s: float
     """Request to final result, all waits included."""
     error: str = ""
+    checked: int = 0
+    """Candidates the twin checked before the drop (0: verification off)."""
+    chosen_rank: int = 0
+    """The executed candidate's rank among the network's (1 = its best; 0: verification off)."""
+    twin_accepted: bool | None = None
+    """The twin accepted the executed candidate (false: it accepted none, the best was taken)."""
+    twin_clause: str = ""
+    """The twin's deciding clause for the executed candidate."""
+    verify_s: float = 0.0
+    """Building the twin and checking, before the drop."""
 
 
 class OrderResult(Payload, name="order_result"):
