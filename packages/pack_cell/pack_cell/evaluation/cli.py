@@ -60,6 +60,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     ap.add_argument("--config", default="", help="cell config (the box; default: the shipped cell.yaml)")
     ap.add_argument(
+        "--no-twin",
+        action="store_true",
+        help="leave out the placers that check candidates in the box's twin (developed+twin, proposals+twin)",
+    )
+    ap.add_argument(
         "--catalogue", default="", help="YAML file of your own items (--recording ITEM may be one)"
     )
     return ap.parse_args(argv)
@@ -114,6 +119,7 @@ def run(args: argparse.Namespace) -> Path:
         threads=args.threads,
         box_turns=args.box_turns,
         settings=cell_config.placement_settings(),
+        twin=not args.no_twin,
     )
     ev, rate_placers, order_placers = build(setup, out)
     for _, item in recordings:

@@ -86,6 +86,28 @@ def save_rates_png(
     return save_figure(fig, path)
 
 
+def save_checks_png(path: str | Path, curves: dict[str, dict[int, dict]], title: str) -> Path:
+    """Success (stable and plausible) against the number of candidates the twin may check, one line
+    per placer, 95 % intervals as a band: how many checks a ranking needs."""
+    fig, ax = new_figure(figsize=(5.6, 4.2))
+    for name, curve in curves.items():
+        ns = sorted(curve)
+        rate = [curve[n]["rate"] for n in ns]
+        ax.plot(ns, rate, marker="o", label=name)
+        ax.fill_between(ns, [curve[n]["low"] for n in ns], [curve[n]["high"] for n in ns], alpha=0.15)
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(sorted({n for c in curves.values() for n in c}))
+    ax.get_xaxis().set_major_formatter(lambda v, _pos: f"{v:g}")
+    ax.set_xlabel("candidates the twin may check")
+    ax.set_ylabel("stable and plausible")
+    ax.set_ylim(0, 1.05)
+    ax.axhline(0.98, color="0.5", lw=0.8, ls="--")
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
 def save_gaps_png(path: str | Path, gaps: dict[str, list[float]], tolerance: float, title: str) -> Path:
     """One row of dots per placer: each order's first-item farther wall gap (cm), the rule's corner
     tolerance as a line, the median as a bar; the eye sees at once which side of the line they fall."""

@@ -19,6 +19,7 @@ from pathlib import Path
 from pack_affordance.inference.defaults import DEFAULT_SETTINGS, PlacementSettings
 from pack_cell.evaluation.experiments import Evaluation
 from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, Placer, RandomStablePlacer
+from pack_cell.evaluation.twin_placers import ProposalTwinPlacer, VerifiedModelPlacer
 from pack_msgs_py.box import BoxSpec
 
 SCENES_PER_TASK = 4
@@ -41,6 +42,7 @@ class EvalSetup:
     threads: int  # torch threads per model
     box_turns: int = 1  # inference's symmetry average (AffordancePredictor box_turns), both models
     settings: PlacementSettings = DEFAULT_SETTINGS  # the cell config's, as the affordance node gets them
+    twin: bool = True  # also the placers that check candidates in the box's twin (developed+twin, ...)
 
 
 def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], dict[str, Placer]]:
@@ -59,13 +61,18 @@ def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], d
         "random_stable": RandomStablePlacer(yaws=settings.yaws),
         "oracle": OraclePlacer(yaws=settings.yaws),
     }
+    twins: dict[str, Placer] = {}
+    if setup.twin:  # the model ranks and the twin checks; uniform proposals with the same checks
+        twins["developed+twin"] = VerifiedModelPlacer("developed+twin", predictors["developed"], settings)
+        twins["proposals+twin"] = ProposalTwinPlacer(settings=settings)
     order_placers: dict[str, Placer] = {}
     for name, predictor in predictors.items():
         order_placers[name] = models[name]
         order_placers[f"{name}+retries"] = ModelPlacer(f"{name}+retries", predictor, settings, setup.retries)
+    order_placers |= twins
     order_placers["oracle"] = baselines["oracle"]
     ev = Evaluation(sim, dict(models), baselines, out, setup.quick, setup.seed)
-    return ev, {**models, **baselines}, order_placers
+    return ev, {**models, **twins, **baselines}, order_placers
 
 
 _BUILT: tuple[EvalSetup, tuple] | None = None  # per Ray worker process

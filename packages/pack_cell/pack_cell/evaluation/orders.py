@@ -28,6 +28,7 @@ from pack_cell.evaluation.journal import Journal, NoJournal
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.rates import against, cell, rate_with_interval
 from pack_cell.evaluation.statistics import mean_interval
+from pack_cell.evaluation.twin_placers import FIDELITY_COLUMNS, FIDELITY_NOTE, fidelity, fidelity_table_rows
 from pack_cell.placement_loop import pack_order
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.geometry import wall_gaps
@@ -57,6 +58,7 @@ def first_wall_gap(ev: Evaluation) -> float | None:
 def order_run(ev: Evaluation, placer: Placer, items: Sequence[str], index: int) -> dict:
     """Pack one order from an empty box, on past a failure; every item's result row."""
     ev.sim.reset(seed=ev.seed + ORDER_SEED + index, items=[])
+    placer.begin([])
     gap: list[float | None] = [None]
 
     def after(i: int, _row: dict) -> None:
@@ -267,6 +269,18 @@ def whole_orders(
             ],
         )
     )
+    twin_names = [n for n in placers if n.endswith("+twin")]
+    if twin_names:
+        every = {n: [row for r in runs[n] + [thesis_runs[n]] for row in r["rows"]] for n in twin_names}
+        section.results["twin_fidelity"] = {n: fidelity(rows) for n, rows in every.items()}
+        section.tables.append(
+            Table(
+                "The twin against the simulator, in the orders",
+                FIDELITY_COLUMNS,
+                fidelity_table_rows(every),
+                FIDELITY_NOTE,
+            )
+        )
     figure = ev.figure("orders.png")
     save_rates_png(
         figure,
@@ -303,5 +317,15 @@ def whole_orders(
             f"its farther wall gap {gap_cell(d['first_wall_gap'])}); "
             "the thesis order: "
             f"{sum(thesis_runs['developed']['success'])}/{len(thesis_order)} stable and plausible."
+        )
+    if "developed+twin" in stats:
+        t = stats["developed+twin"]
+        share = t["completed_of_feasible"]
+        section.findings.append(
+            f"With the twin checking the model's candidates (no retries) the cell completes {cell(share)} of "
+            f"the feasible orders (target >= 90 %: {against(share['rate'], 0.9)}) and places "
+            f"{cell(t['items_placed'])} of the order items right (target >= 98 %: "
+            f"{against(t['items_placed']['rate'], 0.98)}); the thesis order: "
+            f"{sum(thesis_runs['developed+twin']['success'])}/{len(thesis_order)}."
         )
     return section

@@ -7,6 +7,7 @@ MS/MD with the special case, the data generator's plausibility rule), so the com
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -16,7 +17,7 @@ from pack_affordance.inference.defaults import DEFAULT_SETTINGS, PlacementSettin
 from pack_affordance.inference.heatmap import Heatmap
 from pack_affordance.inference.predictor import AffordancePredictor
 from pack_cell.judgement import judge_placement
-from pack_cell.placement_loop import BoxFull, place_item
+from pack_cell.placement_loop import BoxFull, Verifier, place_item
 from pack_cell.sim_cell import SimCell
 from pack_msgs_py.payloads import PlacementResult
 from pack_sim.assets.catalogue import ItemSpec
@@ -44,6 +45,7 @@ class Placement:
     failure: str = ""  # why a floor clause failed (pack_sim.plausibility.FLOOR_FAILURES)
     heatmap: Heatmap | None = field(default=None, repr=False)
     scene_rgb: np.ndarray | None = field(default=None, repr=False)
+    twin: dict = field(default_factory=dict)  # what the twin checked (placers that verify)
 
     @property
     def stable(self) -> bool:
@@ -83,7 +85,7 @@ class Placement:
                 }
                 for s in self.scene_before
             ],
-        }
+        } | ({"twin": self.twin} if self.twin else {})
 
 
 def scene_items(sim: PackingSim) -> list[SceneItem]:
@@ -93,7 +95,18 @@ def scene_items(sim: PackingSim) -> list[SceneItem]:
 class Placer(Protocol):
     name: str
 
+    def begin(self, items: Sequence[str]) -> None:
+        """The box was just reset with these items (names: what the cell commanded)."""
+        ...
+
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement: ...
+
+
+class NoRecord:
+    """A placer that keeps no record of the box (it reads the simulator, or nothing)."""
+
+    def begin(self, items: Sequence[str]) -> None:
+        return None
 
 
 def _drop(
@@ -120,7 +133,7 @@ def _drop(
     )
 
 
-class ModelPlacer:
+class ModelPlacer(NoRecord):
     """Thesis algorithm 1 through the cell's placement loop: the best point, and with ``retries``
     the next candidates after an unstable drop (as packer_node does)."""
 
@@ -134,10 +147,15 @@ class ModelPlacer:
         self.name, self.predictor, self.settings, self.retries = name, predictor, settings, retries
 
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
-        cell = SimCell(sim, self.predictor, self.settings)
+        return self.place_with(sim, SimCell(sim, self.predictor, self.settings), item, seed)
+
+    def place_with(
+        self, sim: PackingSim, cell: SimCell, item: str, seed: int, verifier: Verifier | None = None
+    ) -> Placement:
+        """Algorithm 1 through ``cell`` (with a verifier: the twin checks first)."""
         scene = scene_items(sim)
         try:
-            step = place_item(cell, 0, item, retries=self.retries, seed=seed)
+            step = place_item(cell, 0, item, retries=self.retries, seed=seed, verifier=verifier)
         except BoxFull as full:  # it came to rest outside the box and was taken out: a failure
             assert full.result is not None and full.aimed is not None
             spec, a = sim.library.spec(item), full.aimed
@@ -175,7 +193,7 @@ class ModelPlacer:
         )
 
 
-class RandomStablePlacer:
+class RandomStablePlacer(NoRecord):
     """Random positions and yaws until a simulated drop is stable (at most ``max_tries``): what
     stability alone buys, with no notion of the items' classes."""
 
@@ -209,7 +227,7 @@ def preference(v: Verdict, soft_on_hard: bool = False) -> tuple[int, float]:
     return (2 if v.clause == "corner" else 5), 0.0
 
 
-class OraclePlacer:
+class OraclePlacer(NoRecord):
     """The rule-based oracle with full state, strong enough to be an upper bound: every place the
     rule could accept is a candidate (all four corners, the floor on a 1 cm grid clear of other
     items, the top of every stackable item; each useful yaw), judged first by the rule at its

@@ -13,12 +13,20 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 
-from pack_cell.evaluation.experiment_figures import save_rates_png
+from pack_cell.evaluation.experiment_figures import save_checks_png, save_rates_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
 from pack_cell.evaluation.journal import Journal, NoJournal
 from pack_cell.evaluation.placers import Placer
 from pack_cell.evaluation.scene_sets import EMPTY_SHARE, ORDER_SHARE, SCENE_SETS, SceneSet
 from pack_cell.evaluation.statistics import difference_interval, wilson_interval
+from pack_cell.evaluation.twin_placers import (
+    CHECK_COUNTS,
+    FIDELITY_COLUMNS,
+    FIDELITY_NOTE,
+    fidelity,
+    fidelity_table_rows,
+    success_after,
+)
 from pack_sim.plausibility import FLOOR_FAILURES
 
 RATE_METRICS = ("stable", "ms_lt_md", "plausible", "stable_and_plausible")
@@ -47,6 +55,7 @@ def rate_scene(ev: Evaluation, placers: dict[str, Placer], set_name: str, index:
     rows = {}
     for name, placer in placers.items():
         ev.sim.reset(seed=seed, items=list(scene.items), mode=scene.mode)
+        placer.begin(scene.items)
         row = placer.place(ev.sim, scene.acting, seed).row()
         rows[name] = row | {"set": set_name, "index": index, "scene_kind": scene.kind}
     return rows
@@ -74,6 +83,12 @@ def rates_of(rows: Sequence[dict]) -> dict[str, dict]:
             sum(r["stable"] and r["plausible"] and r["clause"] == "corner" for r in empty), len(empty)
         ),
     }
+
+
+def success_by_checks(rows: Sequence[dict], counts: Sequence[int] = CHECK_COUNTS) -> dict[int, dict]:
+    """Stable and plausible against the number of checks the twin may make, over the rows it checked."""
+    checked = [r["twin"]["checks"] for r in rows if (r.get("twin") or {}).get("checks")]
+    return {n: rate_with_interval(sum(success_after(c, n) for c in checked), len(checked)) for n in counts}
 
 
 def feasible_scenes(by_placer: dict[str, list[dict]]) -> list[int] | None:
@@ -217,6 +232,22 @@ def success_rates(
             "it may not rest on; outside_box: came to rest outside and was taken out.",
         ),
     )
+    twin_names = [n for n in placers if n.endswith("+twin")]
+    if twin_names:
+        every = {
+            n: [r for s in SCENE_SETS for r in section.results["placements"][s.name][n]] for n in twin_names
+        }
+        section.results["twin_fidelity"] = {n: fidelity(rows) for n, rows in every.items()}
+        section.tables.append(
+            Table(
+                "The twin against the simulator", FIDELITY_COLUMNS, fidelity_table_rows(every), FIDELITY_NOTE
+            )
+        )
+        curves = {n: success_by_checks(rows) for n, rows in every.items()}
+        section.results["success_by_checks"] = curves
+        figure = ev.figure("rates_by_checks.png")
+        save_checks_png(figure, curves, f"stable and plausible against checks, {n_scenes} scenes x 3 sets")
+        section.figures.append(ev.rel(figure))
     figure = ev.figure("rates_by_set.png")
     save_rates_png(
         figure,
