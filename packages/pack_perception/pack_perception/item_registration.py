@@ -18,9 +18,10 @@ would lay its top on the floor, a perfect fit).
 xy and yaw are not a Procrustes (Kabsch) of nearest-neighbour pairs either: on a flat top each
 inner model point pairs with the scene point right beside it, only the thin strip along an edge
 pulls, and such an ICP crawls (a cracker box started 15 mm and 17 degrees off was still 9 mm and
-10 degrees off after 40 iterations). ``register_item`` instead matches the xy centroid and
-principal axis of the matched model surface to those of the matched scene surface, which closes
-an offset within the pair distance in one step. See ``register_item``.
+10 degrees off after 40 iterations). ``register_item`` instead gives the footprints of the
+matched model surface and of the matched scene surface the same xy centroid and axes, which closes
+an offset within the pair distance in one step, and scans the yaw once on a height map. See
+``register_item``.
 
 ``search_item`` finds an item whose pose is unknown: starts at the centroids of the patches of
 points above the floor and on a grid over them, times yaws over [0, pi) (boxes, cans and fruit
@@ -29,8 +30,10 @@ look the same from above after a half turn), each scored on a height map of the 
 account for, so that the twin sees what its record misses.
 
 Model clouds are those of ``pack_sim.assets.item_cloud``: the item in its canonical resting pose,
-its bottom centre at the origin. Everything here is numpy and scipy, and deterministic. Accuracy
-and time are measured by tests/test_perception_item_registration.py (its docstring has the figures).
+its bottom centre at the origin. Everything here is numpy and scipy, and deterministic. On one
+2.6 GHz core, with 4,000-point models and a 10,000-point scene: ``register_item`` 10-45 ms (a
+cracker box the slowest), ``search_item`` 30-140 ms per item; sub-millimetre on synthetic scenes,
+about 1-2 mm on rendered ones (tests/test_perception_item_registration.py has the figures).
 """
 
 from __future__ import annotations
@@ -73,8 +76,9 @@ SQUARENESS = 0.2
 wide, where the four-fold harmonic turns from the diagonals to the long axis)."""
 WIDE_ITERATIONS = 4
 """Iterations over which the pair distance shrinks to its tight value."""
-MAX_TURN = 0.35
-"""Largest turn (rad) of one update while the pair distance is still wide."""
+SCAN_SPAN = math.radians(25)
+"""How far (rad) either way ``register_item`` scans the yaw once the pair distance is tight."""
+SCAN_STEP = math.radians(1)
 SEARCH_CELL = 0.005
 """Cell (m) of the height map ``search_item`` scores its starts on (about a scene point spacing)."""
 
@@ -261,23 +265,28 @@ def register_item(
 ) -> Registration:
     """A 4-DOF ICP of the model's visible surface onto the scene, from ``initial``.
 
-    Each iteration places the model's points seen from above and pairs them both ways within the
-    pair distance: model points with a scene point near (the matched model surface), scene points
-    with a model point near (the matched scene surface). z moves by the pairs' mean z offset (to
-    the near scene point most nearly straight below or above each model point); xy
-    and yaw, in closed form, so that the two matched surfaces' footprints (``_footprint_moments``)
-    get the same centroid and axes: an offset within the pair distance closes in one step, a
-    larger one by about the pair distance per step. (A Procrustes of the pairs, the textbook step,
-    crawls on a flat top: see the module docstring.) A round footprint keeps its yaw.
+    Each iteration places the model's points seen from above and pairs them with scene points
+    within the pair distance: the model points with a scene point near make the matched model
+    surface, the scene points near them the matched scene surface. z moves by the pairs' mean z
+    offset (to the near scene point most nearly straight below or above each model point: on a
+    fruit's slope the nearest lies aside). xy and yaw move, in closed form, so that the footprints
+    of the two matched surfaces (``_footprint_moments``) get the same centroid and axes: an offset
+    within the pair distance closes in one step. (A Procrustes of the nearest-neighbour pairs, the
+    textbook step, crawls on a flat top: see the module docstring.)
 
     The pair distance shrinks from ``max_distance`` to a quarter of it (but at least three scene
-    point spacings) over the first eighth of the iterations: wide to pull in a guess a couple of
-    centimetres and 20 degrees off, then tight, so that a neighbour a few millimetres away stops
-    pulling. Then it stops when an update moves no model point more than ``tolerance`` (m). z is
-    held at or above ``min_z``. ``scene_tree``: a cKDTree of ``scene_xyz``, to share between calls.
-    What the camera sees of the model is taken once, at ``initial``: seen from straight above it
-    is the same at every yaw (up to the grid's aliasing), and a fixed set lets the ICP come to rest.
-    """
+    point spacings) over the first ``WIDE_ITERATIONS``: wide to pull in a guess a couple of
+    centimetres off, then tight, so that a neighbour a few millimetres away stops pulling. While
+    it is wide only xy and z move, and the matched scene surface is the pairs' scene points alone
+    (a wide window takes in neighbours and stops at walls, and its axes would turn the model the
+    wrong way); then the yaw is scanned once (``_scan_yaw``), and from there on the axes turn the
+    model too (a round footprint keeps its yaw). It stops when an update moves no model point more
+    than ``tolerance`` (m), or when the matched sets come back (points crossing the pair distance
+    to and fro: the cycle's poses are averaged). z is held at or above ``min_z``.
+    ``scene_tree``: a cKDTree of ``scene_xyz``, to share between calls.
+
+    What the camera sees of the model is taken once, at ``initial``: from straight above it is the
+    same at every yaw (up to the grid's aliasing), and a fixed set lets the ICP come to rest."""
     model = np.asarray(model_xyz, dtype=np.float64).reshape(-1, 3)
     scene = np.asarray(scene_xyz, dtype=np.float64).reshape(-1, 3)
     if len(scene) < MIN_PAIRS or len(model) == 0:
@@ -291,12 +300,14 @@ def register_item(
     tight = min(max_distance, max(max_distance / 4, 3 * scene_spacing))
     shrink = WIDE_ITERATIONS
     padded = np.concatenate([scene, np.full((1, 3), np.inf)])
-    x, y, z, yaw = initial.x, initial.y, max(initial.z, min_z), initial.yaw
+    x, y, z, yaw = float(initial.x), float(initial.y), float(max(initial.z, min_z)), float(initial.yaw)
     history: list[tuple[float, float, float, float]] = []  # the pose after each update
     met: dict[bytes, int] = {}
     done = 0
     for k in range(iterations):
         distance = max_distance + (tight - max_distance) * min(k / shrink, 1.0)
+        if k == shrink and not _round(whole):
+            yaw = _scan_yaw(seen, scene, ItemPose(x, y, z, yaw), tight)
         visible = place(seen, ItemPose(x, y, z, yaw))
         dist, idx = tree.query(visible, k=NEIGHBOURS, distance_upper_bound=distance)
         paired = np.isfinite(dist[:, 0])
@@ -308,9 +319,7 @@ def register_item(
         matched = np.flatnonzero(near[:-1])
         if paired.sum() < MIN_PAIRS or len(matched) < MIN_PAIRS:
             break
-        if k > shrink:
-            # The update depends on the matched sets alone: sets met before mean a cycle (points
-            # crossing the pair distance back and forth), whose poses are averaged.
+        if k > shrink:  # the update depends on the matched sets alone: sets met before, a cycle
             key = paired.tobytes() + near.tobytes()
             if key in met:
                 x, y, z, yaw = (float(v) for v in np.mean(history[met[key] :], axis=0))
@@ -321,7 +330,7 @@ def register_item(
         there = _footprint_moments(scene[matched, :2], cell, footprint_radius)
         c, s = math.cos(yaw), math.sin(yaw)
         cx, cy = c * own.centre[0] - s * own.centre[1] + x, s * own.centre[0] + c * own.centre[1] + y
-        if k < shrink:  # a wide window may take in a neighbour: no quarter turns, no big turns
+        if k < shrink:  # a wide window takes in neighbours and walls: the yaw waits for the scan
             turn = 0.0
         else:
             turn = _turn(_turned(own, yaw), there, _turned(whole, yaw))
@@ -344,6 +353,31 @@ def register_item(
     pose = ItemPose(x, y, z, _wrap(yaw))
     fitness, rmse = _fit(seen, pose, tree, max_distance)
     return Registration(pose, fitness, rmse, done)
+
+
+def _scan_yaw(seen: np.ndarray, scene: np.ndarray, pose: ItemPose, tolerance: float) -> float:
+    """The yaw within ``SCAN_SPAN`` of the pose's, in ``SCAN_STEP`` steps, that lays the most of the
+    model's thinned visible surface within ``tolerance`` of the scene's height map (the nearer
+    to the pose's yaw among equals).
+
+    Why a scan: the matched surfaces' moments give the yaw only once both are nearly whole; a
+    window a few millimetres wide around a model turned 15 degrees off cuts both to about their
+    overlap, whose axes lie between (the ICP would crawl), and a wide one takes in neighbours and
+    stops at walls (it would turn the wrong way)."""
+    reach = float(np.sqrt((seen[:, :2] ** 2).sum(axis=1).max())) + 0.02
+    near = scene[(np.abs(scene[:, 0] - pose.x) < reach) & (np.abs(scene[:, 1] - pose.y) < reach)]
+    if len(near) < MIN_PAIRS:
+        return pose.yaw
+    top, lo = _height_map(near, SEARCH_CELL)
+    points = _thin(seen, SEARCH_CELL)
+    offsets = np.arange(-SCAN_SPAN, SCAN_SPAN + 1e-9, SCAN_STEP)
+    yaws = pose.yaw + offsets
+    c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+    xy = np.stack(
+        [c * points[:, 0] - s * points[:, 1] + pose.x, s * points[:, 0] + c * points[:, 1] + pose.y], axis=-1
+    )
+    score = (np.abs(_lookup(top, lo, SEARCH_CELL, xy) - points[:, 2] - pose.z) < tolerance).sum(axis=1)
+    return float(yaws[np.lexsort((np.abs(offsets), -score))[0]])
 
 
 def _fit(seen: np.ndarray, pose: ItemPose, tree: cKDTree, max_distance: float) -> tuple[float, float]:
@@ -479,7 +513,11 @@ def search_item(
     best = nothing
     for p in chosen:
         r = register_item(
-            model, scene, ItemPose(*(float(v) for v in p)), max_distance=max_distance, scene_tree=tree,
+            model,
+            scene,
+            ItemPose(*(float(v) for v in p)),
+            max_distance=max_distance,
+            scene_tree=tree,
             min_z=min_z,
         )
         if (r.fitness, -r.rmse) > (best.fitness, -best.rmse):
