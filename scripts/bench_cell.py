@@ -9,6 +9,7 @@ the packer's results (the nodes measure their own parts):
     predict   the network on the (scene, item) pair, in the affordance node
     place     the simulated drop and settling (all attempts), in the sim node
     sense     rendering and publishing the new scene cloud after the placement, in the sim node
+    verify    building the box's twin and checking candidates in it, in the packer (verify on)
     overhead  the rest: DDS transport, JSON, the packer's waits and judgement
     total     request to judged result
 
@@ -25,6 +26,9 @@ Figures, not a timed test.
     .venv/bin/python scripts/bench_cell.py [--order a,b,c] [--repeat 2]
     .venv/bin/python scripts/bench_cell.py --budgets 0x0,1x0,0x1,1x1 --repeat 2
     .venv/bin/python scripts/bench_cell.py --box-turns 1,2 --repeat 2
+    .venv/bin/python scripts/bench_cell.py --verify on,off --repeat 2   # the twin's cost per item
+
+Each figure is per item; "checked" is the candidates the twin checked.
 """
 
 from __future__ import annotations
@@ -44,15 +48,17 @@ from bench_foundation import machine
 
 from pack_cell.config import default_config_path, load_cell_config
 
-STAGES = ("present_s", "predict_s", "place_s", "sense_s")
+STAGES = ("present_s", "predict_s", "place_s", "sense_s", "verify_s")
 
 
-def budget_config(budget: str, folder: str, box_turns: int = 1) -> str:
+def budget_config(budget: str, folder: str, box_turns: int = 1, verify: bool = True) -> str:
     """A copy of the shipped cell config with render threads x torch threads set (budget '' = as
-    shipped) and the affordance node's box_turns ('' when both are as shipped)."""
-    if not budget and box_turns == 1:
+    shipped), the affordance node's box_turns and the packer's verify ('' when all are as shipped)."""
+    if not budget and box_turns == 1 and verify:
         return ""
     data = yaml.safe_load(default_config_path().read_text())
+    if not verify:
+        data["nodes"]["packer_node"] = {**(data["nodes"].get("packer_node") or {}), "verify": False}
     if budget:
         render, torch_threads = (int(v) for v in budget.lower().split("x"))
         data["nodes"]["sim_node"] = {**(data["nodes"].get("sim_node") or {}), "render_threads": render}
@@ -64,10 +70,12 @@ def budget_config(budget: str, folder: str, box_turns: int = 1) -> str:
     return str(path)
 
 
-def pack(order: str, seed: int, checkpoint: str, budget: str, box_turns: int = 1) -> tuple[list[dict], float]:
+def pack(
+    order: str, seed: int, checkpoint: str, budget: str, box_turns: int = 1, verify: bool = True
+) -> tuple[list[dict], float]:
     """Bring a fresh cell up, pack the order; (placed items' results, wall seconds)."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = budget_config(budget, tmp, box_turns)
+        config = budget_config(budget, tmp, box_turns, verify)
         t = time.perf_counter()
         cmd = [sys.executable, "-m", "pack_cell.bringup", "--order", order, "--order-id", "bench",
                "--report-dir", tmp, "--seed", str(seed), "--checkpoint", checkpoint, "--quiet",
@@ -94,12 +102,14 @@ def main() -> None:
     ap.add_argument("--checkpoint", default="developed")
     ap.add_argument("--budgets", default="", help="comma-separated RxT thread budgets to compare")
     ap.add_argument("--box-turns", default="1", help="comma-separated affordance_node box_turns to compare")
+    ap.add_argument("--verify", default="on", help="comma-separated packer verify settings: on, off")
     args = ap.parse_args()
     print(f"machine: {machine()}")
     budgets = args.budgets.split(",") if args.budgets else [""]
-    variants = [(b, int(t)) for b in budgets for t in args.box_turns.split(",")]
-    rows: dict[tuple[str, int], list[dict]] = {v: [] for v in variants}
-    walls: dict[tuple[str, int], list[float]] = {v: [] for v in variants}
+    verifies = [v.strip() == "on" for v in args.verify.split(",")]
+    variants = [(b, int(t), v) for b in budgets for t in args.box_turns.split(",") for v in verifies]
+    rows: dict[tuple[str, int, bool], list[dict]] = {v: [] for v in variants}
+    walls: dict[tuple[str, int, bool], list[float]] = {v: [] for v in variants}
     for r in range(args.repeat):
         for v in variants:  # interleaved, so drift in the machine's load hits every variant alike
             placed, wall = pack(args.order, r, args.checkpoint, *v)
@@ -107,9 +117,10 @@ def main() -> None:
             walls[v].append(wall)
     n_items = len(args.order.split(","))
     for key in variants:
-        b, turns = key
+        b, turns, verify = key
         label = f"budget {b} (render threads x torch threads)" if b else "shipped thread settings"
         label += f", box_turns {turns}" if turns != 1 else ""
+        label += ", verify on (the twin)" if verify else ", verify off (algorithm 1)"
         print(f"\n{label}: {len(rows[key])} items placed in {args.repeat} order(s) of {n_items}, "
               f"{args.checkpoint} model")  # fmt: skip
         times = ", ".join(f"{w:.1f} s" for w in walls[key])
@@ -121,6 +132,10 @@ def main() -> None:
                 f"{name[:-2]:10s} {statistics.median(ms):8.0f} {statistics.mean(ms):8.0f} "
                 f"{min(ms):8.0f} {max(ms):8.0f}"
             )
+        checked = [i.get("checked", 0) for i in rows[key]]
+        right = sum(i["stable"] and i["plausible"] for i in rows[key])
+        print(f"checked    median {statistics.median(checked):.0f}, max {max(checked)}; "
+              f"stable and plausible {right}/{len(rows[key])}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
+from pack_affordance.inference.defaults import TOP_K
 from pack_msgs_py import (
     ITEM_CLOUD_TOPIC,
     ITEM_FRAME,
@@ -137,7 +138,7 @@ def test_lifecycle_brings_the_node_up_and_down_over_dds(cell: Cell, listener: Li
     assert lc.state() == "active"
     assert listener.spin_until(lambda: bool(predictions), 60.0), log()  # the latched pair
     first = from_string_msg(predictions[-1], AffordancePrediction)
-    assert abs(first.scene_stamp - _stamp(scene)) < 1e-6 and len(first.candidates) == 5
+    assert abs(first.scene_stamp - _stamp(scene)) < 1e-6 and len(first.candidates) == TOP_K
 
     # Two skipped pairs of different severities (an older item: info; a wrong frame: warning)
     # once killed the worker; it must survive them and score the next good pair.

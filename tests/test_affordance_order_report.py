@@ -69,7 +69,9 @@ def test_report_files_hold_every_item_and_mark_absent_classes(tmp_path: Path) ->
         {"checkpoint": "developed", "seconds": 5.0, "figures": ["x/step_01.png"]},
     )
     text = md_path.read_text()
-    assert "| 1 | sugar_box | hard | +0.000 | +0.000 | 0 | 0.90 | 1 | yes | n.a. | n.a. | n.a. |" in text
+    assert (
+        "| 1 | sugar_box | hard | +0.000 | +0.000 | 0 | 0.90 | 1 | off | yes | n.a. | n.a. | n.a. |" in text
+    )
     assert "| 3 | chips_can | hard |" in text and "| 0.050 | 0.120 | yes |" in text
     assert "no prediction within 20 s" in text and "![step_01](step_01.png)" in text
     data = json.loads((tmp_path / "r" / "results.json").read_text())

@@ -76,9 +76,13 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
     packed = [from_string_msg(m, PackedItem) for m in items]
     result = from_string_msg(results[0], OrderResult)
     assert [p.item for p in packed] == ["cracker_box", "apple", "chips_can"]
-    # The packer only reads and draws heatmaps: it never loads torch (nor SAPIEN), figures included.
+    # The packer only reads and draws heatmaps: it never loads torch, figures included (its twin
+    # is SAPIEN physics, which it does load).
     assert any("rclpy" in lib or "rcl" in Path(lib).name for lib in libraries), sorted(libraries)[:5]
-    assert not [lib for lib in libraries if "torch" in lib or "sapien" in lib]
+    assert not [lib for lib in libraries if "torch" in lib]
+    assert [lib for lib in libraries if "sapien" in lib]  # the twin: the sampling sees what is loaded
+    # verify is on by default: every item was checked in the twin first, and the report says so
+    assert all(p.checked >= 1 and p.chosen_rank >= 1 and p.twin_clause for p in packed), packed
     assert result.completed and [p.item for p in result.items] == [p.item for p in packed]
     first, second, third = packed
     assert all(p.placed and p.attempts >= 1 and 0.0 <= p.score <= 1.0 for p in packed)
@@ -102,7 +106,8 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
     report = json.loads((folder / "results.json").read_text())
     assert [i["item"] for i in report["items"]] == ["cracker_box", "apple", "chips_can"]
     assert report["items"][2]["ms"] == third.ms
-    assert "| 3 | chips_can | hard |" in (folder / "report.md").read_text()
+    report_md = (folder / "report.md").read_text()
+    assert "| 3 | chips_can | hard |" in report_md and " checked, #" in report_md
     assert sorted(p.name for p in folder.glob("*.png")) == [
         "packed_box.png",
         "step_01_cracker_box.png",

@@ -99,7 +99,10 @@ def test_reset_items_without_poses_are_found_and_unrecorded_ones_are_unknown(sim
     (loc,) = twin.located
     (box_state,) = [s for s in truth.values() if s["name"] == "cracker_box"]
     (orange,) = [s for s in truth.values() if s["name"] == "orange"]
-    assert math.hypot(loc.pose.x - box_state["position"][0], loc.pose.y - box_state["position"][1]) < XY_TOLERANCE
+    assert (
+        math.hypot(loc.pose.x - box_state["position"][0], loc.pose.y - box_state["position"][1])
+        < XY_TOLERANCE
+    )
     assert len(twin.unknown_columns) > 0
     centre = twin.unknown_columns[:, :2].mean(axis=0)
     assert np.hypot(*(centre - np.asarray(orange["position"][:2]))) < 0.03  # the orange is the unknown
