@@ -30,6 +30,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
+from pack_affordance.inference.heatmap import Heatmap
 from pack_cell.order_journal import JournalError, OrderJournal
 from pack_cell.order_report import ReportFolder, describe_item
 from pack_cell.placement_loop import (
@@ -41,7 +42,7 @@ from pack_cell.placement_loop import (
     pack_order,
     place_item,
 )
-from pack_cell.verification import VERIFY_BUDGET_S, VERIFY_K, TwinVerifier, VerifyConfig
+from pack_cell.verification import VERIFY_BUDGET_S, VERIFY_K, VERIFY_MIN_DISTANCE, TwinVerifier, VerifyConfig
 from pack_msgs_py import (
     HEATMAP_TOPIC,
     ORDER_TOPIC,
@@ -138,6 +139,12 @@ PARAMETERS = (
     ),
     Param("verify_k", VERIFY_K, "Candidates the twin may check per item (best first).", limits=(1, 100)),
     Param(
+        "verify_min_distance",
+        VERIFY_MIN_DISTANCE,
+        "Distance (m, xy) between two candidates the twin checks (from the heatmap's best places).",
+        limits=(0.0, 1.0),
+    ),
+    Param(
         "verify_budget_s",
         VERIFY_BUDGET_S,
         "Seconds of twin checks per item; then the best checked so far is taken.",
@@ -173,7 +180,11 @@ class PackerNode(Node):
         self.box = box_from_parameters(p)
         # the twin's record of the box (what the cell's resets put in and what it released since)
         self.verifier = (
-            TwinVerifier(self.library, self.box, VerifyConfig(p["verify_k"], p["verify_budget_s"]))
+            TwinVerifier(
+                self.library,
+                self.box,
+                VerifyConfig(p["verify_k"], p["verify_budget_s"], p["verify_min_distance"]),
+            )
             if p["verify"]
             else None
         )
@@ -555,14 +566,17 @@ class PackerNode(Node):
                     f"{exc} (attempt {attempt}/{attempts}): is affordance_node running?"
                 )
                 continue
-            self._step_heatmap = self._heatmap_for(prediction) if self.p["heatmap_png"] else None
+            wanted = self.p["heatmap_png"] or self.verifier is not None
+            self._step_heatmap = self._heatmap_for(prediction) if wanted else None
             scene_xyz = self._scene_xyz_for(prediction) if self.verifier is not None else None
+            heatmap = self._decoded_heatmap(self._step_heatmap) if self.verifier is not None else None
             present_s = max(time.perf_counter() - t0 - prediction.seconds, 0.0)
             return Prediction(
                 prediction.candidates,
                 prediction.seconds,
                 present_s,
                 prediction.checkpoint,
+                heatmap=heatmap,
                 scene_xyz=scene_xyz,
             )
         raise PlacementFailed("no prediction")
@@ -602,7 +616,7 @@ class PackerNode(Node):
             item = step.packed_item(order_id)
         except PlacementFailed as exc:
             item = failed_item(order_id, index, self.library.spec(name), str(exc), time.perf_counter() - t0)
-        return item, self._step_heatmap
+        return item, self._step_heatmap if self.p["heatmap_png"] else None
 
     # --- figures -------------------------------------------------------------------------------------
 
@@ -621,6 +635,17 @@ class PackerNode(Node):
             if self._stopping:
                 raise
             self.get_logger().warning(f"no heatmap figure for this step: {exc}")
+            return None
+
+    def _decoded_heatmap(self, msg: PointCloud2 | None) -> Heatmap | None:
+        """The heatmap cloud as a Heatmap (the twin picks its candidates from it); None if absent."""
+        if msg is None:
+            return None
+        try:
+            cloud = msg_to_cloud(msg, fields=("affordance", "yaw"))
+            return Heatmap.from_point_scores(cloud.xyz, cloud.fields["affordance"], cloud.fields["yaw"])
+        except (CloudFormatError, ValueError, KeyError) as exc:
+            self.get_logger().warning(f"the twin checks the prediction's own candidates: {exc}")
             return None
 
     def _scene_xyz_for(self, prediction: AffordancePrediction) -> np.ndarray:

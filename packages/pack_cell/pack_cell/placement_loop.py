@@ -80,8 +80,9 @@ class Prediction:
 class Verification:
     """What the twin said before the drop (pack_cell.verification): plain data for reports."""
 
+    chosen: PlacementCandidate  # the candidate to execute
     checked: int  # candidates checked, best first
-    chosen_rank: int  # 1 = the network's best: the rank of the one executed
+    chosen_rank: int  # 1 = the network's best: the rank of the one executed among those checked
     accepted: bool  # the twin accepted the executed one (else none was: the best was taken)
     clause: str  # the twin's deciding clause for it
     reason: str
@@ -230,8 +231,8 @@ def place_item(
         raise PlacementFailed(f"the prediction for {name} has no candidates")
     verification = verifier.choose(name, prediction) if verifier is not None else None
     ranked = list(prediction.candidates)
-    if verification is not None:
-        ranked.insert(0, ranked.pop(verification.chosen_rank - 1))
+    if verification is not None:  # the twin's choice first, then the network's others best first
+        ranked = [verification.chosen, *(c for c in ranked if c != verification.chosen)]
     candidates = ranked[: retries + 1]
     place_s = sense_s = 0.0
     for attempt, c in enumerate(candidates, start=1):

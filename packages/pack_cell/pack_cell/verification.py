@@ -15,29 +15,35 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from pack_affordance.inference.defaults import TOP_K
 from pack_cell.box_record import BoxRecord
 from pack_cell.placement_loop import Prediction, Verification
 from pack_cell.twin import BoxTwin, TwinConfig, TwinVerdict
 from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.payloads import PlacementCandidate
 from pack_sim.assets.item_library import ItemLibrary
 
-VERIFY_K = TOP_K
-"""Candidates the twin may check per item (the packer's ``verify_k``): all the node proposes."""
+VERIFY_K = 16
+"""Candidates the twin may check per item (the packer's ``verify_k``)."""
 VERIFY_BUDGET_S = 1.0
 """Seconds of checks per item after which the best checked so far is taken (``verify_budget_s``)."""
+VERIFY_MIN_DISTANCE = 0.05
+"""m in xy between two candidates the twin checks (``verify_min_distance``): wider than the top k's
+spacing, so that the checks spread over the box's places rather than around one peak."""
 
 
 @dataclass(frozen=True)
 class VerifyConfig:
     k: int = VERIFY_K
     budget_s: float = VERIFY_BUDGET_S
+    min_distance: float = VERIFY_MIN_DISTANCE
 
     def __post_init__(self) -> None:
         if self.k < 1:
             raise ValueError(f"verify_k must be >= 1, got {self.k}")
         if not (self.budget_s > 0 and math.isfinite(self.budget_s)):
             raise ValueError(f"verify_budget_s must be a positive number of seconds, got {self.budget_s}")
+        if not (self.min_distance >= 0 and math.isfinite(self.min_distance)):
+            raise ValueError(f"verify_min_distance must be a distance >= 0 m, got {self.min_distance}")
 
 
 class TwinVerifier:
@@ -66,11 +72,20 @@ class TwinVerifier:
             prediction.scene_xyz, self.record, self.library, self.box, self.twin_config, hints
         )
         self.last_twin = twin
-        candidates = prediction.candidates[: self.config.k]
+        candidates = self.candidates(prediction)
         verdicts = twin.check_all(name, [(c.x, c.y, c.yaw) for c in candidates], self.config.budget_s)
         chosen = next((i for i, v in enumerate(verdicts) if v.accepted), 0)
-        self.last = verification_of(verdicts, chosen, twin.build_s, time.perf_counter() - t0)
+        self.last = verification_of(
+            candidates[chosen], verdicts, chosen, twin.build_s, time.perf_counter() - t0
+        )
         return self.last
+
+    def candidates(self, prediction: Prediction) -> tuple[PlacementCandidate, ...]:
+        """What the twin checks, best first: the heatmap's best ``k`` places, ``min_distance``
+        apart (each at its best yaw), where the prediction has its heatmap; else its candidates."""
+        if prediction.heatmap is not None:
+            return prediction.heatmap.candidates(self.config.k, self.config.min_distance)
+        return prediction.candidates[: self.config.k]
 
     def released(self, name: str, x: float, y: float, yaw: float) -> None:
         self.record.release(name, x, y, yaw)
@@ -90,11 +105,16 @@ class TwinVerifier:
 
 
 def verification_of(
-    verdicts: Sequence[TwinVerdict], chosen: int, build_s: float, seconds: float
+    candidate: PlacementCandidate,
+    verdicts: Sequence[TwinVerdict],
+    chosen: int,
+    build_s: float,
+    seconds: float,
 ) -> Verification:
     """The loop's plain record of what the twin said (no twin objects: it goes into reports)."""
     v = verdicts[chosen]
     return Verification(
+        chosen=candidate,
         checked=len(verdicts),
         chosen_rank=chosen + 1,
         accepted=v.accepted,

@@ -19,10 +19,9 @@ from pack_msgs_py import sensing
 
 YAWS_DEG = (0.0, 90.0)
 """Item yaws scored (degrees); each scene point keeps its best."""
-TOP_K = 8
-"""Distinct placements proposed, best first: the retries take the next ones after an unstable drop,
-and the cell's twin checks up to this many (pack_cell.verification). Being a greedy pick, the first
-few are the same whatever k is."""
+TOP_K = 5
+"""Distinct placements proposed, best first (the retries take the next ones after an unstable drop;
+the cell's twin picks its own, more widely spaced, from the heatmap: pack_cell.verification)."""
 MIN_DISTANCE = 0.03
 """m in xy between two of the top k placements."""
 SCENE_POINTS = sensing.SCENE_POINTS
