@@ -136,6 +136,13 @@ def main() -> None:
         right = sum(i["stable"] and i["plausible"] for i in rows[key])
         print(f"checked    median {statistics.median(checked):.0f}, max {max(checked)}; "
               f"stable and plausible {right}/{len(rows[key])}")  # fmt: skip
+        if verify:
+            build = [1000 * i["twin_build_s"] for i in rows[key]]
+            per_check = [
+                1000 * (i["verify_s"] - i["twin_build_s"]) / i["checked"] for i in rows[key] if i["checked"]
+            ]
+            print(f"twin build median {statistics.median(build):.0f} ms (max {max(build):.0f}); one check "
+                  f"median {statistics.median(per_check):.0f} ms (max {max(per_check):.0f})")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -175,6 +175,7 @@ class PackStep:
             twin_accepted=v.accepted if v else None,
             twin_clause=v.clause if v else "",
             verify_s=v.seconds if v else 0.0,
+            twin_build_s=v.build_s if v else 0.0,
         )
 
 

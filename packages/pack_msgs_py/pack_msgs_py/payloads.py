@@ -515,6 +515,8 @@ class PackedItem(Payload, name="packed_item"):
     """The twin's deciding clause for the executed candidate."""
     verify_s: float = 0.0
     """Building the twin and checking, before the drop."""
+    twin_build_s: float = 0.0
+    """Of verify_s, building the twin (locating the box's items)."""
 
 
 class OrderResult(Payload, name="order_result"):
