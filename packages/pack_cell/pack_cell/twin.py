@@ -39,7 +39,14 @@ from pack_cell.judgement import judge_placement
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.poses import wxyz_to_yaw
 from pack_msgs_py.sensing import ITEM_POINTS
-from pack_perception.item_registration import ItemPose, explained, place, register_item, search_item
+from pack_perception.item_registration import (
+    ItemPose,
+    agreement,
+    explained,
+    place,
+    register_item,
+    search_item,
+)
 from pack_sim.assets.item_cloud import item_cloud
 from pack_sim.assets.item_library import ItemLibrary
 from pack_sim.geometry import footprint_corners, outside_reason
@@ -57,6 +64,7 @@ class TwinConfig:
 
     register_distance: float = 0.02  # m: ICP correspondences farther than this are ignored
     min_fitness: float = 0.95  # a release that fits the cloud worse than this is searched for too
+    min_search_fitness: float = 0.6  # a reset item no place fits better than this is left out
     explained_distance: float = 0.012  # m: scene points this close to a located item are its own
     unknown_cell: float = 0.01  # m: side of the height field's columns
     unknown_min_height: float = 0.012  # m above the floor: lower unexplained points are the floor
@@ -104,6 +112,7 @@ class BoxTwin:
     config: TwinConfig
     build_s: float
     scene_items: list[SceneItem] = field(default_factory=list)
+    unlocated: list[str] = field(default_factory=list)  # reset items left out: no place fits them
 
     @classmethod
     def build(
@@ -126,6 +135,7 @@ class BoxTwin:
             raise ValueError(f"the twin needs a scene cloud of shape (n, 3), got {scene.shape}")
         world = PackingWorld(library, box, visual=False)
         located: list[Located] = []
+        unlocated: list[str] = []  # reset items no place in the cloud fits (hidden)
         placed_models: list[np.ndarray] = []
         free = np.ones(len(scene), bool)  # scene points no located item explains yet
 
@@ -137,16 +147,46 @@ class BoxTwin:
             free[explained(scene, [model], config.explained_distance)] = False
             located.append(Located(instance, name, pose, float(reg.fitness), how))
 
-        # the reset's items first (they were there before any release), largest first
-        for k, name in sorted(enumerate(record.reset_items), key=lambda kn: -_volume(library, kn[1])):
+        # the reset's items first (they were there before any release)
+        searched: list[tuple[str, str]] = []
+        for k, name in enumerate(record.reset_items):
             instance, model = f"{name}#r{k}", _model(library, name, config.model_points)
             reg = None
             if instance in hints:
                 reg = register_item(model, scene, hints[instance], max_distance=config.register_distance)
-            if reg is None or reg.fitness < config.min_fitness:
-                found = search_item(model, scene, region=free, max_distance=config.register_distance)
-                reg = found if reg is None or found.fitness > reg.fitness else reg
-            add(name, instance, reg, "reset")
+            if reg is not None and reg.fitness >= config.min_fitness:
+                add(name, instance, reg, "reset")
+            else:
+                searched.append((name, instance))
+        # those not known yet, the best explanation first: each round searches every one left among
+        # the points nothing explains and keeps the one whose fit explains the most of the cloud
+        # (agreement times footprint: a small item also fits on a big one's top, not the reverse);
+        # one that fits nowhere well (hidden under another item) is left out, and its points
+        # become unknown geometry
+        while searched:
+            fits = [
+                search_item(
+                    _model(library, name, config.model_points),
+                    scene,
+                    region=free,
+                    max_distance=config.register_distance,
+                )
+                for name, _ in searched
+            ]
+            scores = [
+                agreement(f, _model(library, n, config.model_points), scene)
+                for f, (n, _) in zip(fits, searched)
+            ]
+            eligible = [
+                s * _footprint(library, n) if s >= config.min_search_fitness else 0.0
+                for s, (n, _) in zip(scores, searched)
+            ]
+            best = int(np.argmax(eligible))
+            if eligible[best] <= 0.0:
+                unlocated.extend(instance for _, instance in searched)
+                break
+            name, instance = searched.pop(best)
+            add(name, instance, fits[best], "reset")
         for k, release in enumerate(record.releases):
             instance, model = f"{release.name}#{k}", _model(library, release.name, config.model_points)
             if instance in hints:
@@ -156,15 +196,15 @@ class BoxTwin:
                 q = rest.final_quaternion_wxyz
                 initial, how = ItemPose(*rest.final_position, wxyz_to_yaw(q)), "release"
             reg = register_item(model, scene, initial, max_distance=config.register_distance)
-            if reg.fitness < config.min_fitness:
+            if agreement(reg, model, scene) < config.min_fitness:
                 found = search_item(model, scene, region=free, max_distance=config.register_distance)
-                if found.fitness > reg.fitness:
+                if agreement(found, model, scene) > agreement(reg, model, scene):
                     reg, how = found, "search"
             add(release.name, instance, reg, how)
         world.settle(max_time=1.0)
         columns = _unknown_columns(scene[free], config)
         _add_columns(world, columns, config.unknown_cell)
-        twin = cls(world, located, columns, config, 0.0)
+        twin = cls(world, located, columns, config, 0.0, unlocated=unlocated)
         twin.scene_items = [SceneItem.from_state(s) for s in world.item_states()]
         twin.build_s = time.perf_counter() - t0
         return twin
@@ -239,8 +279,9 @@ def _model(library: ItemLibrary, name: str, points: int) -> np.ndarray:
     return _MODELS[key]
 
 
-def _volume(library: ItemLibrary, name: str) -> float:
-    return float(np.prod(library.spec(name).size))
+def _footprint(library: ItemLibrary, name: str) -> float:
+    size = library.spec(name).size
+    return float(size[0] * size[1])
 
 
 def _unknown_columns(points: np.ndarray, config: TwinConfig) -> np.ndarray:

@@ -53,6 +53,7 @@ __all__ = [
     "place",
     "register_item",
     "search_item",
+    "seen_through",
     "visibility_cell",
     "visible_from_above",
 ]
@@ -520,9 +521,52 @@ def search_item(
             scene_tree=tree,
             min_z=min_z,
         )
-        if (r.fitness, -r.rmse) > (best.fitness, -best.rmse):
+        if (agreement(r, model, scene), -r.rmse) > (agreement(best, model, scene), -best.rmse):
             best = r
     return best
+
+
+def seen_through(
+    model_xyz: np.ndarray,
+    pose: ItemPose,
+    scene_xyz: np.ndarray,
+    *,
+    cell: float = SEARCH_CELL,
+    tolerance: float = 0.012,
+) -> float:
+    """Share of the placed model's footprint (its cells seen from above) where the scene's top lies
+    more than ``tolerance`` below the model's top: the camera sees past where the model would be,
+    so it is not there. Fitness alone cannot tell: a low item (a banana) fits any flat top it lies
+    on within the pair distance. Only the footprint's inner cells count (each of its four neighbours
+    in the footprint too): a border cell also holds the floor beside the item."""
+    scene = np.asarray(scene_xyz, dtype=np.float64).reshape(-1, 3)
+    if len(scene) == 0:
+        return 0.0
+    placed = place(model_xyz, pose)
+    ij = np.floor(placed[:, :2] / cell).astype(np.int64)
+    cells, inverse = np.unique(ij, axis=0, return_inverse=True)
+    model_top = np.full(len(cells), -np.inf)
+    np.maximum.at(model_top, inverse.reshape(-1), placed[:, 2])
+    occupied = {(int(i), int(j)) for i, j in cells}
+    steps = ((1, 0), (-1, 0), (0, 1), (0, -1))
+    inner = np.array([all((int(i) + di, int(j) + dj) in occupied for di, dj in steps) for i, j in cells])
+    if not inner.any():
+        return 0.0
+    cells, model_top = cells[inner], model_top[inner]
+    top, lo = _height_map(scene, cell)
+    scene_top = _lookup(top, lo, cell, (cells + 0.5) * cell)
+    known = np.isfinite(scene_top)
+    if not known.any():
+        return 0.0
+    return float(np.mean(scene_top[known] < model_top[known] - tolerance))
+
+
+def agreement(r: Registration, model_xyz: np.ndarray, scene_xyz: np.ndarray) -> float:
+    """How well a registration agrees with the cloud: its fitness, less the share of its footprint
+    the camera sees through (``seen_through``)."""
+    if r.fitness <= 0.0:
+        return 0.0
+    return r.fitness * (1.0 - seen_through(model_xyz, r.pose, scene_xyz))
 
 
 def explained(scene_xyz: np.ndarray, placed_models: list[np.ndarray], distance: float = 0.01) -> np.ndarray:
