@@ -68,3 +68,14 @@ def test_a_reset_starts_the_record_afresh(sim) -> None:
 def test_bad_verify_settings_are_refused_by_name(kwargs, message) -> None:
     with pytest.raises(ValueError, match=message):
         VerifyConfig(**kwargs)
+
+
+def test_an_order_of_one_family_twice_packs(sim, predictor) -> None:
+    """The twin's names for recorded items never clash with the item a check drops (an order of
+    two strawberries once failed: 'item instance strawberry#0 already exists')."""
+    sim.reset(4, [], "semantic")
+    verifier = TwinVerifier(sim.library, sim.world.box)
+    results = pack_cell_order(
+        SimCell(sim, predictor), ["strawberry", "strawberry", "apple"], verifier=verifier
+    )
+    assert all(item.placed and item.checked >= 1 for item, _ in results), [i.error for i, _ in results]

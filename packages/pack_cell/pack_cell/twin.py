@@ -150,7 +150,7 @@ class BoxTwin:
         # the reset's items first (they were there before any release)
         searched: list[tuple[str, str]] = []
         for k, name in enumerate(record.reset_items):
-            instance, model = f"{name}#r{k}", _model(library, name, config.model_points)
+            instance, model = reset_instance(name, k), _model(library, name, config.model_points)
             reg = None
             if instance in hints:
                 reg = register_item(model, scene, hints[instance], max_distance=config.register_distance)
@@ -188,7 +188,10 @@ class BoxTwin:
             name, instance = searched.pop(best)
             add(name, instance, fits[best], "reset")
         for k, release in enumerate(record.releases):
-            instance, model = f"{release.name}#{k}", _model(library, release.name, config.model_points)
+            instance, model = (
+                release_instance(release.name, k),
+                _model(library, release.name, config.model_points),
+            )
             if instance in hints:
                 initial, how = hints[instance], "known"
             else:  # where the twin itself lets it come to rest from its release
@@ -265,6 +268,17 @@ class BoxTwin:
         if gap < self.config.clearance:
             return f"it rests {100 * max(gap, 0.0):.1f} cm from geometry the record does not explain"
         return ""
+
+
+def reset_instance(name: str, k: int) -> str:
+    """The twin's name for the k-th item of the record's reset. Not ``name#N``: the world names the
+    item a check drops that way, and the acting item may be of a recorded item's family."""
+    return f"{name}@reset{k}"
+
+
+def release_instance(name: str, k: int) -> str:
+    """The twin's name for the record's k-th release (see reset_instance)."""
+    return f"{name}@{k}"
 
 
 _MODELS: dict[tuple[str, int], np.ndarray] = {}

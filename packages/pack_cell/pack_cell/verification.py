@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from pack_cell.box_record import BoxRecord
 from pack_cell.placement_loop import Prediction, Verification
-from pack_cell.twin import BoxTwin, TwinConfig, TwinVerdict
+from pack_cell.twin import BoxTwin, TwinConfig, TwinVerdict, release_instance, reset_instance
 from pack_msgs_py.box import BoxSpec
 from pack_msgs_py.payloads import PlacementCandidate
 from pack_sim.assets.item_library import ItemLibrary
@@ -97,8 +97,8 @@ class TwinVerifier:
         if twin is None or len(twin.located) > self.record.count:
             return {}
         names = {loc.instance: loc.name for loc in twin.located}
-        current = {f"{n}#r{k}": n for k, n in enumerate(self.record.reset_items)}
-        current |= {f"{r.name}#{k}": r.name for k, r in enumerate(self.record.releases)}
+        current = {reset_instance(n, k): n for k, n in enumerate(self.record.reset_items)}
+        current |= {release_instance(r.name, k): r.name for k, r in enumerate(self.record.releases)}
         if any(current.get(i) != n for i, n in names.items()):
             return {}
         return {loc.instance: loc.pose for loc in twin.located}
