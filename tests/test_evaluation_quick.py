@@ -111,7 +111,14 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
     rates = json.loads((report / "results.json").read_text())["experiments"]["rates"]["results"]
     assert set(rates["rates"]) == {"in_distribution", "held_out", "recoloured"}
     for name, by_placer in rates["placements"].items():
-        assert set(by_placer) == {"developed", "baseline", "random_stable", "oracle"}
+        assert set(by_placer) == {
+            "developed",
+            "baseline",
+            "developed+twin",
+            "proposals+twin",
+            "random_stable",
+            "oracle",
+        }
         for placer, placements in by_placer.items():
             assert len(placements) == 8 and {p["set"] for p in placements} == {name}
             stable = rates["rates"][name][placer]["stable"]
@@ -141,7 +148,15 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
 
 def test_whole_orders_count_from_their_runs(report: Path) -> None:
     orders = json.loads((report / "results.json").read_text())["experiments"]["orders"]["results"]
-    assert set(orders["runs"]) == {"developed", "developed+retries", "baseline", "baseline+retries", "oracle"}
+    assert set(orders["runs"]) == {
+        "developed",
+        "developed+retries",
+        "baseline",
+        "baseline+retries",
+        "developed+twin",
+        "proposals+twin",
+        "oracle",
+    }
     feasible = orders["feasible"]
     assert feasible == [run["completed"] for run in orders["runs"]["oracle"]]
     for placer, runs in orders["runs"].items():
@@ -167,7 +182,7 @@ def test_a_rerun_resumes_from_the_journal(report: Path, tmp_path: Path) -> None:
     after a kill (its last line cut off) recomputes only what is missing, with the same results."""
     first = json.loads((report / "results.json").read_text())["experiments"]
     lines = (report / "journal.jsonl").read_text().splitlines()
-    assert len(lines) == 3 * 8 * 4 + 5 * (2 + 1)  # 8 scenes a set, a row per placer; orders per placer
+    assert len(lines) == 3 * 8 * 6 + 7 * (2 + 1)  # 8 scenes a set, a row per placer; orders per placer
     out = tmp_path / "again"
     out.mkdir()
     (out / "journal.jsonl").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
@@ -199,7 +214,9 @@ def test_a_new_developed_checkpoint_reruns_only_its_own_rows(report: Path, tmp_p
         == 0
     )
     again = json.loads((out / "results.json").read_text())
-    own = 3 * 8 + 2 * (2 + 1)  # its rates scenes; its orders and the thesis order, with and without retries
+    # its rates scenes alone and with the twin; its orders and the thesis order: alone, with
+    # retries and with the twin (uniform proposals use no model: reused)
+    own = 2 * 3 * 8 + 3 * (2 + 1)
     assert again["meta"]["journal_rows_reused"] == len(lines) - own
 
     def unnamed(row: dict) -> dict:

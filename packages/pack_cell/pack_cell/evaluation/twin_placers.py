@@ -155,9 +155,7 @@ def _twin_row(verification: Verification | None, checks: list[dict]) -> dict:
         "chosen_rank": verification.chosen_rank,
         "accepted": verification.accepted,
         "clause": verification.clause,
-        "build_s": round(verification.build_s, 4),
-        "seconds": round(verification.seconds, 4),
-        "checks": checks,
+        "checks": checks,  # no timings: a row is the same on every rerun (bench_cell times the twin)
     }
 
 
