@@ -180,7 +180,7 @@ def fidelity(rows: Sequence[dict]) -> dict:
     }
 
 
-CHECK_COUNTS = (1, 2, 4, 8)
+CHECK_COUNTS = (1, 2, 4, 8, 16)
 """Numbers of checks the success-against-checks figure shows (up to the verifier's k)."""
 
 
