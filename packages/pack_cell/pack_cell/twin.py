@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import sapien
 
 from pack_cell.box_record import BoxRecord
 from pack_cell.judgement import judge_placement
@@ -199,9 +200,10 @@ class BoxTwin:
                 q = rest.final_quaternion_wxyz
                 initial, how = ItemPose(*rest.final_position, wxyz_to_yaw(q)), "release"
             reg = register_item(model, scene, initial, max_distance=config.register_distance)
-            if agreement(reg, model, scene) < config.min_fitness:
+            agrees = agreement(reg, model, scene)
+            if agrees < config.min_fitness:
                 found = search_item(model, scene, region=free, max_distance=config.register_distance)
-                if agreement(found, model, scene) > agreement(reg, model, scene):
+                if agreement(found, model, scene) > agrees:
                     reg, how = found, "search"
             add(release.name, instance, reg, how)
         world.settle(max_time=1.0)
@@ -315,8 +317,6 @@ def _unknown_columns(points: np.ndarray, config: TwinConfig) -> np.ndarray:
 
 def _add_columns(world: PackingWorld, columns: np.ndarray, cell: float) -> None:
     """Static boxes from the floor up to each column's top, named ``unknown`` in contacts."""
-    import sapien
-
     if not len(columns):
         return
     builder = world.scene.create_actor_builder()

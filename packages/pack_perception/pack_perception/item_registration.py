@@ -511,9 +511,8 @@ def search_item(
             if len(chosen) == refine:
                 break
     tree = cKDTree(scene)
-    best = nothing
-    for p in chosen:
-        r = register_item(
+    refined = [
+        register_item(
             model,
             scene,
             ItemPose(*(float(v) for v in p)),
@@ -521,9 +520,10 @@ def search_item(
             scene_tree=tree,
             min_z=min_z,
         )
-        if (agreement(r, model, scene), -r.rmse) > (agreement(best, model, scene), -best.rmse):
-            best = r
-    return best
+        for p in chosen
+    ]
+    # each refinement scored once (agreement builds a height map of the scene); the first best wins
+    return max([nothing, *refined], key=lambda r: (agreement(r, model, scene), -r.rmse))
 
 
 def seen_through(
