@@ -90,6 +90,28 @@ def test_the_twin_places_moved_items_where_the_cloud_shows_them(sim) -> None:
     assert len(twin.unknown_columns) == 0  # the record explains everything the camera sees
 
 
+def test_an_item_hidden_under_one_released_onto_it_stays_where_it_is(sim) -> None:
+    """A gelatin box, then a pudding box released onto it: the camera sees the pudding box's top
+    only. The twin keeps the gelatin box under it (how "covered") rather than searching for it on
+    another flat top, where its outline would fit as well."""
+    sim.reset(7, [], "semantic")
+    record = BoxRecord()
+    for name, x, y, yaw in (("sugar_box", -0.1, 0.1, 0.0), ("gelatin_box", 0.06, -0.12, 0.0)):
+        sim.place(name, x, y, yaw)
+        record.release(name, x, y, yaw)
+    sim.place("pudding_box", 0.06, -0.12, 0.0)
+    record.release("pudding_box", 0.06, -0.12, 0.0)
+    truth = {s["name"]: s for s in sim.item_states()}
+    assert truth["pudding_box"]["position"][2] > 0.02  # it lies on the gelatin box
+    twin = BoxTwin.build(_cloud(sim), record, sim.library, sim.world.box)
+    for loc in twin.located:
+        state = truth[loc.name]
+        err = math.hypot(loc.pose.x - state["position"][0], loc.pose.y - state["position"][1])
+        assert err < XY_TOLERANCE, (loc, state["position"])
+        assert abs(loc.pose.z - state["position"][2]) < 0.01, (loc, state["position"])
+    assert twin.located[1].how == "covered"
+
+
 def test_reset_items_without_poses_are_found_and_unrecorded_ones_are_unknown(sim) -> None:
     """A reset's items (names only) are searched for; an item the record does not name becomes
     unknown geometry, and a candidate beside or on it is rejected for that."""

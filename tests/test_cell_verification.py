@@ -43,15 +43,44 @@ def test_the_loop_executes_the_twins_choice_and_the_record_follows_the_box(sim, 
             assert item.stable and item.plausible, item
 
 
-def test_when_no_candidate_is_accepted_the_best_is_executed_and_said_so(sim) -> None:
+def _middle_of_an_empty_box(sim) -> tuple[PlacementCandidate, Prediction]:
     """An empty box and one candidate in its middle: the rule wants the first item in a corner."""
     sim.reset(2, [], "semantic")
     cloud = sim.observe(seed=0, instances=False).cloud
     middle = PlacementCandidate(x=0.0, y=0.0, z=0.0, yaw=0.0, score=0.9)
-    prediction = Prediction((middle,), 0.0, scene_xyz=cloud.xyz)
-    verification = TwinVerifier(sim.library, sim.world.box).choose("cracker_box", prediction)
+    return middle, Prediction((middle,), 0.0, scene_xyz=cloud.xyz)
+
+
+def test_when_no_candidate_is_accepted_the_best_is_executed_and_said_so(sim) -> None:
+    """The network's candidates only (rank network, no fallback): the middle is refused and executed."""
+    middle, prediction = _middle_of_an_empty_box(sim)
+    config = VerifyConfig(fallback_k=0, rank="network")
+    verification = TwinVerifier(sim.library, sim.world.box, config).choose("cracker_box", prediction)
     assert verification.chosen == middle and verification.chosen_rank == 1
-    assert not verification.accepted and verification.clause == "corner" and verification.checked == 1
+    assert not verification.accepted and verification.clause == "corner"
+    assert verification.checked == 1 and verification.rule_checked == 0 and verification.source == "network"
+
+
+def test_the_twins_own_places_are_checked_when_the_networks_all_fail(sim) -> None:
+    """rank network: the middle is refused (corner), then the twin's own places: a corner passes."""
+    middle, prediction = _middle_of_an_empty_box(sim)
+    config = VerifyConfig(rank="network")
+    verification = TwinVerifier(sim.library, sim.world.box, config).choose("cracker_box", prediction)
+    assert verification.accepted and verification.clause == "corner" and verification.source == "rule"
+    assert verification.chosen_rank == 2 and verification.checked == 2 and verification.rule_checked == 1
+    assert verification.verdicts[0][3] is False  # the network's middle, refused first
+    assert sim.trial(
+        "cracker_box", verification.chosen.x, verification.chosen.y, verification.chosen.yaw
+    ).stable
+
+
+def test_packing_checks_the_places_the_rule_prefers_first(sim) -> None:
+    """rank packing: a corner (what the rule wants of a first item) is checked before the network's
+    middle, which the rule refuses at its expected rest."""
+    middle, prediction = _middle_of_an_empty_box(sim)
+    verification = TwinVerifier(sim.library, sim.world.box).choose("cracker_box", prediction)
+    assert verification.accepted and verification.clause == "corner" and verification.chosen_rank == 1
+    assert verification.checked == 1 and verification.source == "rule"
 
 
 def test_a_reset_starts_the_record_afresh(sim) -> None:
@@ -63,7 +92,15 @@ def test_a_reset_starts_the_record_afresh(sim) -> None:
 
 @pytest.mark.parametrize(
     "kwargs, message",
-    [({"k": 0}, "verify_k"), ({"budget_s": 0.0}, "verify_budget_s"), ({"min_distance": -1.0}, "verify_min")],
+    [
+        ({"k": 0}, "verify_k"),
+        ({"budget_s": 0.0}, "verify_budget_s"),
+        ({"budget_s": float("nan")}, "verify_budget_s"),
+        ({"min_distance": -1.0}, "verify_min"),
+        ({"fallback_k": -1}, "verify_fallback_k"),
+        ({"fallback_budget_s": 0.0}, "verify_fallback_budget_s"),
+        ({"rank": "best"}, "verify_rank"),
+    ],
 )
 def test_bad_verify_settings_are_refused_by_name(kwargs, message) -> None:
     with pytest.raises(ValueError, match=message):

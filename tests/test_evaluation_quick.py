@@ -115,6 +115,7 @@ def test_rates_follow_from_the_stored_placements(report: Path) -> None:
             "developed",
             "baseline",
             "developed+twin",
+            "developed+twin/network",
             "proposals+twin",
             "random_stable",
             "oracle",
@@ -154,6 +155,7 @@ def test_whole_orders_count_from_their_runs(report: Path) -> None:
         "baseline",
         "baseline+retries",
         "developed+twin",
+        "developed+twin/network",
         "proposals+twin",
         "oracle",
     }
@@ -182,7 +184,7 @@ def test_a_rerun_resumes_from_the_journal(report: Path, tmp_path: Path) -> None:
     after a kill (its last line cut off) recomputes only what is missing, with the same results."""
     first = json.loads((report / "results.json").read_text())["experiments"]
     lines = (report / "journal.jsonl").read_text().splitlines()
-    assert len(lines) == 3 * 8 * 6 + 7 * (2 + 1)  # 8 scenes a set, a row per placer; orders per placer
+    assert len(lines) == 3 * 8 * 7 + 8 * (2 + 1)  # 8 scenes a set, a row per placer; orders per placer
     out = tmp_path / "again"
     out.mkdir()
     (out / "journal.jsonl").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
@@ -214,9 +216,9 @@ def test_a_new_developed_checkpoint_reruns_only_its_own_rows(report: Path, tmp_p
         == 0
     )
     again = json.loads((out / "results.json").read_text())
-    # its rates scenes alone and with the twin; its orders and the thesis order: alone, with
-    # retries and with the twin (uniform proposals use no model: reused)
-    own = 2 * 3 * 8 + 3 * (2 + 1)
+    # its rates scenes alone and with the twin (both orders of checks); its orders and the thesis
+    # order: alone, with retries and with the twin twice (uniform proposals use no model: reused)
+    own = 3 * 3 * 8 + 4 * (2 + 1)
     assert again["meta"]["journal_rows_reused"] == len(lines) - own
 
     def unnamed(row: dict) -> dict:

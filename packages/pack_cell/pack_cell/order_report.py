@@ -37,7 +37,10 @@ def twin_cell(i: PackedItem) -> str:
     if not i.checked:
         return "off"
     verdict = "accepted" if i.twin_accepted else "none accepted"
-    return f"{i.checked} checked, #{i.chosen_rank} {verdict} ({i.twin_clause}), {i.verify_s:.2f} s"
+    rule = f" ({i.rule_checked} the twin's own)" if i.rule_checked else ""
+    source = "the twin's place" if i.chosen_from == "rule" else "the network's"
+    how = f"#{i.chosen_rank} {verdict} ({i.twin_clause}; {source})"
+    return f"{i.checked} checked{rule}, {how}, {i.verify_s:.2f} s"
 
 
 def order_summary(items: Sequence[PackedItem]) -> dict:

@@ -42,7 +42,16 @@ from pack_cell.placement_loop import (
     pack_order,
     place_item,
 )
-from pack_cell.verification import VERIFY_BUDGET_S, VERIFY_K, VERIFY_MIN_DISTANCE, TwinVerifier, VerifyConfig
+from pack_cell.verification import (
+    VERIFY_BUDGET_S,
+    VERIFY_FALLBACK_BUDGET_S,
+    VERIFY_FALLBACK_K,
+    VERIFY_K,
+    VERIFY_MIN_DISTANCE,
+    VERIFY_RANK,
+    TwinVerifier,
+    VerifyConfig,
+)
 from pack_msgs_py import (
     HEATMAP_TOPIC,
     ORDER_TOPIC,
@@ -137,17 +146,46 @@ PARAMETERS = (
         "Check the best candidates in a physics twin of the box before each drop (false: algorithm 1).",
         read_only=True,
     ),
-    Param("verify_k", VERIFY_K, "Candidates the twin may check per item (best first).", limits=(1, 100)),
+    Param(
+        "verify_k",
+        VERIFY_K,
+        "Candidates the twin may check per item (best first).",
+        read_only=True,
+        limits=(1, 100),
+    ),
     Param(
         "verify_min_distance",
         VERIFY_MIN_DISTANCE,
         "Distance (m, xy) between two candidates the twin checks (from the heatmap's best places).",
+        read_only=True,
         limits=(0.0, 1.0),
     ),
     Param(
         "verify_budget_s",
         VERIFY_BUDGET_S,
         "Seconds of twin checks per item; then the best checked so far is taken.",
+        read_only=True,
+        limits=(0.01, 3600.0),
+    ),
+    Param(
+        "verify_rank",
+        VERIFY_RANK,
+        "Order of the twin's checks: packing (the rule's packing preference over the network's and the"
+        " twin's own places) or network (the network's best first).",
+        read_only=True,
+    ),
+    Param(
+        "verify_fallback_k",
+        VERIFY_FALLBACK_K,
+        "Of the twin's own places, how many it may check more when the first verify_k passed none (0: none).",
+        read_only=True,
+        limits=(0, 200),
+    ),
+    Param(
+        "verify_fallback_budget_s",
+        VERIFY_FALLBACK_BUDGET_S,
+        "Seconds of those checks per item.",
+        read_only=True,
         limits=(0.01, 3600.0),
     ),
     Param("exit_when_done", False, "Shut the node down after the start-up order (for scripted runs)."),
@@ -183,7 +221,14 @@ class PackerNode(Node):
             TwinVerifier(
                 self.library,
                 self.box,
-                VerifyConfig(p["verify_k"], p["verify_budget_s"], p["verify_min_distance"]),
+                VerifyConfig(
+                    p["verify_k"],
+                    p["verify_budget_s"],
+                    p["verify_min_distance"],
+                    p["verify_fallback_k"],
+                    p["verify_fallback_budget_s"],
+                    p["verify_rank"],
+                ),
             )
             if p["verify"]
             else None

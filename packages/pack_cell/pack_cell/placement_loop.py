@@ -89,6 +89,8 @@ class Verification:
     verdicts: tuple[tuple[float, float, float, bool, str], ...]  # x, y, yaw, accepted, clause: each checked
     build_s: float  # building the twin
     seconds: float  # building and checking
+    rule_checked: int = 0  # of checked, the twin's own rule places
+    source: str = "network"  # where the executed candidate came from: "network" or "rule"
 
 
 class Verifier(Protocol):
@@ -172,6 +174,8 @@ class PackStep:
             total_s=s["total"],
             checked=v.checked if v else 0,
             chosen_rank=v.chosen_rank if v else 0,
+            rule_checked=v.rule_checked if v else 0,
+            chosen_from=v.source if v else "",
             twin_accepted=v.accepted if v else None,
             twin_clause=v.clause if v else "",
             verify_s=v.seconds if v else 0.0,

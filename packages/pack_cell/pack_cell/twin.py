@@ -8,8 +8,9 @@ a simulator's state, so the same code runs beside a real camera.
 
 Building it: each recorded item is located in the cloud (``pack_perception.item_registration``).
 A released item starts where the twin itself lets it come to rest from its release pose, refined
-against the cloud; one that moved away from there (nudged, rolled) and every reset item, whose
-pose the record does not hold, is searched for among the points nothing located so far explains.
+against the cloud; one that moved away from there (rolled: the camera sees past where it was) and
+every reset item, whose pose the record does not hold, is searched for among the points nothing
+located so far explains. One whose top is hidden under an item released onto it stays where it is.
 What the record does not explain at all (an item put in by hand, a crumpled bag) becomes static
 geometry built from the cloud: a height field of 1 cm columns, named ``unknown``.
 
@@ -42,11 +43,13 @@ from pack_msgs_py.poses import wxyz_to_yaw
 from pack_msgs_py.sensing import ITEM_POINTS
 from pack_perception.item_registration import (
     ItemPose,
+    Registration,
     agreement,
     explained,
     place,
     register_item,
     search_item,
+    seen_through,
 )
 from pack_sim.assets.item_cloud import item_cloud
 from pack_sim.assets.item_library import ItemLibrary
@@ -64,7 +67,8 @@ class TwinConfig:
     """How the twin reads the cloud."""
 
     register_distance: float = 0.02  # m: ICP correspondences farther than this are ignored
-    min_fitness: float = 0.95  # a release that fits the cloud worse than this is searched for too
+    min_fitness: float = 0.95  # a release that fits the cloud worse than this may have moved ...
+    moved_seen_through: float = 0.3  # ... if the camera sees past this share of its footprint
     min_search_fitness: float = 0.6  # a reset item no place fits better than this is left out
     explained_distance: float = 0.012  # m: scene points this close to a located item are its own
     unknown_cell: float = 0.01  # m: side of the height field's columns
@@ -82,7 +86,8 @@ class Located:
     name: str
     pose: ItemPose
     fitness: float  # share of its visible model points with a scene point near
-    how: str  # "release" (refined from its release), "known" (from an earlier twin), "search"
+    how: str  # "release" (refined from its release), "known" (from an earlier twin), "covered" (kept
+    # where it was: an item released onto it hides it), "search"
     # (moved away: found again among the unexplained points), "reset" (searched for by name)
 
 
@@ -202,9 +207,16 @@ class BoxTwin:
             reg = register_item(model, scene, initial, max_distance=config.register_distance)
             agrees = agreement(reg, model, scene)
             if agrees < config.min_fitness:
-                found = search_item(model, scene, region=free, max_distance=config.register_distance)
-                if agreement(found, model, scene) > agrees:
-                    reg, how = found, "search"
+                # it moved away only where the camera sees past it (rolled); one whose top the cloud
+                # shows at or above where it was is there, hidden under an item released onto it
+                # since: it stays (ICP has nothing of it to fit, and a search would put it on another
+                # flat top, which a hidden box's outline fits as well)
+                if seen_through(model, initial, scene) <= config.moved_seen_through:
+                    reg, how = Registration(initial, reg.fitness, math.inf, 0), "covered"
+                else:
+                    found = search_item(model, scene, region=free, max_distance=config.register_distance)
+                    if agreement(found, model, scene) > agrees:
+                        reg, how = found, "search"
             add(release.name, instance, reg, how)
         world.settle(max_time=1.0)
         columns = _unknown_columns(scene[free], config)

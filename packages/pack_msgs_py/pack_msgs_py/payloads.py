@@ -508,7 +508,11 @@ class PackedItem(Payload, name="packed_item"):
     checked: int = 0
     """Candidates the twin checked before the drop (0: verification off)."""
     chosen_rank: int = 0
-    """The executed candidate's rank among the network's (1 = its best; 0: verification off)."""
+    """The executed candidate's rank among those checked (1: the first checked; 0: verification off)."""
+    rule_checked: int = 0
+    """Of checked, the twin's own places (those its rule accepts), beside the network's."""
+    chosen_from: str = ""
+    """Where the executed candidate came from: "network", "rule" (the twin's), "" (verification off)."""
     twin_accepted: bool | None = None
     """The twin accepted the executed candidate (false: it accepted none, the best was taken)."""
     twin_clause: str = ""

@@ -19,7 +19,7 @@ from pathlib import Path
 from pack_affordance.inference.defaults import DEFAULT_SETTINGS, PlacementSettings
 from pack_cell.evaluation.experiments import Evaluation
 from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer, Placer, RandomStablePlacer
-from pack_cell.evaluation.twin_placers import ProposalTwinPlacer, VerifiedModelPlacer
+from pack_cell.evaluation.twin_placers import NETWORK_FIRST, ProposalTwinPlacer, VerifiedModelPlacer
 from pack_msgs_py.box import BoxSpec
 
 SCENES_PER_TASK = 4
@@ -64,7 +64,10 @@ def build(setup: EvalSetup, out: Path) -> tuple[Evaluation, dict[str, Placer], d
     twins: dict[str, Placer] = {}
     if setup.twin:  # the model ranks and the twin checks; uniform proposals with the same checks
         twins["developed+twin"] = VerifiedModelPlacer("developed+twin", predictors["developed"], settings)
-        twins["proposals+twin"] = ProposalTwinPlacer(settings=settings)
+        twins["developed+twin/network"] = VerifiedModelPlacer(
+            "developed+twin/network", predictors["developed"], settings, verify=NETWORK_FIRST
+        )
+        twins["proposals+twin"] = ProposalTwinPlacer(settings=settings, verify=NETWORK_FIRST)
     order_placers: dict[str, Placer] = {}
     for name, predictor in predictors.items():
         order_placers[name] = models[name]

@@ -269,7 +269,7 @@ def whole_orders(
             ],
         )
     )
-    twin_names = [n for n in placers if n.endswith("+twin")]
+    twin_names = [n for n in placers if "+twin" in n]
     if twin_names:
         every = {n: [row for r in runs[n] + [thesis_runs[n]] for row in r["rows"]] for n in twin_names}
         section.results["twin_fidelity"] = {n: fidelity(rows) for n, rows in every.items()}

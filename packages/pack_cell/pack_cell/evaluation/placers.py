@@ -21,10 +21,9 @@ from pack_cell.placement_loop import BoxFull, Verifier, place_item
 from pack_cell.sim_cell import SimCell
 from pack_msgs_py.payloads import PlacementResult
 from pack_sim.assets.catalogue import ItemSpec
-from pack_sim.geometry import footprint_half_extents
 from pack_sim.packing_sim import PackingSim, placement_result
-from pack_sim.plausibility import ActingItem, Distances, SceneItem, Verdict, is_plausible
-from pack_sim.scene_generation import ROUND_SHAPES, ScenePlanner
+from pack_sim.plausibility import Distances, SceneItem
+from pack_sim.rule_places import GRID_STEP, rule_places
 
 
 @dataclass
@@ -213,20 +212,6 @@ class RandomStablePlacer(NoRecord):
         raise AssertionError("unreachable")
 
 
-def preference(v: Verdict, soft_on_hard: bool = False) -> tuple[int, float]:
-    """The oracle's order among places the rule accepts: stacked on its own class (saves floor),
-    then beside its own class, tightest first (MS - MD), then a corner, then far from the other
-    class, farthest first; a soft item on a hard stackable one last (thesis 2.2: when it finds no
-    floor space), as it takes the top a box could have used."""
-    if v.clause == "on_item":
-        return (4 if soft_on_hard else 0), 0.0
-    if v.clause == "near_same":
-        return 1, v.ms - v.md
-    if v.clause == "far_from_other":
-        return 3, -v.md
-    return (2 if v.clause == "corner" else 5), 0.0
-
-
 class OraclePlacer(NoRecord):
     """The rule-based oracle with full state, strong enough to be an upper bound: every place the
     rule could accept is a candidate (all four corners, the floor on a 1 cm grid clear of other
@@ -240,54 +225,19 @@ class OraclePlacer(NoRecord):
 
     def __init__(
         self,
-        grid_step: float = 0.01,
+        grid_step: float = GRID_STEP,
         max_trials: int = 40,
         yaws: tuple[float, ...] = DEFAULT_SETTINGS.yaws,
     ) -> None:
         self.grid_step, self.max_trials, self.yaws = grid_step, max_trials, yaws
 
-    def candidates(self, sim: PackingSim, spec: ItemSpec, scene: list[SceneItem]) -> list[tuple]:
-        """(rank key, x, y, yaw) of every candidate the rule accepts at its expected rest, best first."""
-        box, world = sim.world.box, sim.world
-        planner = ScenePlanner(world, np.random.default_rng(0))
-        acting = ActingItem(spec.name, spec.hard, spec.stackable, spec.size)
-        yaws = (0.0,) if spec.shape in ROUND_SHAPES else self.yaws
-        step = max(1, int(round(self.grid_step / 0.005)))  # the planner's grid is 5 mm
-        aims: list[tuple[float, float, float, float, str]] = []  # x, y, z, yaw, support
-        for yaw in yaws:
-            hx, hy = footprint_half_extents(spec.size, yaw)
-            for sx in (-1.0, 1.0):
-                for sy in (-1.0, 1.0):
-                    x, y = sx * (box.half_x - hx - 0.004), sy * (box.half_y - hy - 0.004)
-                    z, under = world.footprint_height(spec.size, x, y, yaw)
-                    aims.append((x, y, z, yaw, under))
-            free = planner.free_positions(spec, yaw)
-            on_grid = np.all(
-                np.isclose(np.round(free / (0.005 * step)) * 0.005 * step, free, atol=1e-6), axis=1
-            )
-            aims += [(float(x), float(y), 0.0, yaw, "floor") for x, y in free[on_grid]]
-            for base in (s for s in scene if s.stackable):
-                x, y = planner.clamp_inside(spec, yaw, np.asarray(base.position[:2]))
-                z, under = world.footprint_height(spec.size, x, y, yaw)
-                aims.append((x, y, z, yaw, under))
-        out = []
-        by_instance = {s.instance: s for s in scene}
-        for x, y, z, yaw, under in aims:
-            support = "floor" if under == "floor" or z < 0.003 else under
-            v = is_plausible(acting, (x, y, z), support, scene, box, yaw)
-            if not v.plausible:
-                continue
-            base = by_instance.get(support)
-            out.append((preference(v, base is not None and base.hard != spec.hard), x, y, yaw))
-        out.sort(key=lambda c: c[0])
-        return out
-
     def place(self, sim: PackingSim, item: str, seed: int) -> Placement:
         box, scene, spec = sim.world.box, scene_items(sim), sim.library.spec(item)
-        ranked = self.candidates(sim, spec, scene)
+        ranked = rule_places(sim.world, spec, scene, self.yaws, self.grid_step)
         tries = 0
         fallback: tuple[float, float, float] | None = None
-        for _key, x, y, yaw in ranked[: self.max_trials]:
+        for place in ranked[: self.max_trials]:
+            x, y, yaw = place.x, place.y, place.yaw
             tries += 1
             outcome = sim.trial(item, x, y, yaw)
             result = placement_result(outcome, outside=sim.outside_reason(outcome))

@@ -232,7 +232,7 @@ def success_rates(
             "it may not rest on; outside_box: came to rest outside and was taken out.",
         ),
     )
-    twin_names = [n for n in placers if n.endswith("+twin")]
+    twin_names = [n for n in placers if "+twin" in n]
     if twin_names:
         every = {
             n: [r for s in SCENE_SETS for r in section.results["placements"][s.name][n]] for n in twin_names

@@ -1,8 +1,11 @@
 """Placers that check candidates in the box's twin before the drop, and what the twin got right.
 
-``developed+twin``: the model ranks, the twin checks the best ``k`` (the cell with ``verify`` on).
-``proposals+twin``: the same number of checks over candidates drawn without any model (uniform
-positions inside the walls, the cell's yaws): what the learned ranking buys. Both keep the cell's
+``developed+twin``: the model proposes, the twin checks its candidates and its own places in the
+order of the rule's packing preference (the cell with ``verify`` on, ``verify_rank`` packing).
+``developed+twin/network``: the network's best first, the twin's places only when none passes
+(``verify_rank`` network): what the packing order adds.
+``proposals+twin``: the same checks over candidates drawn without any model (uniform positions
+inside the walls, the cell's yaws), in their draw order first: what the learned ranking buys. Both keep the cell's
 own record of the box (the reset's names, their releases) and nothing else of the simulator.
 
 For the twin's fidelity, every candidate the twin checked is also dropped in the simulator (a
@@ -29,6 +32,13 @@ from pack_msgs_py.payloads import PlacementCandidate
 from pack_sim.geometry import footprint_half_extents
 from pack_sim.packing_sim import PackingSim
 from pack_sim.plausibility import SceneItem
+
+EVAL_VERIFY = VerifyConfig(budget_s=math.inf, fallback_budget_s=math.inf)
+"""The cell's verification bounded by counts alone (k, fallback_k), not seconds: a row is then the
+same on every rerun and on a busy machine; bench_cell measures the time the checks take."""
+NETWORK_FIRST = replace(EVAL_VERIFY, rank="network")
+"""The same, checking the candidates' own order first (the network's, or the proposals' draw) and
+the twin's places only when none passes: what the packing preference adds."""
 
 
 def sim_verdicts(sim: PackingSim, item: str, verification: Verification) -> list[dict]:
@@ -79,7 +89,7 @@ class VerifiedModelPlacer(ModelPlacer):
         predictor: AffordancePredictor,
         settings: PlacementSettings = DEFAULT_SETTINGS,
         retries: int = 0,
-        verify: VerifyConfig = VerifyConfig(),  # noqa: B008 - frozen
+        verify: VerifyConfig = EVAL_VERIFY,
     ) -> None:
         super().__init__(name, predictor, settings, retries)
         self.verify = verify
@@ -139,7 +149,7 @@ class ProposalTwinPlacer(VerifiedModelPlacer):
         self,
         name: str = "proposals+twin",
         settings: PlacementSettings = DEFAULT_SETTINGS,
-        verify: VerifyConfig = VerifyConfig(),  # noqa: B008 - frozen
+        verify: VerifyConfig = EVAL_VERIFY,
     ) -> None:
         super().__init__(name, None, settings, 0, verify)  # type: ignore[arg-type]
 
@@ -153,6 +163,8 @@ def _twin_row(verification: Verification | None, checks: list[dict]) -> dict:
     return {
         "checked": verification.checked,
         "chosen_rank": verification.chosen_rank,
+        "rule_checked": verification.rule_checked,
+        "source": verification.source,
         "accepted": verification.accepted,
         "clause": verification.clause,
         "checks": checks,  # no timings: a row is the same on every rerun (bench_cell times the twin)
