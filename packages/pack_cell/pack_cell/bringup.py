@@ -11,6 +11,10 @@ to this terminal. Every launch argument is an option here (scene_source -> --sce
     pack_cell --order apple,lemon --report-dir out/cell
     pack_cell --checkpoint baseline --seed 3 --scene-items cracker_box,orange
     pack_cell --scene-source realsense_bag --bag-path box.bag --order apple
+
+Exit status: 0 every item of the order was placed; 2 some were not; 3 a node died before the
+order was done (the message names it and says how it ended); 1 no report, a bad option, a timeout
+or an interrupt.
 """
 
 from __future__ import annotations
@@ -76,6 +80,22 @@ class NodeProcess:
         if self._pump is not None:
             self._pump.join(timeout=2.0)
         return self.proc.returncode
+
+
+NODE_DIED = 3
+"""Exit status when a node ended before the order was done."""
+
+
+def how_it_ended(code: int | None) -> str:
+    """A process's exit status in words: a signal by name, else the status."""
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with status {code}"
 
 
 def last_lines(path: Path, n: int = 3) -> str:
@@ -201,23 +221,36 @@ def main(argv: list[str] | None = None) -> int:
     nodes = list(procs.values())
     t0 = time.monotonic()
     status = 1
+    died: list[str] = []  # how each node that ended before the order was done ended
     try:
         for node in nodes + [packer]:
             node.start(env)
         deadline = t0 + args.timeout
+        timed_out = False
         while packer.proc is not None and packer.proc.poll() is None:
             dead = [n for n in nodes if n.proc is not None and n.proc.poll() is not None]
             if dead:
                 for n in dead:
                     n.stop()  # let its output reach the log
-                    print(f"pack_cell: {n.name} node exited early: {last_lines(n.log_path)}", file=sys.stderr)
-                print(f"pack_cell: node logs in {logs}", file=sys.stderr)
+                    died.append(f"{n.name} node {how_it_ended(n.proc.returncode)}: {last_lines(n.log_path)}")
                 break
             if time.monotonic() > deadline:
                 print(f"pack_cell: timed out after {args.timeout:.0f} s", file=sys.stderr)
+                timed_out = True
                 break
             time.sleep(0.2)
-        status = _summarise(report_dir / order_id, time.monotonic() - t0)
+        code = packer.proc.poll() if packer.proc is not None else None
+        if code not in (None, 0):
+            packer.stop()
+            died.append(f"packer node {how_it_ended(code)}: {last_lines(packer.log_path)}")
+        status = _summarise(report_dir / order_id, time.monotonic() - t0, len(packer_params["order"]))
+        for line in died:
+            print(f"pack_cell: {line}", file=sys.stderr)
+        if died:
+            print(f"pack_cell: node logs in {logs}", file=sys.stderr)
+            status = NODE_DIED
+        elif timed_out:
+            status = 1
     except KeyboardInterrupt:
         print("pack_cell: interrupted", file=sys.stderr)
     finally:
@@ -226,8 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     return status
 
 
-def _summarise(folder: Path, seconds: float) -> int:
-    """Print the order's outcome; 0 if every item was placed, 2 if not, 1 if there is no report."""
+def _summarise(folder: Path, seconds: float, ordered: int) -> int:
+    """Print the order's outcome against the ``ordered`` items (not the report's count, which holds
+    only the items done so far); 0 if every one was placed, 2 if not, 1 if there is no report."""
     results = folder / "results.json"
     if not results.is_file():
         print(f"pack_cell: no report in {folder}", file=sys.stderr)
@@ -235,12 +269,15 @@ def _summarise(folder: Path, seconds: float) -> int:
     data = json.loads(results.read_text())
     s = data["summary"]
     pct = lambda v: "n.a." if v is None else f"{100 * v:.0f} %"  # noqa: E731
+    missing = ordered - s["items"]
     print(
-        f"pack_cell: {s['placed']}/{s['items']} items placed in {seconds:.1f} s "
+        f"pack_cell: {s['placed']}/{ordered} items placed in {seconds:.1f} s "
         f"(stable {pct(s['stable_rate'])}, plausible {pct(s['plausible_rate'])}, "
-        f"MS < MD {pct(s['ms_lt_md_rate'])}); report: {folder / 'report.md'}"
+        f"MS < MD {pct(s['ms_lt_md_rate'])})"
+        + (f"; {missing} never attempted" if missing > 0 else "")
+        + f"; report: {folder / 'report.md'}"
     )
-    return 0 if s["placed"] == s["items"] else 2
+    return 0 if s["placed"] == ordered else 2
 
 
 if __name__ == "__main__":
