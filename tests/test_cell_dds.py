@@ -255,3 +255,31 @@ def test_pack_cell_bringup_packs_an_order_from_the_config(tmp_path: Path, cell_e
     assert {p.name for p in logs.glob("*.log")} == {"sim_node.log", "affordance_node.log", "packer_node.log"}
     for log in logs.glob("*.log"):
         assert "Traceback" not in log.read_text(), log.read_text()[-2000:]
+
+
+def test_pack_cell_packs_from_a_three_frame_realsense_recording(
+    tmp_path: Path, cell_env: dict[str, str]
+) -> None:
+    """The README's `pack_cell --scene-source realsense_bag --bag-path box.db3 --order apple` with
+    a 3-frame recording (record_sim_bag's default): the camera plays it before the cell is ready,
+    then holds its last frame (bag_hold), so the packer's scene after the reset still comes."""
+    import subprocess
+    import sys
+
+    from pack_perception.cli.record_sim_bag import main as record
+
+    recording = tmp_path / "box.db3"
+    assert record(["--items", "chips_can", "--format", "realsense", "--out", str(recording)]) == 0
+    res = subprocess.run(
+        [sys.executable, "-m", "pack_cell.bringup", "--scene-source", "realsense_bag"]
+        + ["--bag-path", str(recording), "--order", "apple", "--order-id", "rs"]
+        + ["--report-dir", str(tmp_path / "cell"), "--quiet", "--timeout", "300"],
+        env=cell_env,
+        capture_output=True,
+        text=True,
+        timeout=360,
+    )
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "1/1 items placed" in res.stdout
+    camera_log = (tmp_path / "cell" / "logs" / "camera_node.log").read_text()
+    assert "cloud 3:" in camera_log and "cloud 4:" not in camera_log  # three conditioned, then held

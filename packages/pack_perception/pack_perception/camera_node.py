@@ -84,7 +84,13 @@ PARAMETERS = (
     ),
     Param("bag_topic", REALSENSE_CLOUD_TOPIC, "PointCloud2 topic inside the bag."),
     Param("bag_rate_hz", 1.0, "Replay rate of the bag's clouds."),
-    Param("bag_loop", False, "Start the bag again at its end (else the last cloud stays latched)."),
+    Param("bag_loop", False, "Start the bag again at its end (else bag_hold says what happens)."),
+    Param(
+        "bag_hold",
+        True,
+        "At the bag's end, publish its last cloud again at bag_rate_hz (stamped now with stamp now): the"
+        " box as last seen, for a node that starts later or waits for a scene after a reset (false: once).",
+    ),
     Param(
         "camera_position", list(DEFAULT_CAMERA_POSITION), "Camera optical frame origin in the box frame (m)."
     ),
@@ -155,6 +161,7 @@ class CameraNode(Node):
         self.publisher = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
         self.published = 0
         self._last_live = 0.0
+        self._last_msg: PointCloud2 | None = None  # what bag_hold publishes again
         if p["source"] == "topic":
             qos = cloud_subscription_qos(p["input_reliability"], depth=1)  # only the newest cloud matters
             self.create_subscription(PointCloud2, p["input_topic"], self.on_live_cloud, qos)
@@ -233,11 +240,22 @@ class CameraNode(Node):
                 self.health.problem(f"bag replay stopped: {exc}")
                 self.get_logger().error(f"bag replay stopped: {exc}")
                 item = None
-            if item is None:
-                return  # end of the bag: the last cloud stays latched
+            if item is None:  # the end of the bag
+                self._hold()
+                return
         c = item.cloud
         stamp = c.stamp if c.stamp != (0, 0) else divmod(item.timestamp_ns, 10**9)
         self.condition_and_publish(c.xyz, c.rgb, c.frame_id, stamp, item.received_points)
+
+    def _hold(self) -> None:
+        """bag_hold: the last conditioned cloud again, stamped now (with stamp now), not conditioned
+        again: a short recording of a still box stands for the box until the node stops."""
+        if not self.p["bag_hold"] or self._last_msg is None:
+            return
+        if self.p["stamp"] == "now":
+            self._last_msg.header.stamp = self.get_clock().now().to_msg()
+        self.publisher.publish(self._last_msg)
+        self.health.count("held")
 
     # --- conditioning --------------------------------------------------------------------------
 
@@ -254,7 +272,8 @@ class CameraNode(Node):
             self.get_logger().warning(f"cloud from {frame!r} skipped: {exc}")
             return
         out_stamp = self.get_clock().now() if self.p["stamp"] == "now" else stamp
-        self.publisher.publish(cloud_to_msg(out.xyz, out.rgb, frame_id=BOX_FRAME, stamp=out_stamp))
+        self._last_msg = cloud_to_msg(out.xyz, out.rgb, frame_id=BOX_FRAME, stamp=out_stamp)
+        self.publisher.publish(self._last_msg)
         self.published += 1
         self.health.count("published")
         s = out.stats
