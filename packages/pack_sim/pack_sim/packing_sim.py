@@ -108,7 +108,11 @@ class PackingSim:
         return Observation(frame, scene_cloud(frame, self.view, self.n_points, seed))
 
     def item_cloud(self, name: str, m: int | None = None, seed: int = 0) -> ItemCloud:
-        return item_cloud(name, m or self.n_points, seed, self.library)
+        """The item's complete cloud of ``m`` points (None: the scene cloud's count)."""
+        m = self.n_points if m is None else m
+        if m < 1:
+            raise ValueError(f"an item cloud needs at least 1 point, got {m}")
+        return item_cloud(name, m, seed, self.library)
 
     def trial(self, item: str, x: float, y: float, yaw: float = 0.0) -> TrialOutcome:
         """A placement trial that leaves the world as it was."""

@@ -67,30 +67,57 @@ from pack_msgs_py.sensing import ITEM_POINTS, SCENE_POINTS
 from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.camera import CameraConfig
 from pack_sim.packing_sim import PackingSim, placement_result
+from pack_sim.scene_generation import SCENE_MODES
 
 _CAMERA = CameraConfig()  # the simulated camera's defaults, as the parameters' defaults
 
-PARAMETERS = (
-    Param("seed", 0, "Seed of the initial scene and of the cloud sampling."),
+PARAMETERS = (  # all read at start-up: a later SetParameters is refused, not accepted and ignored
+    Param("seed", 0, "Seed of the initial scene and of the cloud sampling.", read_only=True),
     Param(
-        "scene_items", [], "Items of the initial scene, placed by the scene generator; [] = empty box.", str
+        "scene_items",
+        [],
+        "Items of the initial scene, placed by the scene generator; [] = empty box.",
+        str,
+        read_only=True,
     ),
-    Param("scene_mode", "semantic", "Scene generator mode for sampled scenes: semantic or stability."),
     Param(
-        "scene_points", SCENE_POINTS, "Points in each published scene cloud (uniform over the box pixels)."
+        "scene_mode",
+        "semantic",
+        f"Scene generator mode for sampled scenes: {', '.join(SCENE_MODES)}.",
+        read_only=True,
     ),
-    Param("item_points", ITEM_POINTS, "Points in each published item cloud (area-uniform on the surface)."),
+    Param(
+        "scene_points",
+        SCENE_POINTS,
+        "Points in each published scene cloud (uniform over the box pixels).",
+        read_only=True,
+        limits=(1, 10_000_000),
+    ),
+    Param(
+        "item_points",
+        ITEM_POINTS,
+        "Points in each published item cloud (area-uniform on the surface).",
+        read_only=True,
+        limits=(1, 10_000_000),
+    ),
     Param(
         "camera_z",
         _CAMERA.height_above_floor,
         "Camera height above the box floor (m), looking straight down.",
+        read_only=True,
+        limits=(0.01, 100.0),
     ),
-    Param("image_width", _CAMERA.width, "Image width (px)."),
-    Param("image_height", _CAMERA.height, "Image height (px)."),
-    Param("camera_fx", _CAMERA.fx, "Focal length x (px)."),
-    Param("camera_fy", _CAMERA.fy, "Focal length y (px)."),
-    Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue."),
-    Param("catalogue", "", "YAML file of your own items from meshes; empty = the built-in catalogue."),
+    Param("image_width", _CAMERA.width, "Image width (px).", read_only=True, limits=(8, 16384)),
+    Param("image_height", _CAMERA.height, "Image height (px).", read_only=True, limits=(8, 16384)),
+    Param("camera_fx", _CAMERA.fx, "Focal length x (px).", read_only=True, limits=(1.0, 1e6)),
+    Param("camera_fy", _CAMERA.fy, "Focal length y (px).", read_only=True, limits=(1.0, 1e6)),
+    Param("ycb_root", "", "Folder with YCB meshes; empty = the procedural catalogue.", read_only=True),
+    Param(
+        "catalogue",
+        "",
+        "YAML file of your own items from meshes; empty = the built-in catalogue.",
+        read_only=True,
+    ),
     Param(
         "render_threads",
         0,
@@ -109,6 +136,8 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("sim_node")
         self.params = p = declare_parameters(self, PARAMETERS)
+        if p["scene_mode"] not in SCENE_MODES:
+            raise ValueError(f"scene_mode must be one of {', '.join(SCENE_MODES)}, got {p['scene_mode']!r}")
         if p["render_threads"] > 0:  # Mesa reads it when the renderer's device is created (below)
             os.environ["LP_NUM_THREADS"] = str(p["render_threads"])
         camera = CameraConfig(
@@ -172,9 +201,9 @@ class SimNode(Node):
         request_id = _request_id(msg.data)
         try:
             request = ResetRequest() if not msg.data.strip() else from_string_msg(msg, ResetRequest)
-            if request.mode not in ("semantic", "stability"):
+            if request.mode not in SCENE_MODES:
                 raise PayloadError(
-                    f"reset_request.mode: expected semantic or stability, got {request.mode!r}"
+                    f"reset_request.mode: expected one of {', '.join(SCENE_MODES)}, got {request.mode!r}"
                 )
             self._reset(request)
         except (PayloadError, UnknownItemError, ValueError, RuntimeError) as exc:
