@@ -388,6 +388,13 @@ def test_point_step_too_small_for_field_offset() -> None:
         msg_to_cloud(msg)
 
 
+def test_overlapping_fields_are_named() -> None:
+    """x declared FLOAT64 at offset 0 covers y's bytes: refused, not decoded into coordinates."""
+    msg = _foreign_msg([("x", 0, F64), ("y", 4, F32), ("z", 8, F32)], _xyz_rgb_records())
+    with pytest.raises(CloudFormatError, match=r"fields 'x' and 'y' overlap \(bytes 4..7"):
+        msg_to_cloud(msg)
+
+
 def test_rgb_with_wrong_datatype_is_rejected() -> None:
     msg = _foreign_msg([*XYZ, ("rgb", 12, U8)], _xyz_rgb_records())
     with pytest.raises(CloudFormatError, match=r"field 'rgb' has datatype UINT8"):

@@ -326,6 +326,15 @@ def _field_dtype(f: _FieldLike, point_step: int, byteorder: str, as_type: str | 
     return dt
 
 
+def _check_no_overlap(wanted: dict[str, tuple[int, np.dtype]]) -> None:
+    """Fields read from one point must not share bytes: a FLOAT64 ``x`` over ``y`` would decode
+    into numbers that look like coordinates."""
+    spans = sorted((offset, offset + dt.itemsize, name.lstrip("\0")) for name, (offset, dt) in wanted.items())
+    for (_, end, a), (start, _, b) in zip(spans, spans[1:]):
+        if start < end:
+            raise CloudFormatError(f"fields {a!r} and {b!r} overlap (bytes {start}..{end - 1} of each point)")
+
+
 @lru_cache(maxsize=64)
 def _layout(
     fields: tuple[FieldSpec, ...],
@@ -369,6 +378,7 @@ def _layout(
                 f"cloud has no requested field {name!r} (fields: {[f.name for f in fields]})"
             )
         wanted[name] = (int(f.offset), _field_dtype(f, point_step, byteorder))
+    _check_no_overlap(wanted)
     keys = list(wanted)
     record = np.dtype(
         {
