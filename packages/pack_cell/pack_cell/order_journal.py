@@ -2,47 +2,112 @@
 
 ``<report folder>/journal.jsonl`` holds one JSON object per line, each written, flushed and
 fsync'd before the packer moves on: first the order (its items, the reset, the simulator's
-generation), then one ``packed_item`` per item, then ``finished``. The report is rendered from
-it; a packer killed at any point leaves every finished item here, and a restarted packer resumes
-the order from it. A line cut short by a kill is ignored (and reported) when the journal is read.
+generation, the cell's record of the box it starts from), then one ``packed_item`` per item, then
+``finished``. The report is rendered from it; a packer killed at any point leaves every finished
+item here, and a restarted packer resumes the order from it.
+
+A kill mid-write leaves a last line without its newline: a fragment. Reading logs every damaged
+line (the file and the line number) and ignores it; the next append first cuts a fragment off, so
+a record is never glued onto one (which made it unreadable, and its item lost). A resumed order
+goes on with the items whose indexes the journal does not hold, never from a count of records.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from pack_cell.box_record import BoxRecord, Release
 from pack_msgs_py.payloads import PackedItem, PayloadError
 
+if TYPE_CHECKING:
+    from pack_cell.twin import BoxTwin
+
 JOURNAL = "journal.jsonl"
+ECHO_CHARS = 80
+"""Characters of a damaged line quoted in its log line."""
 
 
 class JournalError(ValueError):
     """A journal that cannot be used (another order's, unreadable); the message says why."""
 
 
+def clip(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, saying how long it was (for log lines and answers)."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 @dataclass
 class JournalState:
-    """What a journal says about its order."""
+    """What a journal says about its order: its header and the items it holds, by index."""
 
     header: dict[str, Any]
-    items: list[PackedItem] = field(default_factory=list)
+    items: list[PackedItem] = field(default_factory=list)  # in index order, one per index
     finished: bool = False
-    damaged_lines: int = 0  # lines cut short by a kill, ignored
+    damaged: list[str] = field(default_factory=list)  # why each ignored line was ignored
 
     @property
     def order(self) -> tuple[str, ...]:
         return tuple(self.header["items"])
 
+    @property
+    def damaged_lines(self) -> int:
+        return len(self.damaged)
+
+    @property
+    def indexes(self) -> set[int]:
+        return {i.index for i in self.items}
+
+    @property
+    def next_index(self) -> int:
+        """The first item of the order the journal does not hold: where a resumed order goes on."""
+        done = self.indexes
+        return next((k for k in range(len(self.order)) if k not in done), len(self.order))
+
+    def record(self) -> BoxRecord:
+        """The cell's record of the box as the journal describes it: the record the order started
+        from (its reset's items, earlier releases) and every item of it the cell left in the box."""
+        start = self.header.get("box_record") or {}
+        try:
+            record = BoxRecord(tuple(map(str, start.get("reset_items", self.header.get("reset_items", ())))))
+            record.releases = [
+                Release(str(n), float(x), float(y), float(a)) for n, x, y, a in start.get("releases", ())
+            ]
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise JournalError(f"the journal's record of the box is unreadable: {exc}") from exc
+        for item in self.items:
+            if item.placed:
+                record.release(item.item, item.x, item.y, item.yaw)
+        return record
+
+    @property
+    def record_complete(self) -> bool:
+        """Whether that record is all the box held: the order began from a reset the packer
+        commanded (else the box may hold items put in before the packer knew of it)."""
+        return bool((self.header.get("box_record") or {}).get("complete", False))
+
+
+def record_json(record: BoxRecord, complete: bool) -> dict[str, Any]:
+    """A BoxRecord as the journal's header stores it (``complete``: see JournalState)."""
+    return {
+        "reset_items": list(record.reset_items),
+        "releases": [[r.name, r.x, r.y, r.yaw] for r in record.releases],
+        "complete": complete,
+    }
+
 
 class OrderJournal:
-    """Appends to and reads one order's journal file."""
+    """Appends to and reads one order's journal file. ``log`` takes each damaged line's warning
+    (default: this module's logger)."""
 
-    def __init__(self, folder: str | Path) -> None:
+    def __init__(self, folder: str | Path, log: Callable[[str], None] | None = None) -> None:
         self.path = Path(folder) / JOURNAL
+        self.log = log or logging.getLogger(__name__).warning
 
     def exists(self) -> bool:
         return self.path.is_file()
@@ -61,37 +126,114 @@ class OrderJournal:
         self._append({"type": "finished", **summary})
 
     def _append(self, record: dict[str, Any]) -> None:
-        line = json.dumps(record, allow_nan=False) + "\n"
-        with open(self.path, "a", encoding="utf-8") as fh:
+        line = (json.dumps(record, allow_nan=False) + "\n").encode()
+        with open(self.path, "ab+") as fh:
+            self._cut_fragment(fh)
             fh.write(line)
             fh.flush()
             os.fsync(fh.fileno())
 
+    def _cut_fragment(self, fh: Any) -> None:
+        """Cut off a last line without its newline (a kill mid-write), so the next record starts a
+        line of its own; the fragment was already reported (and ignored) when the journal was read."""
+        size = fh.seek(0, os.SEEK_END)
+        if size == 0:
+            return
+        fh.seek(size - 1)
+        if fh.read(1) == b"\n":
+            return
+        fh.seek(0)
+        data = fh.read()
+        keep = data.rfind(b"\n") + 1
+        line = data.count(b"\n") + 1
+        fh.truncate(keep)
+        os.fsync(fh.fileno())
+        self.log(
+            f"{self.path} line {line}: cut off a record cut short ({size - keep} bytes) before appending"
+        )
+
     def read(self) -> JournalState:
         try:
-            lines = self.path.read_text(encoding="utf-8").splitlines(keepends=True)
+            data = self.path.read_bytes()
         except OSError as exc:
             raise JournalError(f"cannot read {self.path}: {exc}") from exc
-        records, damaged = [], 0
-        for line in lines:
+        lines = data.split(b"\n")
+        records: list[tuple[int, dict[str, Any]]] = []
+        damaged: list[str] = []
+        for number, raw in enumerate(lines, start=1):
+            last = number == len(lines)
+            if last and not raw:
+                break  # the newline of the last record
             try:
-                if not line.endswith("\n"):
-                    raise ValueError("cut short")
-                records.append(json.loads(line))
-            except ValueError:
-                damaged += 1
-        if not records or records[0].get("type") != "order" or "items" not in records[0]:
+                if last:
+                    raise ValueError("cut short: no newline")
+                record = json.loads(raw.decode())
+                if not isinstance(record, dict):
+                    raise ValueError("not a JSON object")
+                records.append((number, record))
+            except ValueError as exc:  # UnicodeDecodeError and JSONDecodeError too
+                why = f"{self.path} line {number}: damaged ({clip(str(exc), ECHO_CHARS)}), ignored: "
+                damaged.append(why + repr(clip(raw.decode(errors="replace"), ECHO_CHARS)))
+        for why in damaged:
+            self.log(why)
+        if not records or records[0][1].get("type") != "order" or "items" not in records[0][1]:
             raise JournalError(f"{self.path} does not start with its order")
-        state = JournalState({k: v for k, v in records[0].items() if k != "type"}, damaged_lines=damaged)
-        for r in records[1:]:
+        header = {k: v for k, v in records[0][1].items() if k != "type"}
+        state = JournalState(header, damaged=damaged)
+        by_index: dict[int, PackedItem] = {}
+        for number, r in records[1:]:
             if r.get("type") == "packed_item":
-                body = {k: v for k, v in r.items() if k != "type"}
-                try:
-                    state.items.append(
-                        PackedItem.from_dict({"type": PackedItem.TYPE, "version": PackedItem.VERSION, **body})
+                item = self._item(number, r)
+                if not 0 <= item.index < len(state.order):
+                    raise JournalError(
+                        f"{self.path} line {number}: item index {item.index} outside the order "
+                        f"of {len(state.order)}"
                     )
-                except PayloadError as exc:
-                    raise JournalError(f"{self.path}: a bad item record: {exc}") from exc
+                if item.index in by_index:  # written by a packer that resumed by a count
+                    self.log(f"{self.path} line {number}: item {item.index + 1} journalled again, ignored")
+                    continue
+                by_index[item.index] = item
             elif r.get("type") == "finished":
                 state.finished = True
+        state.items = [by_index[k] for k in sorted(by_index)]
         return state
+
+    def _item(self, number: int, record: dict[str, Any]) -> PackedItem:
+        body = {k: v for k, v in record.items() if k != "type"}
+        try:
+            return PackedItem.from_dict({"type": PackedItem.TYPE, "version": PackedItem.VERSION, **body})
+        except PayloadError as exc:
+            raise JournalError(f"{self.path} line {number}: a bad item record: {exc}") from exc
+
+
+MIN_FITNESS = 0.5
+"""A recorded item that fits the scene cloud worse than this where the twin looked for it is not in
+the box. Measured on simulated boxes the cell packed (2 to 8 items): a recorded item fits 0.95-1.0
+(0.52 at worst, once, in a crowded box); in a box reset since, some recorded item fits below 0.3 in
+nearly every case. An item the twin keeps under one released onto it (how "covered") is not judged:
+the camera cannot see it."""
+MAX_UNKNOWN_COLUMNS = 20
+"""1 cm columns of the box that no recorded item explains, at most (20 cm^2, about a third of an
+apple's top seen from above; an unrecorded kiwi shows 26, a cracker box 330; a box the journal
+describes shows none, up to 14 and once 53 in crowded boxes, where the twin misplaces an item)."""
+
+
+def box_problem(twin: BoxTwin, record_complete: bool) -> str:
+    """Why the box in the twin (built from the scene cloud and the journal's record) is not the box
+    the journal describes, or "": a recorded item is missing (it fits the cloud worse than
+    MIN_FITNESS, or no place fits it at all), or the box holds more than MAX_UNKNOWN_COLUMNS columns
+    the record does not explain (only judged when the record is complete: the order began from a
+    reset the packer commanded)."""
+    problems = [
+        f"{loc.instance} is not where the journal has it (fitness {loc.fitness:.2f} < {MIN_FITNESS})"
+        for loc in twin.located
+        if loc.how != "covered" and loc.fitness < MIN_FITNESS
+    ]
+    problems += [f"{instance} is nowhere in the scene cloud" for instance in twin.unlocated]
+    unknown = len(twin.unknown_columns)
+    if record_complete and unknown > MAX_UNKNOWN_COLUMNS:
+        problems.append(
+            f"{unknown} cm^2 of the box hold something the journal does not record "
+            f"(at most {MAX_UNKNOWN_COLUMNS})"
+        )
+    return "; ".join(problems)
