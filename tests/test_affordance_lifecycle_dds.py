@@ -198,3 +198,24 @@ def test_autostart_failure_exits_with_one_line_and_status_1(cell_env: dict[str, 
         f"[FATAL] checkpoint {missing} does not exist"
     ], out
     assert "Traceback" not in out
+
+
+def test_a_stream_of_skipped_pairs_is_logged_once_per_period(cell: Cell, listener: Listener) -> None:
+    """A camera at 30 Hz with no new item: every scene makes a pair that waits for the next item.
+    The log says so once per SKIP_LOG_PERIOD_S, not 30 times a second (it was 270 KB a minute)."""
+    from pack_affordance.affordance_node import SKIP_LOG_PERIOD_S, WAITING_SUFFIX
+
+    scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
+    item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
+    node = cell.start(MODULE)
+    assert listener.spin_until(lambda: "active" in cell.log(node), 120.0), cell.log(node)
+    item_pub.publish(_item(listener))  # older than every scene below
+    seconds, sent = 3.0, 0
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        scene_pub.publish(_scene(listener))
+        sent += 1
+        listener.spin_until(lambda: False, 1 / 30)
+    _quiet(listener)
+    lines = [ln for ln in cell.log(node).splitlines() if "pair skipped" in ln and WAITING_SUFFIX in ln]
+    assert sent > 30 and 1 <= len(lines) <= 1 + seconds / SKIP_LOG_PERIOD_S, (sent, lines)

@@ -182,6 +182,8 @@ READ_ONLY = frozenset(p.name for p in PARAMETERS if p.read_only)
 """Read at configure/activate time only; SetParameters refuses them (set them at start-up)."""
 
 WAITING_SUFFIX = "waiting for the next item"
+SKIP_LOG_PERIOD_S = 5.0
+"""Seconds between two log lines of one kind of skipped pair (the first is logged at once)."""
 """How placement_scoring ends the one pair refusal that is normal protocol, not a problem."""
 
 WORKER_JOIN_S = 10.0
@@ -529,12 +531,13 @@ class AffordanceNode(LifecycleNode):
             scorer = self.scorer
         problem = scorer.problem(scene, item)
         if problem is not None:
-            # Two call sites: an rclpy logger call site must keep one severity.
+            # Two call sites: an rclpy logger call site must keep one severity. Throttled: a camera
+            # at 30 Hz repeats the same skip 30 times a second (the health counts every one).
             if problem.endswith(WAITING_SUFFIX):
-                self.get_logger().info(f"pair skipped: {problem}")
+                self.get_logger().info(f"pair skipped: {problem}", throttle_duration_sec=SKIP_LOG_PERIOD_S)
             else:
                 self.health.problem(f"pair skipped: {problem}")
-                self.get_logger().warning(f"pair skipped: {problem}")
+                self.get_logger().warning(f"pair skipped: {problem}", throttle_duration_sec=SKIP_LOG_PERIOD_S)
             return
         try:
             scored = scorer.score(scene, item)
