@@ -326,6 +326,27 @@ def test_sdk_errors_name_the_problem(tmp_path: Path) -> None:
         write_sdk_recording(tmp_path / "y.db3", frames, Intrinsics(212, 120, 100, 100, 106, 60), COLOR)
 
 
+def test_a_damaged_recording_says_where_the_sdk_stopped(tmp_path: Path) -> None:
+    """4 KB flipped in the middle of a 3-frame .db3: the SDK plays the first frame and stops
+    without a word; the reader counts the recording's depth frames and says it stopped early."""
+    from pack_perception.realsense_sdk import recorded_depth_frames
+
+    good = write_sdk_recording(tmp_path / "box.db3", _box_frames(3), DEPTH, COLOR)
+    bad = tmp_path / "damaged.db3"
+    shutil.copy(good, bad)
+    data = bytearray(bad.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 4096] = bytes(b ^ 0xFF for b in data[middle : middle + 4096])
+    bad.write_bytes(bytes(data))
+    assert recorded_depth_frames(good) == recorded_depth_frames(bad) == 3
+    assert len(list(read_recording(good, "sdk"))) == 3
+    played = []
+    with pytest.raises(BagError, match=r"played 1 of its 3 depth frames and stopped"):
+        for frame in read_recording(bad, "sdk"):
+            played.append(frame)
+    assert len(played) == 1  # what it could play came first
+
+
 def test_evaluate_affordance_real_scores_sdk_recordings(tmp_path: Path) -> None:
     from pack_cell.evaluation.cli import main
     from pack_cell.evaluation.experiments import load_recording

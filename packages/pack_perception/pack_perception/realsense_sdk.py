@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import atexit
 import queue
+import sqlite3
 import threading
 import weakref
 from collections.abc import Iterator, Sequence
@@ -187,15 +188,22 @@ class SdkPlayback:
         for sensor in self._sensors:
             sensor.start(on_frame)
         self.playback.resume()
+        expected, played = recorded_depth_frames(self.path), 0
         try:
             while not stop.is_set():
                 try:
                     frame = handoff.get(timeout=0.05)
                 except queue.Empty:
                     if self.playback.current_status() == rs.playback_status.stopped and handoff.empty():
+                        if expected is not None and played < expected:
+                            raise BagError(
+                                f"{self.path}: the RealSense SDK played {played} of its {expected} depth"
+                                f" frames and stopped: the recording is damaged after frame {played}"
+                            ) from None
                         return
                     continue
                 kind = "depth" if frame.get_profile().stream_type() == rs.stream.depth else "color"
+                played += kind == "depth"
                 yield kind, round(frame.get_timestamp() * 1e6), frame
         finally:
             self.close()
@@ -243,6 +251,26 @@ class SdkPlayback:
                 int(self.depth_intrinsics.width * self.depth_intrinsics.height),
                 int(depth.get_frame_number()),
             )
+
+
+def recorded_depth_frames(path: str | Path) -> int | None:
+    """How many depth images a .db3 recording holds (its SQLite index, read without the SDK), or
+    None where that cannot be told (a .bag, an unreadable index): the SDK stops silently at a
+    damaged frame, so the count is what says the playback ended early."""
+    if Path(path).suffix != ".db3":
+        return None
+    try:
+        con = sqlite3.connect(f"file:{Path(path).resolve()}?mode=ro", uri=True)
+        try:
+            row = con.execute(
+                "SELECT count(*) FROM messages JOIN topics ON messages.topic_id = topics.id "
+                "WHERE topics.name LIKE '%/Depth_%/image/data%'"
+            ).fetchone()
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return None
+    return int(row[0])
 
 
 def read_sdk_recording(path: str | Path) -> Iterator[RealSenseFrame]:
