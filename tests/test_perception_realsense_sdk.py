@@ -360,9 +360,20 @@ def test_evaluate_affordance_real_scores_sdk_recordings(tmp_path: Path) -> None:
         _assert_box_geometry(condition_cloud(xyz, rgb, BOX_FROM_DEPTH, ConditioningConfig(box=BOX)).xyz)
     out = tmp_path / "eval"
     args = ["real", "--quick", "--out", str(out), "--threads", "2"]
-    assert main([*args, "--recording", f"{db3}:apple", "--recording", f"{bag}:orange"]) == 0
+    broken = tmp_path / "broken.db3"  # last: what was computed before it is kept
+    broken.write_text("not a recording")
+    recordings = [
+        "--recording",
+        f"{db3}:apple",
+        "--recording",
+        f"{bag}:orange",
+        "--recording",
+        f"{broken}:plum",
+    ]
+    assert main([*args, *recordings]) == 0
     md = (out / "report.md").read_text()
     assert "| box.db3: apple | developed | user recording |" in md
     assert "| box.bag: orange | baseline | user recording |" in md
+    assert "| broken.db3: plum | - | unreadable |" in md and "neither a ROS 1 bag nor a .db3" in md
     for name in ("user_box_apple_developed.png", "user_box_orange_baseline.png"):
         assert (out / "figures" / name).read_bytes()[:4] == b"\x89PNG"

@@ -92,9 +92,13 @@ def load_recording(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     from pack_perception.realsense_reader import read_recording
 
     if path.is_file():
-        frame = next(iter(read_recording(path)))
+        frame = next(iter(read_recording(path)), None)
+        if frame is None:
+            raise ValueError(f"{path} holds no depth frame")
         return frame.xyz, frame.rgb
-    first = next(iter(read_cloud_bag(path, REALSENSE_CLOUD_TOPIC)))
+    first = next(iter(read_cloud_bag(path, REALSENSE_CLOUD_TOPIC)), None)
+    if first is None:
+        raise ValueError(f"{path} holds no cloud on {REALSENSE_CLOUD_TOPIC}")
     return first.cloud.xyz, first.cloud.rgb
 
 
@@ -293,8 +297,14 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
         result["points"] = rec.received_points
         section.results[f"scene_{k + 1}"] = result
     for path, item_name in recordings:
-        xyz, rgb = load_recording(path)
-        cloud = condition(ev, xyz, rgb)
+        try:
+            xyz, rgb = load_recording(path)
+            cloud = condition(ev, xyz, rgb)
+        except (OSError, ValueError) as exc:  # BagError, ConditioningError: the others still count
+            tqdm.write(f"real: {path} skipped: {exc}")
+            section.results.setdefault("unreadable", {})[str(path)] = str(exc)
+            rows.append([f"{path.name}: {item_name}", "-", "unreadable", "n.a.", "n.a.", "n.a.", str(exc)])
+            continue
         item = ev.sim.item_cloud(item_name, ITEM_POINTS)
         for model, placer in ev.models.items():
             heatmap = placer.predictor.predict(
