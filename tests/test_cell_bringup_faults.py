@@ -77,3 +77,19 @@ def test_exit_statuses_read_as_words() -> None:
     assert how_it_ended(-9) == "killed by SIGKILL"
     assert how_it_ended(1) == "exited with status 1"
     assert how_it_ended(None) == "still running"
+
+
+def test_a_misspelt_item_is_refused_before_any_node_starts(tmp_path: Path, cell_env: dict[str, str]) -> None:
+    """`--order apple,gelatine_box`: exit 1 with the name and the known ones, no node started (the
+    packer's FATAL used to arrive while sim_node was still starting, which then crashed on exit)."""
+    res = subprocess.run(
+        [sys.executable, "-m", "pack_cell.bringup", "--order", "apple,gelatine_box"]
+        + ["--report-dir", str(tmp_path), "--quiet"],
+        env=cell_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "--order item 2 ('gelatine_box'): unknown item 'gelatine_box'; known items:" in res.stderr
+    assert "gelatin_box" in res.stderr and not (tmp_path / "logs").exists()

@@ -186,6 +186,24 @@ def plan(args: argparse.Namespace, config: CellConfig) -> list[NodeLaunch]:
     return nodes
 
 
+def unknown_item(order: list[str], catalogue_file: str) -> str | None:
+    """The first item of the order the catalogue lacks, in words (None: all known), checked before
+    any node starts: by name only, no mesh is prepared."""
+    from pack_sim.assets.item_library import ItemLibrary
+    from pack_sim.assets.catalogue import get_item
+
+    try:
+        catalogue = ItemLibrary.from_files(catalogue_file or None).catalogue
+    except (OSError, ValueError) as exc:
+        return f"--catalogue {catalogue_file}: {exc}"
+    for k, name in enumerate(order):
+        try:
+            get_item(name, catalogue)
+        except (KeyError, ValueError) as exc:  # UnknownItemError lists the known names
+            return f"--order item {k + 1} ({name[:60]!r}): {exc}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args, config = parse_args(argv)
@@ -196,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     packer_params = next(n for n in nodes_plan if n.executable == "packer_node").parameters
     if not packer_params["order"]:
         print("pack_cell: --order is empty", file=sys.stderr)
+        return 1
+    if problem := unknown_item(packer_params["order"], packer_params["catalogue"]):
+        print(f"pack_cell: {problem}", file=sys.stderr)
         return 1
     order_id = packer_params["order_id"]
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", order_id) or order_id in (".", ".."):
