@@ -189,8 +189,8 @@ def plan(args: argparse.Namespace, config: CellConfig) -> list[NodeLaunch]:
 def unknown_item(order: list[str], catalogue_file: str) -> str | None:
     """The first item of the order the catalogue lacks, in words (None: all known), checked before
     any node starts: by name only, no mesh is prepared."""
-    from pack_sim.assets.item_library import ItemLibrary
     from pack_sim.assets.catalogue import get_item
+    from pack_sim.assets.item_library import ItemLibrary
 
     try:
         catalogue = ItemLibrary.from_files(catalogue_file or None).catalogue

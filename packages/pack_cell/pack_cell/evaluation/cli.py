@@ -1,13 +1,15 @@
 """evaluate_affordance: the thesis's experiments and success rates, as one report folder.
 
-    evaluate_affordance all --out out/eval                 # everything (about 15 min here)
+    evaluate_affordance all --out out/eval                 # everything (about an hour here)
     evaluate_affordance single novel --out out/eval_single
     evaluate_affordance all --quick --out out/eval_quick   # small samples, a few minutes (CI)
     evaluate_affordance real --recording my_box.bag:apple --out out/eval_real
     evaluate_affordance rates orders --engine ray --address auto --out out/eval_cluster
+    evaluate_affordance items --catalogue my_items.yaml --out out/eval_items
 
 Experiments: single (thesis 3.3), novel (3.4), held_out (held-out families and recoloured items,
-10 scenes each), real (3.5, recordings through the camera path), list (3.6), rates (success rates
+10 scenes each), items (your own items from --catalogue, as held_out; in "all" when a catalogue
+file is given), real (3.5, recordings through the camera path), list (3.6), rates (success rates
 in distribution, held out and recoloured, with 95 % intervals, four placers), orders (whole orders
 from an empty box, with and without retries, against the oracle). Writes report.md, results.json
 and figures/ into --out; seeded, so the same command gives the same numbers.
@@ -22,6 +24,9 @@ import time
 from pathlib import Path
 
 EXPERIMENTS = ("single", "novel", "held_out", "real", "list", "rates", "orders")
+OWN_ITEMS = "items"
+"""Your own items (--catalogue FILE), as held_out evaluates the held-out families; part of "all" when
+a catalogue file is given."""
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -30,7 +35,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="evaluate_affordance", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("experiments", nargs="+", choices=(*EXPERIMENTS, "all"), help="what to run")
+    ap.add_argument("experiments", nargs="+", choices=(*EXPERIMENTS, OWN_ITEMS, "all"), help="what to run")
     ap.add_argument("--out", default="out/eval", help="report folder")
     ap.add_argument(
         "--quick", action="store_true", help="small samples (CI): checks the pipeline, not the model"
@@ -87,15 +92,17 @@ def run(args: argparse.Namespace) -> Path:
     from pack_cell.config import load_cell_config
     from pack_cell.evaluation import experiments as ex
     from pack_cell.evaluation.fanout import EvalSetup, RayRunner, build, setup_dict
-    from pack_cell.evaluation.held_out import held_out_items
+    from pack_cell.evaluation.held_out import held_out_items, own_items, user_items
     from pack_cell.evaluation.journal import JOURNAL, Journal, checkpoint_tags, journal_key
     from pack_cell.evaluation.orders import whole_orders
     from pack_cell.evaluation.rates import success_rates
     from pack_cell.evaluation.report import write_report
 
-    chosen = (
-        EXPERIMENTS if "all" in args.experiments else tuple(e for e in EXPERIMENTS if e in args.experiments)
-    )
+    every = (*EXPERIMENTS[:3], OWN_ITEMS, *EXPERIMENTS[3:])  # your items beside the held-out ones
+    everything = tuple(e for e in every if e != OWN_ITEMS or args.catalogue)
+    chosen = everything if "all" in args.experiments else tuple(e for e in every if e in args.experiments)
+    if OWN_ITEMS in chosen and not args.catalogue:
+        raise ValueError("evaluate_affordance items needs --catalogue FILE (your own items)")
     recordings = []
     for spec in args.recording:
         path, sep, item = spec.rpartition(":")
@@ -130,6 +137,7 @@ def run(args: argparse.Namespace) -> Path:
         "single": lambda: ex.single_items(ev, novel=False),
         "novel": lambda: ex.single_items(ev, novel=True),
         "held_out": lambda: held_out_items(ev),
+        OWN_ITEMS: lambda: user_items(ev, own_items(ev.sim.library.catalogue)),
         "real": lambda: ex.real_data(ev, recordings),
         "list": lambda: ex.packing_lists(ev),
         "rates": lambda: success_rates(ev, rate_placers, runner.run_scenes if runner else None, journal),

@@ -16,6 +16,7 @@ from pack_cell.evaluation.experiment_figures import save_placement_png
 from pack_cell.evaluation.experiments import Evaluation, Section, Table, pct
 from pack_cell.evaluation.placers import Placement
 from pack_sim.assets.catalogue import CATALOGUE, HELD_OUT_FAMILIES, TRAINING_ITEMS
+from pack_sim.assets.item_spec import ItemSpec
 from pack_sim.assets.variants import HELD_OUT_VARIANTS, recoloured_name, variant_name
 
 RECOLOURED = (
@@ -64,8 +65,38 @@ def held_out_items(ev: Evaluation) -> Section:
         f"{ev.seed + SCENE_SEED}..). Held-out families wear a held-out look; recoloured items are table "
         "2.1 items in one solid colour. MS < MD: eq. 3.3 at the predicted position (special case applied).",
     )
+    return both_class_placements(ev, section, cases, repeats, "held_out")
+
+
+def own_items(catalogue: dict[str, ItemSpec]) -> list[str]:
+    """The items a catalogue file adds to (or changes in) the built-in catalogue."""
+    return [name for name, spec in catalogue.items() if CATALOGUE.get(name) != spec]
+
+
+def user_items(ev: Evaluation, names: list[str]) -> Section:
+    """Your own items (a --catalogue file's) the way held_out evaluates the held-out families."""
+    if not names:
+        raise ValueError("the items experiment needs --catalogue FILE with at least one item of your own")
+    repeats = 2 if ev.quick else 10
+    section = Section(
+        "items",
+        "Your own items (the catalogue file's), as held_out evaluates the held-out families",
+        f"Each item of the catalogue file placed by each model in {repeats} scenes holding both classes (a "
+        "hard nonstackable item, another hard item, two soft items of table 2.1, catalogue look; scene "
+        f"seeds {ev.seed + SCENE_SEED}..). MS < MD: eq. 3.3 at the predicted position (special case "
+        "applied). Its class is the catalogue file's: the model sees only the cloud.",
+    )
+    cases = [("your item", name) for name in names]
+    return both_class_placements(ev, section, cases, repeats, "items")
+
+
+def both_class_placements(
+    ev: Evaluation, section: Section, cases: list[tuple[str, str]], repeats: int, figures: str
+) -> Section:
+    """Each (kind, item) placed by each model in ``repeats`` both-class scenes: MS < MD and stable
+    and plausible per item, a figure of its first scene, and a finding per kind."""
     rows = []
-    for k, (kind, item) in enumerate(tqdm(cases, desc="held out", leave=False)):
+    for k, (kind, item) in enumerate(tqdm(cases, desc=section.name.replace("_", " "), leave=False)):
         by_model: dict[str, list[Placement]] = {m: [] for m in ev.models}
         for r in range(repeats):
             scene = both_class_scene(np.random.default_rng([ev.seed, SCENE_SEED, k, r]))
@@ -91,7 +122,7 @@ def held_out_items(ev: Evaluation) -> Section:
                 ]
             )
         section.results[item] = {"kind": kind, "models": result}
-        figure = ev.figure(f"held_out_{k:02d}.png")
+        figure = ev.figure(f"{figures}_{k:02d}.png")
         save_placement_png(figure, [ps[0] for ps in by_model.values()], f"{item} ({kind})")
         section.figures.append(ev.rel(figure))
     section.tables.append(
@@ -101,7 +132,7 @@ def held_out_items(ev: Evaluation) -> Section:
             rows,
         )
     )
-    for kind in ("held-out family", "recoloured"):
+    for kind in dict.fromkeys(kind for kind, _ in cases):
         d = [v["models"]["developed"] for v in section.results.values() if v["kind"] == kind]
         if not d:
             continue

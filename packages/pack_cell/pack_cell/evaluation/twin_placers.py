@@ -5,8 +5,9 @@ order of the rule's packing preference (the cell with ``verify`` on, ``verify_ra
 ``developed+twin/network``: the network's best first, the twin's places only when none passes
 (``verify_rank`` network): what the packing order adds.
 ``proposals+twin``: the same checks over candidates drawn without any model (uniform positions
-inside the walls, the cell's yaws), in their draw order first: what the learned ranking buys. Both keep the cell's
-own record of the box (the reset's names, their releases) and nothing else of the simulator.
+inside the walls, the cell's yaws), in their draw order first: what the learned ranking buys.
+All keep the cell's own record of the box (the reset's names, their releases) and nothing else of
+the simulator.
 
 For the twin's fidelity, every candidate the twin checked is also dropped in the simulator (a
 trial that leaves the world as it was: the evaluation may read the ground truth, the twin does
