@@ -172,7 +172,10 @@ def check_weight_values(path: str | Path, payload: dict) -> None:
             raise CheckpointError(f"{where}: weight {name} is a {type(tensor).__name__}, not a tensor")
         if not tensor.is_floating_point() or tensor.numel() == 0:
             continue
-        values = tensor.detach().double()
+        negative_var = name.endswith("running_var") and float(tensor.min()) < 0
+        if float(tensor.abs().max()) <= MAX_ABS_WEIGHT and not negative_var:  # NaN fails this too
+            continue
+        values = tensor.detach().double()  # a bad tensor: say what is wrong with it
         nan, inf = int(values.isnan().sum()), int(values.isinf().sum())
         if nan or inf:
             raise CheckpointError(
@@ -188,9 +191,9 @@ def check_weight_values(path: str | Path, payload: dict) -> None:
                 f"{where}: {name} holds {over} of {tensor.numel()} values beyond +-{MAX_ABS_WEIGHT:g} "
                 f"(largest {float(values.reshape(-1)[flat]):.4g} at {list(at)}): the weights are damaged"
             )
-        if name.endswith("running_var") and (negative := int((values < 0).sum())):
+        if negative_var:
             raise CheckpointError(
-                f"{where}: {name} holds {negative} negative running variances (smallest "
+                f"{where}: {name} holds {int((values < 0).sum())} negative running variances (smallest "
                 f"{float(values.min()):.4g}): the weights are damaged"
             )
 
