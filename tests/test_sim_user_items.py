@@ -67,14 +67,15 @@ def test_items_lie_on_their_stable_pose_and_get_a_colour_when_the_texture_fails(
     with pytest.warns(UserWarning) as caught:
         library = ItemLibrary.from_files(user_items / "catalogue.yaml", user_items / "ycb")
         tea, jar, melon = (library.spec(n) for n in ("herbal_tea", "honey_jar", "melon"))
+        cloud = item_cloud("melon", 500, library=library)  # its mesh: the same warning again
     # The upright tea box is laid on its largest face: 4 cm tall, not 16.
     assert tea.size[2] == pytest.approx(0.04, abs=1e-3) and max(tea.size[:2]) == pytest.approx(0.16, abs=1e-3)
     assert jar.size[2] == pytest.approx(0.1, abs=2e-3) or jar.size[2] == pytest.approx(0.07, abs=2e-3)
     assert melon.size[2] == pytest.approx(0.12, abs=5e-3)
-    messages = " ".join(str(w.message) for w in caught)
-    assert "098_honey_jar" in messages and "097_melon" in messages
+    said = {Path(str(w.message).split(": ", 1)[0]).parts[-3]: str(w.message) for w in caught}
+    assert "its texture file material_0.png is empty" in said["098_honey_jar"]
+    assert "no UV coordinates, its texture file texture_map.png is missing" in said["097_melon"]
     assert (jar.hard, jar.stackable, melon.hard, tea.hard) == (True, False, False, False)
-    cloud = item_cloud("melon", 500, library=library)
     assert cloud.rgb.shape == (500, 3) and int(cloud.rgb[:, 1].mean()) > int(cloud.rgb[:, 0].mean())
     assert cloud.xyz[:, 2].min() >= -1e-6  # bottom at the origin
 

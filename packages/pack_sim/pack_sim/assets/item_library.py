@@ -103,28 +103,26 @@ class ItemLibrary:
         if name in self._specs:
             return self._specs[name]
         spec = get_item(name, self.catalogue)
-        if self._ycb_folder(spec) is not None or spec.mesh_path:
-            spec = replace(spec, size=tuple(float(e) for e in self.mesh(name).extents))
+        source = self._mesh_file(spec)
+        if source is not None:  # the prepared mesh alone: its collision parts are not needed for a size
+            from pack_sim.assets.mesh_items import prepared_visual
+
+            visual = prepared_visual(source[0], spec.mesh_pose, spec.mesh_scale, self.asset_dir, source[1])
+            spec = replace(spec, size=tuple(float(e) for e in visual.extents))
         self._specs[name] = spec
         return spec
 
     def mesh(self, name: str) -> ItemMesh:
         if name not in self._meshes:
             spec = get_item(name, self.catalogue)
-            ycb_folder = self._ycb_folder(spec)
-            if ycb_folder is not None:
-                from pack_sim.assets.ycb import load_ycb_mesh  # coacd is only needed on this path
+            source = self._mesh_file(spec)
+            if source is not None:
+                from pack_sim.assets.mesh_items import load_mesh_item  # coacd is only needed on this path
 
-                self._meshes[name] = load_ycb_mesh(
-                    ycb_folder, name, pose=spec.mesh_pose, scale=spec.mesh_scale
+                path, error = source
+                self._meshes[name] = load_mesh_item(
+                    name, path, spec.mesh_pose, spec.mesh_scale, self.asset_dir, error
                 )
-            elif spec.mesh_path:
-                from pack_sim.assets.mesh_items import prepared_mesh, read_mesh
-                from pack_sim.assets.ycb import convex_decomposition
-
-                path = Path(spec.mesh_path)
-                mesh = prepared_mesh(read_mesh(path), path, spec.mesh_pose, spec.mesh_scale)
-                self._meshes[name] = ItemMesh(name, mesh, convex_decomposition(mesh))
             elif spec.shape == "mesh":  # a catalogue file's YCB item whose folder is not there
                 from pack_sim.assets.mesh_items import CatalogueFileError
 
@@ -137,6 +135,19 @@ class ItemLibrary:
     def visual_bounds(self, name: str) -> np.ndarray:
         """(2, 3) bounds of the item's visual mesh in its actor frame: what a camera can see of it."""
         return np.asarray(self.mesh(name).visual.bounds, dtype=float)
+
+    def _mesh_file(self, spec: ItemSpec) -> tuple[Path, type[ValueError]] | None:
+        """The mesh file of a YCB model or of your own item, with the error that names its faults."""
+        folder = self._ycb_folder(spec)
+        if folder is not None:
+            from pack_sim.assets.ycb import YCBFormatError, ycb_mesh_paths
+
+            return ycb_mesh_paths(folder)[0], YCBFormatError
+        if spec.mesh_path:
+            from pack_sim.assets.mesh_items import CatalogueFileError
+
+            return Path(spec.mesh_path), CatalogueFileError
+        return None
 
     def _ycb_folder(self, spec: ItemSpec) -> Path | None:
         if self.ycb_root is None or not spec.ycb_id:

@@ -40,7 +40,7 @@ class ItemSpec:
     friction: float = 0.6
     extra: dict[str, float] = field(default_factory=dict)  # shape-specific parameters
     mesh_path: str = ""  # a user's own mesh file (catalogue file), instead of the generator
-    mesh_pose: str = "auto"  # auto (most stable resting pose), as_is, or "rx,ry,rz" degrees
+    mesh_pose: str = "auto"  # auto (most stable resting pose), upright (own up axis), as_is, "rx,ry,rz" deg
     mesh_scale: float = 1.0  # metres per mesh unit
 
     @property

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-import trimesh
-
-from pack_sim.assets.mesh_items import prepared_mesh, read_mesh
+from pack_sim.assets.mesh_items import (  # noqa: F401 - convex_decomposition: re-exported
+    DECOMPOSE_THRESHOLD,
+    MAX_PARTS,
+    convex_decomposition,
+    load_mesh_item,
+)
 from pack_sim.assets.procedural_meshes import ItemMesh
 
 
@@ -40,31 +42,13 @@ def ycb_mesh_paths(folder: str | Path) -> tuple[Path, Path]:
 def load_ycb_mesh(
     folder: str | Path,
     name: str,
-    decompose_threshold: float = 0.08,
-    max_parts: int = 16,
+    decompose_threshold: float = DECOMPOSE_THRESHOLD,
+    max_parts: int = MAX_PARTS,
     pose: str = "auto",
     scale: float = 1.0,
+    cache_dir: Path | None = None,
 ) -> ItemMesh:
     """Load a YCB object as an ItemMesh: on its resting pose, bottom centre at the origin, convex
-    parts from CoACD."""
+    parts from CoACD; prepared once and cached in ``cache_dir`` when given."""
     obj, _tex = ycb_mesh_paths(folder)
-    mesh = prepared_mesh(
-        read_mesh(obj, YCBFormatError), obj, pose, scale
-    )  # textured, on its most stable resting pose
-    return ItemMesh(name, mesh, convex_decomposition(mesh, decompose_threshold, max_parts))
-
-
-def convex_decomposition(
-    mesh: trimesh.Trimesh, threshold: float = 0.08, max_parts: int = 16
-) -> list[np.ndarray]:
-    """Approximate convex decomposition with CoACD; returns each part's vertices."""
-    import coacd
-
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(
-        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
-        threshold=threshold,
-        max_convex_hull=max_parts,
-        seed=0,
-    )
-    return [np.asarray(v, dtype=float) for v, _f in parts if len(v) >= 4]
+    return load_mesh_item(name, obj, pose, scale, cache_dir, YCBFormatError, decompose_threshold, max_parts)
