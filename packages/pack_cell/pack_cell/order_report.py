@@ -76,7 +76,8 @@ def markdown_report(order_id: str, order: Sequence[str], items: Sequence[PackedI
         "",
         f"Order ({len(order)} items): {', '.join(order)}.",
         f"Model: {meta.get('checkpoint', '?')}; scene reset: {meta.get('reset', '?')}; "
-        f"packed {s['placed']} of {s['items']} items in {meta.get('seconds', float('nan')):.1f} s.",
+        + (f"retries: {meta['retries']}; " if "retries" in meta else "")
+        + f"packed {s['placed']} of {s['items']} items in {meta.get('seconds', float('nan')):.1f} s.",
         "",
         "MS / MD (thesis eq. 3.1-3.2): xy distance (m) from the predicted position to the nearest centre "
         "of an item of the same / the other class already in the box; n.a. where the box holds none. "

@@ -12,10 +12,22 @@ affordance node may be restarting), and an item that still fails is reported, no
 The order runs in a worker thread; callbacks only store messages and wake it. The placement
 itself is ``pack_cell.placement_loop`` (thesis algorithm 1), the code the evaluation and the
 tests run in-process: this node is its CellClient over the cell's topics.
+
+Every order received is answered on /pack/packer/result: a bad one (not JSON, a wrong field, an
+unknown item) at once with the reason, and under its order_id where one can be read. A set
+parameter applies from the next order on, or is refused (``STARTUP_ONLY``, and the read-only ones).
+
+An order cut short (a killed packer, an error) resumes when it is sent again with its order_id:
+with the items whose indexes its journal does not hold (``order_journal``), and only into the box
+the journal describes. The packer refuses to resume, with the reason, when it has reset or packed
+the box for another order since, or when the scene cloud does not show that box: a twin built from
+the cloud, the journal's record and the catalogue (never the simulator's state) finds a recorded
+item missing or something the record does not explain (``order_journal.box_problem``).
 """
 
 from __future__ import annotations
 
+import json
 import queue
 import re
 import threading
@@ -26,12 +38,15 @@ from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
 from pack_affordance.inference.heatmap import Heatmap
-from pack_cell.order_journal import JournalError, OrderJournal
+from pack_cell.box_record import BoxRecord
+from pack_cell.order_journal import JournalError, JournalState, OrderJournal, box_problem, clip, record_json
 from pack_cell.order_report import ReportFolder, describe_item
 from pack_cell.placement_loop import (
     RETRIES,
@@ -42,6 +57,7 @@ from pack_cell.placement_loop import (
     pack_order,
     place_item,
 )
+from pack_cell.twin import BoxTwin
 from pack_cell.verification import (
     VERIFY_BUDGET_S,
     VERIFY_FALLBACK_BUDGET_S,
@@ -92,7 +108,7 @@ from pack_msgs_py.node_support import (
     run_node,
     stamp_seconds,
 )
-from pack_sim.assets.catalogue import ItemSpec, UnknownItemError
+from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.assets.item_library import ItemLibrary
 from pack_sim.plausibility import SceneItem
 
@@ -195,6 +211,15 @@ PARAMETERS = (
 )
 
 
+STARTUP_ONLY = ("order", "order_id", "exit_when_done", "ycb_root", "catalogue")
+"""Parameters read once at start-up (the start-up order, the catalogue): a set is refused, so none is
+accepted and then ignored. Every other parameter that is not read-only applies from the next order
+on (an order runs with the settings it started with, so its report describes one setup)."""
+LOG_CHARS = 200
+"""A log line or an answer quotes at most this much of what a sender sent (an order id, an item name,
+a rejection naming them): a 1 MB item name is not echoed into a 1 MB log line."""
+
+
 class WaitTimeout(RuntimeError):
     """A wait ran past its deadline; the message says what was awaited."""
 
@@ -206,8 +231,22 @@ class OrderRefused(RuntimeError):
 def order_id_problem(order_id: str) -> str | None:
     """Why an order id cannot name a report folder, or None: a plain name, no path."""
     if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}", order_id) or order_id.strip(".") == "":
-        return f"order_id {order_id!r} must be a plain name: letters, digits, _ . - (no path, at most 100)"
+        return (
+            f"order_id {clip(order_id, 60)!r} must be a plain name: letters, digits, _ . - "
+            "(no path, at most 100)"
+        )
     return None
+
+
+def order_id_of(text: str) -> str:
+    """The order_id of an order that may not be valid otherwise ('' if none can be read), so that
+    its answer names it."""
+    try:
+        data = json.loads(text)
+    except (ValueError, TypeError, RecursionError):
+        return ""
+    value = data.get("order_id", "") if isinstance(data, dict) else ""
+    return value if isinstance(value, str) else ""
 
 
 class PackerNode(Node):
@@ -216,7 +255,12 @@ class PackerNode(Node):
         self.p = p = declare_parameters(self, PARAMETERS)
         self.library = ItemLibrary.from_files(p["catalogue"] or None, p["ycb_root"] or None)
         self.box = box_from_parameters(p)
-        # the twin's record of the box (what the cell's resets put in and what it released since)
+        self.cfg = dict(p)  # the settings of the order being packed (parameters set since: the next)
+        # the cell's record of the box (what its resets put in and what it released since): the
+        # twin's, and the journal's header; complete once the packer has reset the box itself
+        self.record = BoxRecord()
+        self._record_complete = False
+        self._box_order: str | None = None  # the order whose box the cell holds, as far as it knows
         self.verifier = (
             TwinVerifier(
                 self.library,
@@ -229,6 +273,7 @@ class PackerNode(Node):
                     p["verify_fallback_budget_s"],
                     p["verify_rank"],
                 ),
+                record=self.record,
             )
             if p["verify"]
             else None
@@ -258,6 +303,8 @@ class PackerNode(Node):
         self.create_subscription(PointCloud2, HEATMAP_TOPIC, self.on_heatmap, latched_qos())
         self.create_subscription(PointCloud2, SCENE_CLOUD_TOPIC, self.on_scene_cloud, latched_qos())
         self.create_subscription(String, ORDER_TOPIC, self.on_order, command_qos())
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
         if p["order"]:
             self.orders.put(self._validated(Order(items=tuple(p["order"]), order_id=p["order_id"])))
             if p["exit_when_done"]:
@@ -273,9 +320,42 @@ class PackerNode(Node):
         self.get_logger().info(f"ready: {start}")
 
     def _validated(self, order: Order) -> Order:
-        for name in order.items:
-            self.library.spec(name)  # UnknownItemError names the known items
+        """The order if the catalogue has every item; else ValueError naming the first it lacks."""
+        for k, name in enumerate(order.items):
+            try:
+                self.library.spec(name)
+            except (KeyError, ValueError) as exc:  # UnknownItemError, a bad variant
+                known = "not in the catalogue" if isinstance(exc, KeyError) else clip(str(exc), 100)
+                raise ValueError(f"order.items[{k}]: unknown item {clip(name, 60)!r} ({known})") from exc
         return order
+
+    # --- parameters: applied from the next order, or refused ---------------------------------
+
+    def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse what would be accepted and never applied (read at start-up), and a report_dir
+        that cannot be one (rclpy already refused read-only, mistyped and out-of-range values)."""
+        for param in params:
+            if param.name in STARTUP_ONLY:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{param.name} is read at start-up only: restart the packer to change it",
+                )
+            if param.name == "report_dir":
+                folder = Path(str(param.value))
+                if not str(param.value).strip() or (folder.exists() and not folder.is_dir()):
+                    return SetParametersResult(
+                        successful=False, reason=f"report_dir {clip(str(param.value), 100)!r} is not a folder"
+                    )
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params: list[Parameter]) -> None:
+        """Apply accepted settings from the next order on (the order being packed keeps its own)."""
+        with self._cond:
+            for param in params:
+                value = param.value
+                self.p[param.name] = list(value) if isinstance(value, (list, tuple)) else value
+        changed = ", ".join(f"{q.name}={clip(repr(self.p[q.name]), 100)}" for q in params)
+        self.get_logger().info(f"parameters set: {changed} (from the next order)")
 
     # --- callbacks: store and wake the worker ---------------------------------------------------
 
@@ -324,15 +404,16 @@ class PackerNode(Node):
 
     @guarded("order")
     def on_order(self, msg: String) -> None:
-        order = self._payload(msg, Order, "order")
-        if order is None:
-            return
+        """Queue a good order; answer any other at once with the reason (its sender waits on the
+        result topic), naming it by its order_id where one can be read."""
         try:
-            self.orders.put(self._validated(order))
-        except UnknownItemError as exc:
-            self.get_logger().error(f"order {order.order_id or '(unnamed)'} rejected: {exc}")
+            order = self._validated(from_string_msg(msg, Order))
+        except (PayloadError, ValueError) as exc:
+            data = msg.data if isinstance(msg.data, str) else ""
+            self._refuse(order_id_of(data), f"order rejected: {clip(str(exc), LOG_CHARS)}", what="rejected")
             return
-        self.get_logger().info(f"order queued: {', '.join(order.items)}")
+        self.orders.put(order)
+        self.get_logger().info(clip(f"order queued: {', '.join(order.items)}", LOG_CHARS))
 
     # --- waiting ---------------------------------------------------------------------------------
 
@@ -376,6 +457,8 @@ class PackerNode(Node):
                 break
             count += 1
             self._packing = None
+            with self._cond:
+                self.cfg = dict(self.p)  # this order's settings
             try:
                 self.pack(order, count)
             except OrderRefused as exc:
@@ -393,38 +476,51 @@ class PackerNode(Node):
     def pack(self, order: Order, count: int) -> OrderResult:
         """Pack one order, journalling each item as it lands; resume it if its journal says it was
         cut short; refuse a used order id."""
-        p = self.p
+        p = self.cfg
         order_id = order.order_id or time.strftime(f"order_%Y%m%d_%H%M%S_{count}")
         if problem := order_id_problem(order_id):
             return self._refuse(order_id, problem)
         report = ReportFolder(p["report_dir"], order_id, self.box)
         folder = report.path
-        journal = OrderJournal(folder)
+        journal = OrderJournal(folder, self._journal_problem)
         t0 = time.perf_counter()
         self._wait(
             lambda: self.state, p["sim_ready_timeout_s"], "scene state from the simulator (is sim_node up?)"
         )
+        later: dict[int, PackedItem] = {}  # items journalled after the first one missing
         if journal.exists():
             try:
                 previous = journal.read()
+                record = previous.record()
             except JournalError as exc:
                 return self._refuse(order_id, str(exc))
             if previous.finished or previous.order != tuple(order.items):
                 return self._refuse(
                     order_id, f"order id {order_id!r} was used before (see {folder}): give the order a new id"
                 )
-            items, header = list(previous.items), previous.header
+            header, start = previous.header, previous.next_index
+            if not self._sim_restarted(header.get("generation", "")) and (
+                why := self._box_differs(order_id, previous, record)
+            ):
+                return self._refuse(
+                    order_id,
+                    f"not resumed: the box is not the one its journal describes ({why}); "
+                    "send the order with a new order_id to pack it into a new box",
+                    tuple(previous.items),
+                    str(folder.resolve()),
+                )
+            items = [i for i in previous.items if i.index < start]
+            later = {i.index: i for i in previous.items if i.index > start}
+            self.record.reset_items, self.record.releases = record.reset_items, list(record.releases)
+            self._record_complete, self._box_order = previous.record_complete, order_id
             self.get_logger().warning(
-                f"order {order_id}: resuming after item {len(items)}/{len(order.items)} from {journal.path}"
+                f"order {order_id}: resuming after item {start}/{len(order.items)} from {journal.path}"
+                + (f" ({len(later)} item(s) after it journalled already)" if later else "")
             )
-            if self.verifier is not None:  # the record of this box: its reset, then the journalled releases
-                self.verifier.record.reset(header.get("reset_items", ()))
-                for done in items:
-                    if done.placed:
-                        self.verifier.released(done.item, done.x, done.y, done.yaw)
         elif folder.exists() and any(folder.iterdir()):
             return self._refuse(order_id, f"{folder} already holds a report: give the order a new id")
         else:
+            self._box_order = order_id  # from here on the box is this order's (a resume of another is not)
             if p["reset_before_order"]:
                 self._reset_box(order_id)
             assert self.state is not None
@@ -435,15 +531,19 @@ class PackerNode(Node):
                 "reset_items": list(p["reset_items"]) if p["reset_before_order"] else [],
                 "generation": self.state.generation,
                 "started": time.time(),
+                "box_record": record_json(self.record, self._record_complete),
             }
             journal.start(header)
             items = []
+            start = 0
         self._packing = (order_id, folder, items)
         self.get_logger().info(f"order {order_id}: {len(order.items)} items -> {folder}")
         heatmaps: list[tuple[int, str, PointCloud2]] = []
         restarted = lambda: self._sim_restarted(header["generation"])  # noqa: E731
 
         def place(index: int, name: str) -> PackedItem:
+            if index in later:  # packed before the order was cut short: in the box and the journal
+                return later[index]
             item, heatmap = self.pack_item(order_id, index, name)
             if heatmap is not None:
                 heatmaps.append((index, name, heatmap))
@@ -453,6 +553,10 @@ class PackerNode(Node):
 
         def landed(index: int, item: PackedItem) -> None:
             items.append(item)
+            if later.get(index) is item:
+                return
+            if self.verifier is None and item.placed:  # (the verifier records its own releases)
+                self.record.release(item.item, item.x, item.y, item.yaw)
             journal.add_item(item)
             report.write(order.items, items, {"seconds": time.perf_counter() - t0})
             self.item_result_pub.publish(to_string_msg(item))
@@ -467,11 +571,11 @@ class PackerNode(Node):
         _, stop = pack_order(
             order.items,
             place,
-            start=len(items),
+            start=start,
             stop_before=restarted,
             stop_after=lambda item: restarted() or box_full(item),
-            not_packed=lambda i, name, why: failed_item(
-                order_id, i, self.library.spec(name), f"not packed: {why}", 0.0
+            not_packed=lambda i, name, why: (
+                later.get(i) or failed_item(order_id, i, self.library.spec(name), f"not packed: {why}", 0.0)
             ),
             on_item=landed,
         )
@@ -484,6 +588,8 @@ class PackerNode(Node):
         meta = {
             "checkpoint": self.prediction.checkpoint if self.prediction else "",
             "reset": header["reset"],
+            "retries": self.cfg["retries"],  # the settings this order ran with
+            "heatmap_png": self.cfg["heatmap_png"],
             "seconds": seconds,
             "figures": figures,
             "stopped": stop,
@@ -508,12 +614,12 @@ class PackerNode(Node):
         return result
 
     def _reset_text(self) -> str:
-        p = self.p
+        p = self.cfg
         return f"seed {p['reset_seed']}, items {list(p['reset_items'])}" if p["reset_before_order"] else "no"
 
     def _reset_box(self, order_id: str) -> None:
         """Reset the simulated box; a refused reset (items that do not fit) aborts the order."""
-        p = self.p
+        p = self.cfg
         t = self._now()
         request = ResetRequest(
             seed=p["reset_seed"], items=tuple(p["reset_items"]), request_id=f"{order_id}/reset"
@@ -522,8 +628,40 @@ class PackerNode(Node):
         state = self._state_after(t, p["state_timeout_s"], "scene state after the reset")
         if state.error and state.request_id == request.request_id:
             raise OrderRefused(state.error)
-        if self.verifier is not None:
-            self.verifier.record.reset(request.items)
+        self.record.reset(request.items)
+        self._record_complete = True
+
+    def _journal_problem(self, text: str) -> None:
+        """A damaged journal line (and what was done about it): logged and on /diagnostics."""
+        self.health.problem(text)
+        self.get_logger().warning(text)
+
+    def _box_differs(self, order_id: str, journal: JournalState, record: BoxRecord) -> str:
+        """Why the box is not the one the journal of ``order_id`` describes, or "": this packer
+        reset or packed it for another order since, or the current scene cloud does not show what
+        the journal recorded (``order_journal.box_problem``)."""
+        if self._box_order not in (None, order_id):
+            return f"this packer has reset or packed the box for order {clip(self._box_order, 60)!r} since"
+
+        def current() -> PointCloud2 | None:
+            msg, state = self.scene_cloud, self.state
+            if msg is None or state is None:
+                return None
+            return msg if stamp_seconds(msg.header.stamp) >= state.stamp - STAMP_TOLERANCE_S else None
+
+        try:
+            msg = self._wait(current, self.cfg["state_timeout_s"], "the scene cloud of the box")
+            twin = BoxTwin.build(msg_to_cloud(msg).xyz, record, self.library, self.box)
+        except WaitTimeout as exc:
+            if self._stopping:
+                raise
+            return f"cannot check it: {exc}"
+        except (CloudFormatError, ValueError) as exc:
+            return f"cannot check it: {exc}"
+        problem = box_problem(twin, journal.record_complete)
+        if not problem and self.verifier is not None:  # the first item's twin refines from here
+            self.verifier.last_twin = twin
+        return problem
 
     def _sim_restarted(self, generation: str) -> str:
         state = self.state
@@ -543,8 +681,9 @@ class PackerNode(Node):
         what: str = "refused",
     ) -> OrderResult:
         """Answer an order that cannot run (or go on), on the result topic its sender waits on."""
-        self.health.problem(f"order {order_id!r} {what}: {reason}")
-        self.get_logger().error(f"order {order_id!r} {what}: {reason}")
+        line = f"order {clip(order_id, 60)!r} {what}: {reason}"
+        self.health.problem(line)
+        self.get_logger().error(line)
         result = OrderResult(
             order_id=order_id, items=items, completed=False, report_dir=report_dir, seconds=0.0, error=reason
         )
@@ -588,7 +727,7 @@ class PackerNode(Node):
     def predict(self, name: str, request_id: str, seed: int) -> Prediction:
         """Present the item and wait for a prediction on this scene and this item (asked again if
         none comes: the affordance node may be restarting). ``seed`` is the affordance node's."""
-        attempts = self.p["prediction_attempts"]
+        attempts = self.cfg["prediction_attempts"]
         t0 = time.perf_counter()
         for attempt in range(1, attempts + 1):
             t_request = self._now()
@@ -601,7 +740,7 @@ class PackerNode(Node):
             try:
                 prediction = self._wait(
                     lambda t=t_request: self._prediction_for(t, self._scene_stamp),
-                    self.p["prediction_timeout_s"],
+                    self.cfg["prediction_timeout_s"],
                     f"prediction for {name}",
                 )
             except WaitTimeout as exc:
@@ -611,7 +750,7 @@ class PackerNode(Node):
                     f"{exc} (attempt {attempt}/{attempts}): is affordance_node running?"
                 )
                 continue
-            wanted = self.p["heatmap_png"] or self.verifier is not None
+            wanted = self.cfg["heatmap_png"] or self.verifier is not None
             self._step_heatmap = self._heatmap_for(prediction) if wanted else None
             scene_xyz = self._scene_xyz_for(prediction) if self.verifier is not None else None
             heatmap = self._decoded_heatmap(self._step_heatmap) if self.verifier is not None else None
@@ -633,11 +772,11 @@ class PackerNode(Node):
             self._publish(self.place_pub, command, "place")
             result = self._wait(
                 lambda r=command.request_id: self.results.pop(r, None),
-                self.p["place_timeout_s"],
+                self.cfg["place_timeout_s"],
                 "placement result",
             )
             if result.kept:
-                self._state_after(t_command, self.p["state_timeout_s"], "scene state after the placement")
+                self._state_after(t_command, self.cfg["state_timeout_s"], "scene state after the placement")
         except WaitTimeout as exc:
             if self._stopping:
                 raise
@@ -653,7 +792,7 @@ class PackerNode(Node):
                 self,
                 index,
                 name,
-                retries=self.p["retries"],
+                retries=self.cfg["retries"],
                 request_id=f"{order_id}/{index}",
                 on_unstable=self.get_logger().warning,
                 verifier=self.verifier,
@@ -661,7 +800,7 @@ class PackerNode(Node):
             item = step.packed_item(order_id)
         except PlacementFailed as exc:
             item = failed_item(order_id, index, self.library.spec(name), str(exc), time.perf_counter() - t0)
-        return item, self._step_heatmap if self.p["heatmap_png"] else None
+        return item, self._step_heatmap if self.cfg["heatmap_png"] else None
 
     # --- figures -------------------------------------------------------------------------------------
 
