@@ -1,0 +1,281 @@
+"""Orders that go wrong, over DDS between separate processes on an isolated domain (issue 37, second
+round): a torn journal line, bad orders, parameters set while the packer runs, and a resumed order
+whose box was reset in between."""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pytest
+from std_msgs.msg import String
+
+from pack_cell.order_journal import OrderJournal
+from pack_cell.placement_loop import failed_item
+from pack_msgs_py import (
+    ORDER_TOPIC,
+    PACK_ITEM_RESULT_TOPIC,
+    PACK_RESULT_TOPIC,
+    SCENE_STATE_TOPIC,
+    Order,
+    OrderResult,
+    PackedItem,
+    SceneState,
+    command_qos,
+    from_string_msg,
+    latched_qos,
+    to_string_msg,
+)
+from pack_sim.assets.catalogue import get_item
+
+if TYPE_CHECKING:
+    from cell_helpers import Cell, Listener
+
+    from pack_cell.bringup import NodeProcess
+
+pytestmark = pytest.mark.dds
+pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures
+
+WAIT_S = 240.0  # an item, a packer's start-up or an answer, on a loaded two-core machine
+
+
+def _kill(node: NodeProcess) -> None:
+    """SIGKILL: what a crash or a power cut does (no clean-up runs)."""
+    assert node.proc is not None
+    node.proc.send_signal(signal.SIGKILL)
+    node.proc.wait(timeout=10)
+
+
+def _order_publisher(listener: Listener) -> Any:
+    pub = listener.main.create_publisher(String, ORDER_TOPIC, command_qos())
+    assert listener.spin_until(lambda: pub.get_subscription_count() > 0, 60.0)
+    return pub
+
+
+def _answer(
+    listener: Listener, results: list, pub: Any, text: str, node: NodeProcess, cell: Cell
+) -> OrderResult:
+    """Publish ``text`` as an order and wait for the next order result."""
+    n = len(results)
+    pub.publish(String(data=text))
+    assert listener.spin_until(lambda: len(results) > n, WAIT_S), (text[:200], cell.log(node)[-3000:])
+    return from_string_msg(results[-1], OrderResult)
+
+
+def _indexes(items: list) -> list[int]:
+    return [from_string_msg(m, PackedItem).index for m in items]
+
+
+def test_a_torn_journal_line_neither_loses_an_item_nor_packs_one_twice(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """Item A: killed after two items, the journal's last line torn (half of the third item's record,
+    as a kill mid-write leaves it), resumed, killed after the fourth, resumed: every item packed
+    once, in order. It used to glue the third item's record onto the fragment, so the second resume
+    went on by a count of records: results indexes [0, 1, 3, 3, 4], the third item lost, the fourth
+    in the box twice; and the damaged line was never logged."""
+    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, command_qos())
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    order = ["sugar_box", "apple", "cracker_box", "orange", "peach"]
+    reports = tmp_path / "reports"
+    args = dict(order=order, order_id="torn", report_dir=str(reports), heatmap_png=False)
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    first = cell.start("pack_cell.packer_node", **args)
+    assert listener.spin_until(lambda: len(items) >= 2, WAIT_S), cell.log(first)[-3000:]
+    _kill(first)
+    journal = OrderJournal(reports / "torn")
+    assert [i.index for i in journal.read().items] == [0, 1]
+    torn = json.dumps(
+        {"type": "packed_item", **failed_item("torn", 2, get_item("cracker_box"), "", 1.0).to_dict()}
+    )
+    with open(journal.path, "ab") as fh:  # the third item's record, cut short: it was not placed
+        fh.write(torn[: len(torn) // 2].encode())
+
+    second = cell.start("pack_cell.packer_node", name="packer_second", **args)
+    assert listener.spin_until(lambda: 3 in _indexes(items), WAIT_S), cell.log(second)[-3000:]
+    _kill(second)
+    log = cell.log(second)
+    assert f"{journal.path} line 4: damaged" in log and "resuming after item 2/5" in log, log[-3000:]
+    assert [i.index for i in journal.read().items] == [0, 1, 2, 3]
+
+    third = cell.start("pack_cell.packer_node", name="packer_third", **args)
+    assert listener.spin_until(lambda: bool(results), WAIT_S), cell.log(third)[-3000:]
+    result = from_string_msg(results[-1], OrderResult)
+    assert [i.index for i in result.items] == [0, 1, 2, 3, 4], [(i.index, i.item) for i in result.items]
+    assert [i.item for i in result.items] == order and result.completed, result.error
+    assert "resuming after item 4/5" in cell.log(third)
+    in_box = sorted(i.name for i in from_string_msg(states[-1], SceneState).items)
+    assert in_box == sorted(order)  # each item once: none lost, none packed twice
+
+
+BAD_ORDERS = {
+    "unknown item mid-order": (
+        '{"type": "order", "version": 1, "items": ["apple", "durian", "lemon"], "order_id": "b1"}',
+        "b1",
+        "order.items[1]: unknown item 'durian'",
+    ),
+    "not JSON": ("apple, lemon", "", "malformed JSON"),
+    "items as a string": (
+        '{"type": "order", "version": 1, "items": "apple", "order_id": "b3"}',
+        "b3",
+        "order.items: expected a list, got string 'apple'",
+    ),
+    "empty items": (
+        '{"type": "order", "version": 1, "items": [], "order_id": "b4"}',
+        "b4",
+        "at least 1 item",
+    ),
+    "version 99": (
+        '{"type": "order", "version": 99, "items": ["apple"], "order_id": "b5"}',
+        "b5",
+        "unsupported version 99",
+    ),
+    "an integer order id": (
+        '{"type": "order", "version": 1, "items": ["apple"], "order_id": 6}',
+        "",
+        "order.order_id: expected a string, got 6",
+    ),
+    "a null item": (
+        '{"type": "order", "version": 1, "items": ["apple", null], "order_id": "b7"}',
+        "b7",
+        "order.items[1]: expected a string, got null",
+    ),
+    "a 1 MB item name": (
+        json.dumps({"type": "order", "version": 1, "items": ["x" * 1_000_000], "order_id": "b8"}),
+        "b8",
+        "order.items[0]: unknown item 'xxxx",
+    ),
+}
+
+
+def test_every_bad_order_gets_an_answer_and_a_good_one_is_still_packed(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """Item B: each of eight bad orders is answered on the result topic with the reason and its
+    order id where one can be read (it used to get no answer at all: its sender waited forever);
+    no log line echoes the 1 MB item name; then a good order is packed."""
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    packer = cell.start("pack_cell.packer_node", report_dir=str(tmp_path), heatmap_png=False)
+    pub = _order_publisher(listener)
+    for case, (text, order_id, reason) in BAD_ORDERS.items():
+        answer = _answer(listener, results, pub, text, packer, cell)
+        assert not answer.completed and not answer.items and answer.order_id == order_id, (case, answer)
+        assert answer.error.startswith("order rejected: ") and reason in answer.error, (case, answer.error)
+        assert len(answer.error) < 400, (case, len(answer.error))
+    good = _answer(
+        listener, results, pub, to_string_msg(Order(items=("apple",), order_id="good")).data, packer, cell
+    )
+    assert good.order_id == "good" and good.completed and good.items[0].placed, good.error
+    log = cell.log(packer)
+    assert max(len(line) for line in log.splitlines()) < 1000 and "x" * 300 not in log
+    assert "Traceback" not in log and packer.stop() == 0, log[-3000:]
+
+
+def _set_parameters(listener: Listener, node: str, values: dict[str, Any]) -> list[Any]:
+    """rclpy's SetParameters service of ``node``, called from the test's own node: one result per
+    value, each set on its own (a refusal of one does not hide the others)."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = listener.main.create_client(SetParameters, f"/{node}/set_parameters")
+    assert listener.spin_until(lambda: client.service_is_ready(), 60.0)
+    out = []
+    for name, value in values.items():
+        future = client.call_async(
+            SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        )
+        assert listener.spin_until(future.done, 30.0), name
+        out.append(future.result().results[0])
+    return out
+
+
+def test_parameters_set_while_the_packer_runs_are_applied_or_refused(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """Item C, over rclpy's SetParameters service from the test's node: report_dir, heatmap_png and
+    retries are accepted and the next order runs with them (its report in the new folder, no
+    heatmap PNG, the report's retries); what is read at start-up only (order) or read-only
+    (verify) and an empty report_dir are refused with the reason. They used to be accepted and
+    ignored: the report went to the old folder, with a heatmap per step."""
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    before, after = tmp_path / "before", tmp_path / "after"
+    packer = cell.start("pack_cell.packer_node", report_dir=str(before), heatmap_png=True, retries=2)
+    assert listener.spin_until(lambda: "ready" in cell.log(packer), WAIT_S), cell.log(packer)
+    accepted = _set_parameters(
+        listener, "packer_node", {"report_dir": str(after), "heatmap_png": False, "retries": 0}
+    )
+    assert all(r.successful for r in accepted), [r.reason for r in accepted]
+    refused = _set_parameters(
+        listener, "packer_node", {"order": ["apple"], "verify": False, "report_dir": ""}
+    )
+    assert not any(r.successful for r in refused), refused
+    assert "read at start-up" in refused[0].reason and "not a folder" in refused[2].reason, refused
+    pub = _order_publisher(listener)
+    result = _answer(
+        listener, results, pub, to_string_msg(Order(items=("apple",), order_id="c1")).data, packer, cell
+    )
+    assert result.completed and Path(result.report_dir) == (after / "c1").resolve(), result
+    assert not (before / "c1").exists()
+    assert not list((after / "c1").glob("step_*.png")) and (after / "c1" / "packed_box.png").is_file()
+    meta = json.loads((after / "c1" / "results.json").read_text())["meta"]
+    assert meta["retries"] == 0 and meta["heatmap_png"] is False
+    assert packer.stop() == 0, cell.log(packer)[-3000:]
+
+
+def test_a_resumed_order_refuses_a_box_that_was_reset_in_between(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """Item D: killed after two of four items; a new packer packs a one-item order (which resets the
+    box) and is sent the first order again with its id: it refuses to resume (it reset the box for
+    the other order itself). A third packer, which knows nothing of that reset, refuses too: the
+    scene cloud does not show the journalled items where the journal has them. Nothing is packed
+    into the other order's box. It used to answer "resuming after item 2/4", completed 4/4, with
+    the other order's item and two of this one's in the box."""
+    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, command_qos())
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    order = ("sugar_box", "apple", "cracker_box", "orange")
+    reports = tmp_path / "reports"
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    args = dict(report_dir=str(reports), heatmap_png=False)
+    first = cell.start("pack_cell.packer_node", order=list(order), order_id="d1", **args)
+    assert listener.spin_until(lambda: len(items) >= 2, WAIT_S), cell.log(first)[-3000:]
+    _kill(first)
+    journalled = OrderJournal(reports / "d1").read().items
+    assert [i.index for i in journalled] == [0, 1]
+
+    # started with their orders as parameters: a killed packer's order subscription lingers in
+    # discovery for a while, so a publisher could match it and send into nothing
+    second = cell.start(
+        "pack_cell.packer_node", name="packer_second", order=["peach"], order_id="other", **args
+    )
+    assert listener.spin_until(lambda: bool(results), WAIT_S), cell.log(second)[-3000:]
+    other = from_string_msg(results[-1], OrderResult)
+    assert other.order_id == "other" and other.completed, other.error
+    pub = _order_publisher(listener)
+    refused = _answer(
+        listener, results, pub, to_string_msg(Order(items=order, order_id="d1")).data, second, cell
+    )
+    assert refused.order_id == "d1" and not refused.completed, refused
+    assert "the box is not the one its journal describes" in refused.error, refused.error
+    assert "reset or packed the box for order 'other'" in refused.error, refused.error
+    _kill(second)
+
+    n = len(results)
+    third = cell.start("pack_cell.packer_node", name="packer_third", order=list(order), order_id="d1", **args)
+    assert listener.spin_until(lambda: len(results) > n, WAIT_S), cell.log(third)[-3000:]
+    refused = from_string_msg(results[-1], OrderResult)
+    assert refused.order_id == "d1" and not refused.completed, refused
+    assert "is not where the journal has it" in refused.error, refused.error
+    assert [i.name for i in from_string_msg(states[-1], SceneState).items] == ["peach"]  # nothing packed
+    assert [i.index for i in OrderJournal(reports / "d1").read().items] == [0, 1]  # the journal as it was
+    assert third.stop() == 0, cell.log(third)[-3000:]
