@@ -175,7 +175,7 @@ def load_catalogue_file(path: str | Path) -> dict[str, ItemSpec]:
 
 # How each text format names the files beside it (an OBJ its materials, a material its textures).
 _REFERENCES = {
-    ".obj": re.compile(rb"^[ \t]*mtllib[ \t]+(.+?)[ \t]*\r?$", re.M),
+    ".obj": re.compile(rb"mtllib[ \t]+([^\r\n]+?)[ \t]*(?:\r?\n|$)"),  # a literal first: fast in 100 MB
     ".mtl": re.compile(rb"^[ \t]*(?:map_\w+|bump|disp|decal|refl|norm)[ \t].*?(\S+)[ \t]*\r?$", re.M),
     ".gltf": re.compile(rb'"uri"\s*:\s*"([^"]+)"'),
     ".ply": re.compile(rb"^comment[ \t]+TextureFile[ \t]+(.+?)[ \t]*\r?$", re.M),
@@ -212,14 +212,21 @@ def referenced_files(path: Path) -> list[Path]:
     return out
 
 
+@functools.lru_cache(maxsize=1024)
+def _file_digest(path: Path, size: int, mtime_ns: int) -> bytes:
+    """A file's sha256, once per process while its size and time stay (a 100 MB OBJ takes 0.3 s)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").digest()
+
+
 def source_digest(path: Path) -> str:
     """The bytes of a mesh file and of the files it names: an edited mesh or texture is prepared anew."""
     h = hashlib.sha256()
     for p in [path, *referenced_files(path)]:
         h.update(p.name.encode() + b"\0")
         if p.is_file():
-            with open(p, "rb") as f:
-                h.update(hashlib.file_digest(f, "sha256").digest())
+            st = p.stat()
+            h.update(_file_digest(p.resolve(), st.st_size, st.st_mtime_ns))
         else:
             h.update(b"missing")
     return h.hexdigest()
@@ -314,8 +321,9 @@ def read_mesh(path: Path, error: type[ValueError] = CatalogueFileError) -> trime
 
 def _decimated(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
     """Quadric decimation to ``max_faces`` (open3d), after vertex clustering to about four times as
-    many where the mesh is finer still: quadric decimation alone took 80 s on a 2M-face mesh here,
-    the two together 11 s."""
+    many where the mesh is finer still: quadric decimation alone took 32 s on a 2M-face mesh here,
+    the two together 6 s. Non-manifold edges (clustering leaves many) stall the decimation above its
+    target, so their triangles go first."""
     import open3d as o3d
 
     verbosity = o3d.utility.get_verbosity_level()
@@ -327,12 +335,14 @@ def _decimated(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple
         )
         if len(faces) > 4 * max_faces:  # a cluster's vertices merge: about two faces per voxel of surface
             voxel = math.sqrt(2 * mesh.get_surface_area() / (4 * max_faces))
-            mesh = mesh.simplify_vertex_clustering(voxel_size=voxel)
-        mesh = mesh.simplify_quadric_decimation(target_number_of_triangles=max_faces)
-        mesh.remove_unreferenced_vertices()
+            mesh = mesh.simplify_vertex_clustering(voxel_size=voxel).remove_non_manifold_edges()
+        small = mesh.simplify_quadric_decimation(target_number_of_triangles=max_faces)
+        if len(small.triangles) > max_faces:
+            small = mesh.remove_non_manifold_edges().simplify_quadric_decimation(max_faces)
+        small.remove_unreferenced_vertices()
     finally:
         o3d.utility.set_verbosity_level(verbosity)
-    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    return np.asarray(small.vertices), np.asarray(small.triangles)
 
 
 def simplified(
