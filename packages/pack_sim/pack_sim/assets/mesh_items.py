@@ -57,9 +57,9 @@ DEFAULT_COLOUR = (150, 150, 150)
 """The colour of a mesh whose texture cannot be read and whose material gives none."""
 
 MAX_FACES = 50_000
-"""The most faces a mesh item keeps; a finer mesh (a scan of millions) is simplified to this many by
-quadric decimation. YCB's 16k scans stay as they are; a 2M-face mesh took gigabytes and minutes
-in the convex decomposition, and the detail is far below the camera's resolution."""
+"""The most faces a mesh item keeps; a finer mesh (a scan of millions) is simplified to this many (see
+simplified). YCB's google_16k scans stay as they are; a 2M-face mesh took 1.4 GB and about 100 s
+to size and decompose, in every process, for detail far below the camera's resolution."""
 
 DECOMPOSE_THRESHOLD = 0.08
 """CoACD's concavity threshold for a mesh item's convex parts."""
