@@ -37,6 +37,7 @@ serving.
 from __future__ import annotations
 
 import math
+import re
 import sys
 import threading
 import time
@@ -184,6 +185,25 @@ READ_ONLY = frozenset(p.name for p in PARAMETERS if p.read_only)
 WAITING_SUFFIX = "waiting for the next item"
 SKIP_LOG_PERIOD_S = 5.0
 """Seconds between two log lines of one kind of skipped pair (the first is logged at once)."""
+
+
+class LogThrottle:
+    """Whether a message is due: once per ``period_s`` for each kind (the message with its numbers
+    left out), so that a new kind of problem is always logged at once. rclpy's own throttle is per
+    call site, which would hide a second kind behind the first."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._last: dict[str, float] = {}
+
+    def due(self, message: str) -> bool:
+        kind, now = re.sub(r"[-+]?\d[\d.e+-]*", "#", message), time.monotonic()
+        if now - self._last.get(kind, -math.inf) < self.period_s:
+            return False
+        self._last[kind] = now
+        return True
+
+
 """How placement_scoring ends the one pair refusal that is normal protocol, not a problem."""
 
 WORKER_JOIN_S = 10.0
@@ -274,6 +294,7 @@ class AffordanceNode(LifecycleNode):
         self.scorer: PlacementScorer | None = None
         self.inputs = {"scene": CloudInput("scene"), "item": CloudInput("item")}
         self._cond = threading.Condition()  # guards inputs, _done and the worker's wake-ups
+        self._skip_log = LogThrottle(SKIP_LOG_PERIOD_S)  # the worker's alone
         self._publish_lock = threading.Lock()  # a worker publishes only while not stopped
         self._done: tuple[int, int] = (0, 0)
         self._output_pubs: list[LifecyclePublisher] = []
@@ -531,13 +552,16 @@ class AffordanceNode(LifecycleNode):
             scorer = self.scorer
         problem = scorer.problem(scene, item)
         if problem is not None:
-            # Two call sites: an rclpy logger call site must keep one severity. Throttled: a camera
-            # at 30 Hz repeats the same skip 30 times a second (the health counts every one).
+            # Two call sites: an rclpy logger call site must keep one severity. Each kind of skip
+            # logged once per SKIP_LOG_PERIOD_S: a camera at 30 Hz repeats the same one 30 times a
+            # second (the health counts every one).
             if problem.endswith(WAITING_SUFFIX):
-                self.get_logger().info(f"pair skipped: {problem}", throttle_duration_sec=SKIP_LOG_PERIOD_S)
+                if self._skip_log.due(problem):
+                    self.get_logger().info(f"pair skipped: {problem}")
             else:
                 self.health.problem(f"pair skipped: {problem}")
-                self.get_logger().warning(f"pair skipped: {problem}", throttle_duration_sec=SKIP_LOG_PERIOD_S)
+                if self._skip_log.due(problem):
+                    self.get_logger().warning(f"pair skipped: {problem}")
             return
         try:
             scored = scorer.score(scene, item)
