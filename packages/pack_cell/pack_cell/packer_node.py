@@ -110,6 +110,7 @@ from pack_msgs_py.node_support import (
 )
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.assets.item_library import ItemLibrary
+from pack_sim.geometry import does_not_fit
 from pack_sim.plausibility import SceneItem
 
 T = TypeVar("T")
@@ -320,13 +321,19 @@ class PackerNode(Node):
         self.get_logger().info(f"ready: {start}")
 
     def _validated(self, order: Order) -> Order:
-        """The order if the catalogue has every item; else ValueError naming the first it lacks."""
+        """The order if the catalogue has every item and each fits the empty box; else ValueError
+        naming the first that does not."""
         for k, name in enumerate(order.items):
             try:
-                self.library.spec(name)
-            except (KeyError, ValueError) as exc:  # UnknownItemError, a bad variant
-                known = "not in the catalogue" if isinstance(exc, KeyError) else clip(str(exc), 100)
-                raise ValueError(f"order.items[{k}]: unknown item {clip(name, 60)!r} ({known})") from exc
+                spec = self.library.spec(name)
+            except KeyError as exc:  # UnknownItemError
+                raise ValueError(
+                    f"order.items[{k}]: unknown item {clip(name, 60)!r} (not in the catalogue)"
+                ) from exc
+            except ValueError as exc:  # a bad variant, a mesh too small
+                raise ValueError(f"order.items[{k}]: item {clip(name, 60)!r}: {clip(str(exc), 200)}") from exc
+            if problem := does_not_fit(self.box, spec.size):
+                raise ValueError(f"order.items[{k}]: {name!r} cannot go into this box: {problem}")
         return order
 
     # --- parameters: applied from the next order, or refused ---------------------------------

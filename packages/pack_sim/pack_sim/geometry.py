@@ -46,6 +46,20 @@ def outside_reason(
     return None
 
 
+def does_not_fit(box: BoxSpec, size: Sequence[float]) -> str | None:
+    """Why an item of ``size`` (x, y, z, m) cannot go into the empty box in any yaw, or None: its
+    footprint wider than the floor, or its height past the rim by more than RIM_TOLERANCE."""
+    short, long = sorted(float(v) for v in size[:2])
+    floor_short, floor_long = sorted((box.inner_x, box.inner_y))
+    dims = " x ".join(f"{float(v):.3g}" for v in size[:3])
+    inner = f"{box.inner_x:.3g} x {box.inner_y:.3g} x {box.inner_z:.3g} m inside"
+    if short > floor_short or long > floor_long:
+        return f"its footprint ({dims} m) is larger than the box's floor ({inner})"
+    if float(size[2]) > box.inner_z + RIM_TOLERANCE:
+        return f"it is {float(size[2]):.3g} m tall, more than the box holds ({inner})"
+    return None
+
+
 def wall_gaps(xy: Sequence[float], size: Sequence[float], yaw: float, box: BoxSpec) -> tuple[float, float]:
     """The footprint's gaps (m) to the nearer x wall and the nearer y wall."""
     hx, hy = footprint_half_extents(size, yaw)

@@ -56,6 +56,10 @@ def _files_digest(folder: Path, recursive: bool = True) -> str:
     return h.hexdigest()[:12]
 
 
+MIN_EXTENT = 0.001
+"""m: an item thinner than this in any direction is refused (its simulation divides by its size)."""
+
+
 class ItemLibrary:
     """Meshes and SAPIEN assets for catalogue items, from YCB models when configured, else generated."""
 
@@ -109,6 +113,11 @@ class ItemLibrary:
 
             visual = prepared_visual(source[0], spec.mesh_pose, spec.mesh_scale, self.asset_dir, source[1])
             spec = replace(spec, size=tuple(float(e) for e in visual.extents))
+        if min(spec.size) < MIN_EXTENT:
+            raise ValueError(
+                f"item {name!r} measures {' x '.join(f'{v:.3g}' for v in spec.size)} m: smaller than"
+                f" {MIN_EXTENT * 1000:.0f} mm across (a mesh in mm needs scale 0.001, one in m scale 1)"
+            )
         self._specs[name] = spec
         return spec
 
