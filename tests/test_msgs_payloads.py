@@ -171,6 +171,7 @@ DELETE = object()
         (["items", 2, "instance"], 5, r"^scene_state\.items\[2\]\.instance: expected a string, got 5$"),
         (["items", 1, "stackable"], DELETE, r"^scene_state\.items\[1\]\.stackable: missing field$"),
         (["items", 1, "colour"], "red", r"^scene_state\.items\[1\]: unknown field 'colour'$"),
+        (["items", 1, "x" * 1_000_000], 1, r"^scene_state\.items\[1\]: unknown field 'x{37}\.\.\.'$"),
         (["items", 0], [1, 2], r"^scene_state\.items\[0\]: expected an object, got list of 2$"),
         (["items"], {"a": 1}, r"^scene_state\.items: expected a list, got object$"),
         (["seed"], 1.5, r"^scene_state\.seed: expected an integer, got 1\.5$"),

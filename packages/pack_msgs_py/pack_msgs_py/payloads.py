@@ -263,7 +263,8 @@ class Payload:
         names = {f.name for f in dataclasses.fields(cls)}
         for key in data:
             if key not in names:
-                raise PayloadError(f"{path}: unknown field {key!r}")
+                name = key if len(key) <= 40 else key[:37] + "..."  # a 1 MB key is not echoed
+                raise PayloadError(f"{path}: unknown field {name!r}")
         kwargs: dict[str, Any] = {}
         for f, convert in _converters(cls):
             if f.name in data:
