@@ -1,5 +1,6 @@
-"""sim_node's parameters, over DDS from another process: each is applied or refused, never accepted
-and ignored, and a bad value is refused by name at start-up and on set (issue 37, finding 7)."""
+"""sim_node over DDS from another process: each parameter is applied or refused, never accepted and
+ignored, a bad value refused by name at start-up and on set (issue 37, finding 7); a present it
+cannot serve is answered, not dropped."""
 
 from __future__ import annotations
 
@@ -56,3 +57,36 @@ def test_a_set_is_refused_and_bad_start_up_values_are_named(cell: Cell, listener
         bad = cell.start("pack_sim.sim_node", name=f"sim_bad_{name}", **{name: value})
         assert bad.proc is not None and bad.proc.wait(timeout=120) != 0, cell.log(bad)
         assert words in cell.log(bad), cell.log(bad)[-2000:]
+
+
+def test_a_present_of_an_unknown_item_is_answered(cell: Cell, listener: Listener) -> None:
+    """Every command gets an answer: a refused present comes back on the scene state topic with its
+    request_id and the reason (the box unchanged), as a refused reset does."""
+    from std_msgs.msg import String
+
+    from pack_msgs_py import (
+        PRESENT_TOPIC,
+        SCENE_STATE_TOPIC,
+        ItemRequest,
+        SceneState,
+        command_qos,
+        from_string_msg,
+        latched_qos,
+        to_string_msg,
+    )
+
+    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    node = cell.start("pack_sim.sim_node")
+    assert listener.spin_until(lambda: "ready in" in cell.log(node), 180.0), cell.log(node)
+    pub = listener.main.create_publisher(String, PRESENT_TOPIC, command_qos())
+    assert listener.spin_until(lambda: pub.get_subscription_count() > 0, 30.0)
+    pub.publish(to_string_msg(ItemRequest(item="durian", request_id="p1")))
+
+    def answer() -> SceneState | None:
+        found = [from_string_msg(m, SceneState) for m in states]
+        return next((s for s in found if s.request_id == "p1"), None)
+
+    assert listener.spin_until(lambda: answer() is not None, 60.0), cell.log(node)
+    a = answer()
+    assert a is not None and a.error.startswith("present rejected:") and "durian" in a.error, a.error
+    assert a.items == ()  # the box as it was: empty

@@ -221,6 +221,8 @@ class SimNode(Node):
         except (PayloadError, UnknownItemError, ValueError) as exc:
             self.health.problem(f"present rejected: {exc}")
             self.get_logger().error(f"present rejected: {exc}")
+            # the answer, as to a refused reset: the box as it is, under the request's id, with the reason
+            self.publish_scene(_request_id(msg.data), f"present rejected: {exc}")
             return
         stamp = self.get_clock().now().to_msg()
         self.item_pub.publish(cloud_to_msg(cloud.xyz, cloud.rgb, frame_id=ITEM_FRAME, stamp=stamp))
