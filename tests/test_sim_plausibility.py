@@ -197,3 +197,33 @@ def test_rule_at_rest_agrees_with_the_rule_on_the_clauses_it_decides():
     apple = get_item("apple").size
     touching = rule_at_rest(sugar, (0.12 - apple[0] / 2 - 0.0445 - 0.001, 0.1), 0.0, scene)
     assert not touching.plausible and touching.clause == "contact"
+
+
+def test_nearest_gap_is_the_smallest_gap_of_all() -> None:
+    """The pruned search (nearest footprint circle first) returns exactly what measuring every item
+    returns, on 2000 random footprints against up to 7 items each."""
+    import math
+
+    import numpy as np
+
+    from pack_sim.geometry import footprint_corners, footprint_gap, footprint_radius
+    from pack_sim.plausibility import SceneItem, nearest_gap
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        others = [
+            SceneItem(
+                "x",
+                f"x{k}",
+                True,
+                True,
+                (float(rng.uniform(-0.2, 0.2)), float(rng.uniform(-0.2, 0.2)), 0.0),
+                tuple(float(v) for v in rng.uniform(0.03, 0.2, 3)),
+                float(rng.uniform(0, math.pi)),
+            )
+            for k in range(int(rng.integers(0, 8)))
+        ]
+        xy, size, yaw = rng.uniform(-0.2, 0.2, 2), rng.uniform(0.03, 0.2, 3), float(rng.uniform(0, math.pi))
+        here = footprint_corners(xy, size, yaw)
+        every = min((footprint_gap(here, s.corners) for s in others), default=math.inf)
+        assert nearest_gap(here, xy, footprint_radius(size), others) == every

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -67,14 +68,16 @@ class SceneItem:
             wxyz_to_yaw(state.get("quaternion_wxyz", (1.0, 0.0, 0.0, 0.0))),
         )
 
-    @property
+    @cached_property  # an item is judged against hundreds of places per step; it does not change
     def footprint_radius(self) -> float:
         return footprint_radius(self.size)
 
-    @property
+    @cached_property
     def corners(self) -> np.ndarray:
-        """Its footprint rectangle (4, 2) in the box frame."""
-        return footprint_corners(self.position, self.size, self.yaw)
+        """Its footprint rectangle (4, 2) in the box frame (read-only: it is cached)."""
+        corners = footprint_corners(self.position, self.size, self.yaw)
+        corners.flags.writeable = False
+        return corners
 
 
 @dataclass(frozen=True)
@@ -195,6 +198,23 @@ def best_far_distance(acting: ActingItem, others: np.ndarray, box: BoxSpec, step
     return float(np.linalg.norm(grid[:, None] - others[None], axis=2).min(1).max())
 
 
+def nearest_gap(here: np.ndarray, xy: np.ndarray, radius: float, others: Sequence[SceneItem]) -> float:
+    """The smallest footprint gap from the footprint ``here`` (centre ``xy``, reach ``radius``) to
+    any of ``others`` (inf if none), the same value as measuring every one: nearest bound first,
+    an item whose footprint circle is already farther than the best gap found is not measured
+    (each footprint lies within its circle). The rule asks it of hundreds of places per step."""
+    bounds = sorted(
+        (max(0.0, math.dist(xy, s.position[:2]) - radius - s.footprint_radius), k)
+        for k, s in enumerate(others)
+    )
+    best = math.inf
+    for bound, k in bounds:
+        if bound > best + 1e-9:
+            break
+        best = min(best, footprint_gap(here, others[k].corners))
+    return best
+
+
 def may_rest_on(acting: ActingItem, base: SceneItem) -> tuple[bool, str]:
     """Clause 2: may the acting item rest on ``base``? (verdict, reason)"""
     if not base.stackable:
@@ -264,7 +284,7 @@ def is_plausible(
     centres = np.array([s.position[:2] for s in scene], dtype=float)
     same = np.array([s.hard == acting.hard for s in scene])
     dist = np.linalg.norm(centres - xy, axis=1)
-    gap = min((footprint_gap(here, s.corners) for s in scene if s.hard != acting.hard), default=math.inf)
+    gap = nearest_gap(here, xy, acting.footprint_radius, [s for s in scene if s.hard != acting.hard])
     clear = gap >= cfg.other_class_clearance
     if same.any():
         nearest = scene[int(np.flatnonzero(same)[np.argmin(dist[same])])]
