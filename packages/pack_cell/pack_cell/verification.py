@@ -25,6 +25,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from pack_cell.box_record import BoxRecord
 from pack_cell.placement_loop import Prediction, Verification
@@ -34,6 +35,9 @@ from pack_msgs_py.payloads import PlacementCandidate
 from pack_sim.assets.item_library import ItemLibrary
 from pack_sim.assets.item_spec import ItemSpec
 from pack_sim.rule_places import rule_place, rule_places
+
+if TYPE_CHECKING:
+    from pack_affordance.inference.heatmap import Heatmap
 
 VERIFY_K = 16
 """Candidates the twin may check per item (the packer's ``verify_k``)."""
@@ -113,14 +117,17 @@ class TwinVerifier:
         self.last_twin = twin
         spec, config = self.library.spec(name), self.config
         network = [_Candidate(c, "network") for c in self.candidates(prediction)]
-        places = self.rule_candidates(twin, spec, prediction)
+        places: list[_Candidate] | None = None  # the twin's own: enumerated only where needed
         if config.rank == "packing":
+            places = self.rule_candidates(twin, spec, prediction)
             first = _spaced(sorted(network + places, key=lambda c: c.key(twin, spec)), [], config.k)
         else:
             first = network
         verdicts = twin.check_all(name, [c.xyyaw for c in first], config.budget_s)
         checked = first[: len(verdicts)]
         if not any(v.accepted for v in verdicts) and config.fallback_k:
+            if places is None:
+                places = self.rule_candidates(twin, spec, prediction)
             rest = _spaced([c for c in places if c not in checked], checked, config.fallback_k)
             verdicts += twin.check_all(name, [c.xyyaw for c in rest], config.fallback_budget_s)
             checked += rest[: len(verdicts) - len(checked)]
@@ -243,7 +250,7 @@ def _spaced(candidates: Sequence[_Candidate], taken: Sequence[_Candidate], n: in
     return kept
 
 
-def _score_at(heatmap, x: float, y: float) -> float:
+def _score_at(heatmap: Heatmap | None, x: float, y: float) -> float:
     """The heatmap's score at the scene point nearest (x, y) in xy (0 without a heatmap)."""
     if heatmap is None or not len(heatmap.xyz):
         return 0.0

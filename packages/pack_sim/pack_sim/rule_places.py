@@ -65,7 +65,7 @@ def rule_places(
     planner = ScenePlanner(world, np.random.default_rng(0))
     yaws = (0.0,) if spec.shape in ROUND_SHAPES else tuple(yaws)
     step = max(1, int(round(grid_step / 0.005)))  # the planner's grid is 5 mm
-    aims: list[tuple[float, float, float, float, str]] = []  # x, y, z, yaw, support
+    aims: list[tuple[float, float, float, str, float]] = []  # x, y, z, what is under it, yaw
     for yaw in yaws:
         hx, hy = footprint_half_extents(spec.size, yaw)
         for sx in (-1.0, 1.0):
@@ -102,7 +102,7 @@ def _judged(
 ) -> RulePlace | None:
     support = "floor" if under == "floor" or z < 0.003 else under
     acting = ActingItem(spec.name, spec.hard, spec.stackable, spec.size)
-    v = is_plausible(acting, (x, y, z), support, list(scene), box, yaw)
+    v = is_plausible(acting, (x, y, z), support, scene, box, yaw)
     if not v.plausible:
         return None
     base = next((s for s in scene if s.instance == support), None)
