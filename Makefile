@@ -68,8 +68,11 @@ lint: setup
 	$(VENV)/bin/ruff check packages tests scripts
 	$(VENV)/bin/ruff format --check packages tests scripts
 
+# pack_interfaces against the venv's ROS 2 wheels needs their include-folder fix-up (not in a ROS install).
 colcon: setup
-	$(VENV)/bin/colcon build --base-paths packages
+	AMENT_PREFIX_PATH=$(abspath $(VENV)) $(VENV)/bin/colcon build --base-paths packages \
+	  --cmake-args -DCMAKE_PROJECT_INCLUDE=$(CURDIR)/scripts/interfaces/wheel_prefix_fixes.cmake \
+	  -DPython3_EXECUTABLE=$(abspath $(PY)) -DBUILD_TESTING=OFF
 
 clean:
 	rm -rf build install log out .pytest_cache

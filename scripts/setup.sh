@@ -2,7 +2,8 @@
 # One-time (idempotent) set-up of a fresh Debian 12 / Ubuntu machine for the packing cell.
 #
 #   1. system libraries: libusb (open3d), the Vulkan loader
-#   2. the project venv (.venv) with pinned Python deps and the five packages (editable)
+#   2. the project venv (.venv) with pinned Python deps and the five Python packages (editable),
+#      then the typed interfaces (pack_interfaces, rosidl) built into it
 #   3. a Vulkan device SAPIEN's renderer accepts: if none works, Mesa's lavapipe from
 #      Debian's bookworm-backports (Mesa >= 24.3; Debian 12's own 22.3 is too old)
 #
@@ -39,7 +40,7 @@ apt_install() {
 
 # --- 1. system libraries -------------------------------------------------------------
 if command -v apt-get >/dev/null; then
-  apt_install libusb-1.0-0 libvulkan1 libgomp1
+  apt_install libusb-1.0-0 libvulkan1 libgomp1 cmake g++ make
 else
   log "no apt-get: install libusb-1.0 and a Vulkan loader yourself"
 fi
@@ -63,6 +64,8 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$req_hash" ]; then
 else
   log "venv up to date"
 fi
+# The typed interfaces (.msg/.srv/.action) every node speaks: built once, then a digest check.
+bash "$ROOT/scripts/build_interfaces.sh" "$VENV"
 # The compiled point kernels, into numba's cache (seconds the first time, then a cache check).
 "$VENV/bin/python" -c "from pack_affordance.network.point_kernels import warm_up; warm_up()"
 

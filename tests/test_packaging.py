@@ -58,11 +58,17 @@ def colcon_install(tmp_path_factory) -> Path:
             str(work / "build"),
             "--install-base",
             str(work / "install"),
+            # pack_interfaces (ament_cmake) against the PyPI wheels: their include-folder fix-up
+            "--cmake-args",
+            f"-DCMAKE_PROJECT_INCLUDE={ROOT / 'scripts/interfaces/wheel_prefix_fixes.cmake'}",
+            f"-DPython3_EXECUTABLE={sys.executable}",
+            "-DBUILD_TESTING=OFF",
         ],
         cwd=work,
         capture_output=True,
         text=True,
         timeout=600,
+        env={**os.environ, "AMENT_PREFIX_PATH": str(Path(sys.executable).parents[1])},
     )
     assert res.returncode == 0, res.stdout + res.stderr
     return work / "install"
@@ -159,3 +165,40 @@ def test_installed_node_starts_like_ros2_run_and_rejects_a_bad_order(colcon_inst
     )
     assert res.returncode == 1, res.stdout + res.stderr
     assert "durian" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_interface_package_is_a_plain_rosidl_package():
+    """pack_interfaces builds in an ordinary Jazzy workspace: nothing of the wheel fix-up in it."""
+    d = ROOT / "packages" / "pack_interfaces"
+    manifest = ET.parse(d / "package.xml").getroot()
+    assert manifest.findtext("name") == "pack_interfaces"
+    assert manifest.find("export/build_type").text == "ament_cmake"
+    assert manifest.findtext("member_of_group") == "rosidl_interface_packages"
+    cmake = (d / "CMakeLists.txt").read_text()
+    listed = {line.strip().strip('"') for line in cmake.splitlines() if line.strip().startswith('"')}
+    files = {str(p.relative_to(d)) for p in d.glob("*/*") if p.suffix in (".msg", ".srv", ".action")}
+    assert listed == files, "CMakeLists.txt and the interface files disagree"
+    assert "CMAKE_PROJECT_INCLUDE" not in cmake
+
+
+def test_colcon_install_tree_has_the_typed_interfaces(colcon_install):
+    prefix = colcon_install / "pack_interfaces"
+    assert (prefix / "share/ament_index/resource_index/packages/pack_interfaces").is_file()
+    for name in ("msg/PackedItem.msg", "srv/Place.srv", "action/PackOrder.action"):
+        assert (prefix / "share/pack_interfaces" / name).is_file(), name
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    env = {**os.environ, "PYTHONPATH": str(site), "LD_LIBRARY_PATH": str(prefix / "lib")}
+    probe = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import pack_interfaces.action as a; print(a.__file__); print(a.PackOrder.Goal().retries)",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=colcon_install,
+    )
+    assert probe.returncode == 0, probe.stderr
+    path, retries = probe.stdout.split()
+    assert path.startswith(str(prefix)) and retries == "-1"
