@@ -1,7 +1,8 @@
-"""Typed, versioned JSON payloads carried in std_msgs/String.
+"""Typed, versioned payloads: the cell's data model, free of ROS, and its JSON form.
 
-Composite data (orders, scene states, placement commands and results) travels as JSON so the
-suite needs no custom rosidl package. Every payload is a frozen dataclass; its JSON form is
+Orders, scene states, placement commands and results are frozen dataclasses the core, the journals,
+the reports and the tests use; on the wire they travel as pack_interfaces messages
+(``typed_msgs`` converts both ways), in files as JSON. Every payload's JSON form is
 ``{"type": "<name>", "version": <n>, ...fields}``. Decoding validates everything and raises
 ``PayloadError`` naming the offending field path (``scene_state.items[2].position: ...``), so a
 bad message from another node is rejected with a reason instead of crashing a callback.
@@ -349,6 +350,10 @@ class Order(Payload, name="order"):
 
     items: tuple[str, ...] = spec(non_empty=True, min_items=1)
     order_id: str = ""
+    retries: int | None = None
+    """Further candidates after an unstable drop for this order (None: the packer's parameter)."""
+    verify: bool | None = None
+    """Check candidates in the twin for this order (None: as the packer started)."""
 
 
 class SceneItemState(Payload, name="scene_item_state"):
@@ -533,3 +538,5 @@ class OrderResult(Payload, name="order_result"):
     report_dir: str
     seconds: float
     error: str = ""
+    cancelled: bool = False
+    """Its sender cancelled it between two items (the items packed until then are in ``items``)."""
