@@ -100,6 +100,8 @@ def test_envelope_and_defaults() -> None:
         "version": 1,
         "items": ["a"],
         "order_id": "",
+        "retries": None,
+        "verify": None,
     }
 
 
