@@ -59,10 +59,19 @@ COLOURS: dict[str, tuple[RGB, ...]] = {
 }
 
 
+STANDING_SHAPES: tuple[ShapeKind, ...] = ("cylinder", "bottle")
+"""Cans and bottles stand. Their entries say ``mesh_pose="upright"``, so a mesh of one (a YCB scan
+under ``--ycb-root``, a catalogue file's ``ycb:`` entry for it) keeps the scan's own up axis up: its
+most stable resting pose (``auto``) lays a tall can or bottle on its side (a scanned chips can came
+out 75 mm tall). The generated meshes stand at their catalogue size either way."""
+
+
 def _item(
     name: str, labels: str, size_mm: tuple[float, float, float], grams: float, shape: ShapeKind, **kw
 ) -> ItemSpec:
-    """One catalogue row: labels as in table 2.1 ('hard stackable'), size in mm, mass in g."""
+    """One catalogue row: labels as in table 2.1 ('hard stackable'), size in mm, mass in g; a can or
+    a bottle stands (STANDING_SHAPES)."""
+    kw.setdefault("mesh_pose", "upright" if shape in STANDING_SHAPES else "auto")
     hard, stackable = labels.split()
     return ItemSpec(
         name,

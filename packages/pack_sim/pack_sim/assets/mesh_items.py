@@ -16,8 +16,9 @@
 Every command and node that takes items takes such a file (``--catalogue``, the ``catalogue``
 parameter). Each mesh is put on its most stable resting pose (trimesh's stable poses: the one a
 real drop most likely ends in; for a bottle or a tall can that is on its side) unless ``pose`` or
-``upright`` says otherwise, its bottom centre at the origin, and its size is what the mesh measures
-in that pose; the pose chosen and the size are logged. A mesh finer than ``MAX_FACES`` is simplified
+``upright`` says otherwise (a ``ycb:`` entry for a built-in item keeps that item's pose: the
+built-in cans and bottles stand), its bottom centre at the origin, and its size is what the mesh
+measures in that pose; the pose chosen and the size are logged. A mesh finer than ``MAX_FACES`` is simplified
 to that many faces first, so that preparing it stays bounded. A texture that cannot be used is
 replaced by the material's colour (or a stated grey), with a warning saying what is wrong: SAPIEN's
 renderer shows texture maps only, so the colour becomes a one-colour texture.
@@ -154,7 +155,12 @@ def parse_catalogue(data: Any, base: Path, where: str = "catalogue") -> dict[str
             mass=float(entry.get("mass", spec.mass)),
             friction=float(entry.get("friction", spec.friction)),
             mesh_scale=float(entry.get("scale", 1.0)),
-            mesh_pose=_pose(entry.get("pose"), entry.get("upright", False), at),
+            # a built-in item's scan keeps the built-in pose (a can or bottle stands) unless given
+            mesh_pose=(
+                known.mesh_pose
+                if known is not None and "ycb" in entry and not {"pose", "upright"} & set(entry)
+                else _pose(entry.get("pose"), entry.get("upright", False), at)
+            ),
             novel=known.novel if known is not None else True,
         )
         out[str(name)] = spec
