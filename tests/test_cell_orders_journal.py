@@ -134,3 +134,25 @@ def test_the_box_the_journal_describes_passes_and_others_are_named(sim) -> None:
         sim.place(name, x, y, yaw)
     problem = box_problem(_twin(sim, record), True)
     assert problem.startswith("apple@2 is not where the journal has it") and f"< {MIN_FITNESS}" in problem
+
+
+def test_a_journal_that_is_only_a_torn_header_is_logged_and_starts_anew(tmp_path: Path) -> None:
+    """A kill while the order's own record was written leaves half of it and no item (items are
+    journalled after it): the damaged line is logged, the file removed and the order starts anew.
+    Reading it refused the order for good ("does not start with its order"). A journal with a
+    whole first line is left alone, however damaged the rest."""
+    logged: list[str] = []
+    journal = OrderJournal(tmp_path, logged.append)
+    header = json.dumps({"type": "order", "order_id": "o", "items": ORDER, "reset": "no"})
+    journal.path.write_text(header[: len(header) // 2])
+    assert journal.discard_torn_header() and not journal.exists()
+    assert len(logged) == 1 and f"{journal.path} line 1: damaged" in logged[0], logged
+    assert "starts anew" in logged[0] and header[:20] in logged[0]
+    journal.start({"order_id": "o", "items": ORDER, "reset": "no"})
+    journal.add_item(_item(0, ORDER[0]))
+    assert [i.index for i in journal.read().items] == [0]
+    with open(journal.path, "ab") as fh:
+        fh.write(_fragment(1))
+    assert not journal.discard_torn_header() and journal.exists()
+    journal.path.write_bytes(b"")  # killed before a byte of it was written
+    assert journal.discard_torn_header() and not journal.exists()

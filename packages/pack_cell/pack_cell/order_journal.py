@@ -9,7 +9,9 @@ item here, and a restarted packer resumes the order from it.
 A kill mid-write leaves a last line without its newline: a fragment. Reading logs every damaged
 line (the file and the line number) and ignores it; the next append first cuts a fragment off, so
 a record is never glued onto one (which made it unreadable, and its item lost). A resumed order
-goes on with the items whose indexes the journal does not hold, never from a count of records.
+goes on with the items whose indexes the journal does not hold, never from a count of records. A
+journal that is only a fragment (the order's own record cut short) holds nothing packed: it is
+logged and removed, and the order starts as a new one (``discard_torn_header``).
 """
 
 from __future__ import annotations
@@ -111,6 +113,26 @@ class OrderJournal:
 
     def exists(self) -> bool:
         return self.path.is_file()
+
+    def discard_torn_header(self) -> bool:
+        """A journal without one whole line: its first record, the order, was cut short (a kill
+        while it was written) or never written. Nothing was packed for the order then (an item is
+        journalled only after the order), so the order is new: the damaged line is logged and the
+        file removed, and the order starts anew. True if it did; a journal with a whole first
+        line is left to ``read``."""
+        try:
+            data = self.path.read_bytes()
+        except OSError:  # none, or unreadable: read() says why
+            return False
+        if b"\n" in data:
+            return False
+        self.log(
+            f"{self.path} line 1: damaged (the order's record cut short: no newline), ignored: "
+            f"{clip(data.decode(errors='replace'), ECHO_CHARS)!r}; nothing was packed for it, "
+            "so the order starts anew"
+        )
+        self.path.unlink()
+        return True
 
     def start(self, header: dict[str, Any]) -> None:
         """Begin a new journal (the folder must not have one: a reused order_id is refused)."""

@@ -1,0 +1,121 @@
+"""What a full disk or a kill does to an order's files, over DDS between separate processes (issue
+37): figures and a report that cannot be written never turn a packed order into an aborted one,
+and a journal that is only a torn first line is a new order, not a refused one.
+
+A full disk is simulated where the packer writes each file first, its staging folder
+(``<reports>/.staging/<order_id>``, order_report.ReportFolder): a folder standing where a figure or
+the report is to be written makes writing it fail with an OSError, as ENOSPC would, while the
+journal (written straight into the report folder) still works.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pytest
+from std_msgs.msg import String
+
+from pack_cell.order_journal import JOURNAL, OrderJournal
+from pack_cell.order_report import STAGING
+from pack_msgs_py import (
+    ORDER_TOPIC,
+    PACK_RESULT_TOPIC,
+    Order,
+    OrderResult,
+    command_qos,
+    from_string_msg,
+    latched_qos,
+    to_string_msg,
+)
+
+if TYPE_CHECKING:
+    from cell_helpers import Cell, Listener
+
+    from pack_cell.bringup import NodeProcess
+
+pytestmark = pytest.mark.dds
+DDS_DOMAIN_ID = 1 + os.getpid() % 9  # 1..9: below every other DDS test file's domains
+pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures, on DDS_DOMAIN_ID
+
+WAIT_S = 240.0  # an item, a packer's start-up or an answer, on a loaded two-core machine
+
+
+def _packer(cell: Cell, listener: Listener, reports: Path) -> tuple[NodeProcess, Any, list]:
+    """sim, affordance and packer nodes (heatmap figures on); the order publisher and the results."""
+    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    packer = cell.start("pack_cell.packer_node", report_dir=str(reports), heatmap_png=True)
+    pub = listener.main.create_publisher(String, ORDER_TOPIC, command_qos())
+    assert listener.spin_until(lambda: pub.get_subscription_count() > 0, 60.0), cell.log(packer)
+    return packer, pub, results
+
+
+def _order(listener: Listener, cell: Cell, packer: NodeProcess, pub: Any, results: list, order: Order):
+    n = len(results)
+    pub.publish(to_string_msg(order))
+    assert listener.spin_until(lambda: len(results) > n, WAIT_S), cell.log(packer)[-3000:]
+    return from_string_msg(results[-1], OrderResult)
+
+
+def _unwritable(reports: Path, order_id: str, *names: str) -> None:
+    """Make writing these files of the order's report fail (a folder where each file goes)."""
+    for name in names:
+        (reports / STAGING / order_id / name).mkdir(parents=True)
+
+
+def test_figures_or_a_report_that_cannot_be_written_leave_the_order_packed(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """Every figure unwritable: the order is answered completed with its item, the error names the
+    figures, the journal is finished and the report lists the item. The report unwritable too: the
+    answer is still the truth (completed, the item), its error says the report was not written and
+    where every item is. Both used to be answered "aborted after 1 of 1 items: IsADirectoryError"
+    with the journal left unfinished, though the item was placed and journalled."""
+    reports = tmp_path / "reports"
+    packer, pub, results = _packer(cell, listener, reports)
+
+    _unwritable(reports, "figs", "step_01_apple.png", "packed_box.png")
+    result = _order(listener, cell, packer, pub, results, Order(items=("apple",), order_id="figs"))
+    assert result.completed and [(i.item, i.placed) for i in result.items] == [("apple", True)], result
+    assert "2 figure(s) not written" in result.error and "aborted" not in result.error, result.error
+    folder = reports / "figs"
+    assert Path(result.report_dir) == folder.resolve() and OrderJournal(folder).read().finished
+    saved = json.loads((folder / "results.json").read_text())
+    assert [i["item"] for i in saved["items"]] == ["apple"] and saved["meta"]["figures"] == []
+    assert "| 1 | apple |" in (folder / "report.md").read_text()
+
+    _unwritable(reports, "nofile", "results.json", "report.md", "step_01_lemon.png")
+    result = _order(listener, cell, packer, pub, results, Order(items=("lemon",), order_id="nofile"))
+    assert result.completed and [(i.item, i.placed) for i in result.items] == [("lemon", True)], result
+    assert "the report not written" in result.error and "aborted" not in result.error, result.error
+    assert f"every item is in {reports / 'nofile' / JOURNAL}" in result.error, result.error
+    journal = OrderJournal(reports / "nofile").read()
+    assert journal.finished and [i.item for i in journal.items] == ["lemon"]
+
+    log = cell.log(packer)
+    assert "Traceback" not in log and "aborted" not in log, log[-3000:]
+    assert packer.stop() == 0, log[-3000:]
+
+
+def test_a_journal_that_is_only_a_torn_first_line_is_packed_as_a_new_order(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """A kill while the packer wrote the order's own record (the journal's first line) leaves half
+    of it, and nothing was packed. Sent again, the order is packed as a new one and the damaged
+    line is logged; it used to be refused ("does not start with its order") for good."""
+    reports = tmp_path / "reports"
+    header = json.dumps({"type": "order", "order_id": "torn", "items": ["peach"], "reset": "no"})
+    (reports / "torn").mkdir(parents=True)
+    (reports / "torn" / JOURNAL).write_text(header[: len(header) // 2])
+    packer, pub, results = _packer(cell, listener, reports)
+    result = _order(listener, cell, packer, pub, results, Order(items=("peach",), order_id="torn"))
+    assert result.completed and [i.item for i in result.items] == ["peach"], result.error
+    journal = OrderJournal(reports / "torn").read()
+    assert journal.finished and not journal.damaged and [i.item for i in journal.items] == ["peach"]
+    log = cell.log(packer)
+    assert f"{reports / 'torn' / JOURNAL} line 1: damaged" in log and "starts anew" in log, log[-3000:]
+    assert packer.stop() == 0, log[-3000:]
