@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +25,7 @@ from pack_msgs_py import (
     cloud_to_msg,
     latched_qos,
 )
+from pack_msgs_py.typed_msgs import from_msg, message_type, to_msg
 
 CELL_DOMAIN_ID = 20 + os.getpid() % 70  # 20..89: apart from test_msgs_dds's 100..200
 
@@ -81,7 +82,8 @@ def cell(tmp_path: Path, cell_env: dict[str, str]) -> Iterator[Cell]:
 
 
 class Listener(Participant):
-    """A participant in the test process whose node collects what the cell publishes."""
+    """A participant in the test process whose node collects what the cell publishes, calls its
+    services and sends it orders, as an integrator's script would."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -91,6 +93,74 @@ class Listener(Participant):
         received: list = []
         self.main.create_subscription(msg_type, topic, received.append, qos)
         return received
+
+    def collect_payloads(self, cls: type, topic: str, qos: Any) -> list:
+        """The payloads (``pack_msgs_py.payloads``) of the typed messages received on ``topic``."""
+        received: list = []
+        self.main.create_subscription(
+            message_type(cls), topic, lambda msg: received.append(from_msg(msg, cls)), qos
+        )
+        return received
+
+    def call(self, srv_type: type, name: str, request: Any, timeout_s: float = 60.0) -> Any:
+        """Call a service of the cell and return its response (asserts it answers in time)."""
+        client = self.main.create_client(srv_type, name)
+        assert self.spin_until(client.service_is_ready, 60.0), f"no server for {name}"
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout_s), f"{name} did not answer within {timeout_s} s"
+        return future.result()
+
+    def order(self, items: Sequence[str], order_id: str = "", **options: Any) -> OrderCall:
+        """Send a PackOrder goal; the returned call collects its feedback and result."""
+        from pack_msgs_py.payloads import Order
+
+        return OrderCall(self, Order(items=tuple(items), order_id=order_id, **options))
+
+
+class OrderCall:
+    """One PackOrder goal sent by a Listener: its feedback (PackedItem payloads) as it comes, and
+    the OrderResult payload once the packer answers."""
+
+    def __init__(self, listener: Listener, order: Any) -> None:
+        from pack_interfaces.action import PackOrder
+        from rclpy.action import ActionClient
+
+        from pack_msgs_py import PACK_ORDER_ACTION
+
+        self.listener = listener
+        self.feedback: list = []
+        self.progress: list[tuple[int, int]] = []
+        self.client = ActionClient(listener.main, PackOrder, PACK_ORDER_ACTION)
+        assert listener.spin_until(lambda: self.client.server_is_ready(), 120.0), "no PackOrder server"
+        self._goal = self.client.send_goal_async(to_msg(order), feedback_callback=self._on_feedback)
+        self._result: Any = None
+
+    def _on_feedback(self, msg: Any) -> None:
+        from pack_msgs_py.payloads import PackedItem
+
+        self.feedback.append(from_msg(msg.feedback.item, PackedItem))
+        self.progress.append((msg.feedback.done, msg.feedback.total))
+
+    def accepted(self, timeout_s: float = 30.0) -> bool:
+        assert self.listener.spin_until(self._goal.done, timeout_s), "the goal was not answered"
+        return bool(self._goal.result().accepted)
+
+    def cancel(self, timeout_s: float = 30.0) -> Any:
+        assert self.accepted(), "the goal was rejected"
+        future = self._goal.result().cancel_goal_async()
+        assert self.listener.spin_until(future.done, timeout_s), "the cancel was not answered"
+        return future.result()
+
+    def result(self, timeout_s: float = 600.0) -> tuple[Any, int]:
+        """(the OrderResult payload, the goal's final status)."""
+        from pack_msgs_py.payloads import OrderResult
+
+        if self._result is None:
+            assert self.accepted(), "the goal was rejected"
+            self._result = self._goal.result().get_result_async()
+        assert self.listener.spin_until(self._result.done, timeout_s), "no result in time"
+        answer = self._result.result()
+        return from_msg(answer.result.result, OrderResult), answer.status
 
 
 @pytest.fixture
@@ -106,11 +176,11 @@ def affordance_node_with_item(
     """An affordance node (``item_must_follow_scene`` off) that has been sent the item's cloud:
     (the node, a latched publisher of scene clouds, the list its predictions arrive in)."""
     from sensor_msgs.msg import PointCloud2
-    from std_msgs.msg import String
 
+    from pack_msgs_py.payloads import AffordancePrediction
     from pack_sim.assets.item_cloud import item_cloud
 
-    predictions = listener.collect(String, PREDICTION_TOPIC, latched_qos())
+    predictions = listener.collect_payloads(AffordancePrediction, PREDICTION_TOPIC, latched_qos())
     scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
     item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
     node = cell.start("pack_affordance.affordance_node", item_must_follow_scene=False)

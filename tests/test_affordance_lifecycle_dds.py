@@ -19,10 +19,10 @@ import pytest
 from cell_helpers import Cell, Listener
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
+from pack_interfaces.msg import AffordancePrediction as AffordancePredictionMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import String
 
 from pack_affordance.inference.defaults import TOP_K
 from pack_msgs_py import (
@@ -32,9 +32,9 @@ from pack_msgs_py import (
     SCENE_CLOUD_TOPIC,
     AffordancePrediction,
     cloud_to_msg,
-    from_string_msg,
     latched_qos,
 )
+from pack_msgs_py.typed_msgs import from_msg
 
 if TYPE_CHECKING:
     from cell_helpers import NodeProcess
@@ -106,9 +106,9 @@ def _quiet(listener: Listener) -> None:
 
 
 def test_lifecycle_brings_the_node_up_and_down_over_dds(cell: Cell, listener: Listener) -> None:
-    predictions: list[String] = []
+    predictions: list[AffordancePredictionMsg] = []
     prediction_sub = listener.main.create_subscription(
-        String, PREDICTION_TOPIC, predictions.append, latched_qos()
+        AffordancePredictionMsg, PREDICTION_TOPIC, predictions.append, latched_qos()
     )
     scene_pub = listener.main.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
     item_pub = listener.main.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
@@ -137,7 +137,7 @@ def test_lifecycle_brings_the_node_up_and_down_over_dds(cell: Cell, listener: Li
     assert lc.transition(Transition.TRANSITION_ACTIVATE), log()
     assert lc.state() == "active"
     assert listener.spin_until(lambda: bool(predictions), 60.0), log()  # the latched pair
-    first = from_string_msg(predictions[-1], AffordancePrediction)
+    first = from_msg(predictions[-1], AffordancePrediction)
     assert abs(first.scene_stamp - _stamp(scene)) < 1e-6 and len(first.candidates) == TOP_K
 
     # Two skipped pairs of different severities (an older item: info; a wrong frame: warning)
@@ -152,7 +152,7 @@ def test_lifecycle_brings_the_node_up_and_down_over_dds(cell: Cell, listener: Li
     scene_pub.publish(scene)
     item_pub.publish(_item(listener))
     assert listener.spin_until(lambda: len(predictions) >= 2, 60.0), log()
-    second = from_string_msg(predictions[-1], AffordancePrediction)
+    second = from_msg(predictions[-1], AffordancePrediction)
     assert abs(second.scene_stamp - _stamp(scene)) < 1e-6 and len(second.candidates) == 2
 
     assert lc.transition(Transition.TRANSITION_DEACTIVATE), log()

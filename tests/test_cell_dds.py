@@ -22,7 +22,6 @@ from pack_msgs_py import (
     ITEM_FRAME,
     PACK_ITEM_RESULT_TOPIC,
     PACK_RESULT_TOPIC,
-    AffordancePrediction,
     OrderResult,
     PackedItem,
     cloud_to_msg,
@@ -155,7 +154,7 @@ def test_affordance_node_survives_malformed_clouds(cell: Cell, listener: Listene
 
     scene_pub.publish(cloud_to_msg(xyz, rgb, stamp=now()))
     assert listener.spin_until(lambda: bool(predictions), 60.0), cell.log(node)
-    prediction = from_string_msg(predictions[-1], AffordancePrediction)
+    prediction = predictions[-1]
     best = prediction.candidates[0]
     assert prediction.scene_points == len(xyz) and abs(best.x) < 0.2 and abs(best.y) < 0.2
     assert node.stop() == 0 and "Traceback" not in cell.log(node), cell.log(node)[-4000:]

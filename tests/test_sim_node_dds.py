@@ -59,34 +59,44 @@ def test_a_set_is_refused_and_bad_start_up_values_are_named(cell: Cell, listener
         assert words in cell.log(bad), cell.log(bad)[-2000:]
 
 
-def test_a_present_of_an_unknown_item_is_answered(cell: Cell, listener: Listener) -> None:
-    """Every command gets an answer: a refused present comes back on the scene state topic with its
-    request_id and the reason (the box unchanged), as a refused reset does."""
-    from std_msgs.msg import String
+def test_every_request_to_the_simulator_is_answered(cell: Cell, listener: Listener) -> None:
+    """Every command gets an answer naming what was wrong, and the box stays as it was: a present
+    of an unknown item, a placement with a non-finite coordinate or an unknown item, a reset with
+    an unknown item or mode; good ones are served (issue 35: the typed services)."""
+    import math
 
-    from pack_msgs_py import (
-        PRESENT_TOPIC,
-        SCENE_STATE_TOPIC,
-        ItemRequest,
-        SceneState,
-        command_qos,
-        from_string_msg,
-        latched_qos,
-        to_string_msg,
-    )
+    from pack_interfaces.srv import Place, Present, Reset
 
-    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    from pack_msgs_py import PLACE_SERVICE, PRESENT_SERVICE, RESET_SERVICE, SCENE_STATE_TOPIC, latched_qos
+    from pack_msgs_py.payloads import SceneState
+
+    states = listener.collect_payloads(SceneState, SCENE_STATE_TOPIC, latched_qos())
     node = cell.start("pack_sim.sim_node")
     assert listener.spin_until(lambda: "ready in" in cell.log(node), 180.0), cell.log(node)
-    pub = listener.main.create_publisher(String, PRESENT_TOPIC, command_qos())
-    assert listener.spin_until(lambda: pub.get_subscription_count() > 0, 30.0)
-    pub.publish(to_string_msg(ItemRequest(item="durian", request_id="p1")))
 
-    def answer() -> SceneState | None:
-        found = [from_string_msg(m, SceneState) for m in states]
-        return next((s for s in found if s.request_id == "p1"), None)
+    refused = listener.call(Present, PRESENT_SERVICE, Present.Request(item="durian", request_id="p1"))
+    assert (
+        not refused.accepted and refused.error.startswith("present rejected:") and "durian" in refused.error
+    )
+    served = listener.call(Present, PRESENT_SERVICE, Present.Request(item="apple", request_id="p2"))
+    assert served.accepted and served.item_points > 0 and served.item_stamp.sec > 0, served.error
 
-    assert listener.spin_until(lambda: answer() is not None, 60.0), cell.log(node)
-    a = answer()
-    assert a is not None and a.error.startswith("present rejected:") and "durian" in a.error, a.error
-    assert a.items == ()  # the box as it was: empty
+    bad = listener.call(Place, PLACE_SERVICE, Place.Request(item="apple", x=math.nan, request_id="c1"))
+    assert (
+        bad.result.request_id == "c1" and "placement_command.x: expected a finite number" in bad.result.error
+    )
+    assert not bad.result.kept
+    unknown = listener.call(Place, PLACE_SERVICE, Place.Request(item="durian", request_id="c2"))
+    assert "durian" in unknown.result.error and not unknown.result.kept
+    placed = listener.call(Place, PLACE_SERVICE, Place.Request(item="apple", x=0.05, y=0.02, request_id="c3"))
+    assert placed.result.error == "" and placed.result.kept and placed.result.inside_box
+
+    no_item = listener.call(Reset, RESET_SERVICE, Reset.Request(items=["durian"], request_id="r1"))
+    assert no_item.state.request_id == "r1" and "durian" in no_item.state.error
+    assert [i.name for i in no_item.state.items] == ["apple"]  # unchanged
+    no_mode = listener.call(Reset, RESET_SERVICE, Reset.Request(mode="stability", request_id="r2"))
+    assert "reset_request.mode" in no_mode.state.error
+    emptied = listener.call(Reset, RESET_SERVICE, Reset.Request(request_id="r3"))
+    assert emptied.state.error == "" and list(emptied.state.items) == []
+    assert listener.spin_until(lambda: any(s.request_id == "r3" for s in states), 30.0)
+    assert "still serving" not in cell.log(node), cell.log(node)[-2000:]

@@ -8,7 +8,7 @@ Subscribes  scene_cloud (/pack/scene/cloud) and item_cloud (/pack/item/cloud), b
 Publishes   (latched) /pack/affordance/heatmap     PointCloud2 x,y,z,rgb,affordance,yaw
                       /pack/affordance/best_placement  PoseStamped (position + yaw), box frame
                       /pack/affordance/top_k        PoseArray, best first
-                      /pack/affordance/prediction   AffordancePrediction JSON (scores, input stamps)
+                      /pack/affordance/prediction   pack_interfaces/AffordancePrediction (scores, stamps)
 Output stamps are the scene cloud's stamp: the poses describe that scene.
 
 A managed (lifecycle) node, so an integrator can bring it up and down without restarting the
@@ -46,12 +46,12 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped
+from pack_interfaces.msg import AffordancePrediction as AffordancePredictionMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import String
 
 from pack_affordance.inference.predictor import AffordancePredictor
 from pack_affordance.inference.scoring import (
@@ -75,7 +75,6 @@ from pack_msgs_py import (
     msg_to_cloud,
     pose_array,
     pose_stamped,
-    to_string_msg,
 )
 from pack_msgs_py.box import box_from_parameters, box_parameter_table
 from pack_msgs_py.node_support import (
@@ -87,6 +86,7 @@ from pack_msgs_py.node_support import (
     run_node,
     stamp_seconds,
 )
+from pack_msgs_py.typed_msgs import to_msg
 
 _SCORING = ScoringConfig()  # the scoring core's defaults (inference.defaults), as the parameters' defaults
 
@@ -355,7 +355,7 @@ class AffordanceNode(LifecycleNode):
             self.heatmap_pub = self._publisher(PointCloud2, HEATMAP_TOPIC)
             self.best_pub = self._publisher(PoseStamped, BEST_PLACEMENT_TOPIC)
             self.top_k_pub = self._publisher(PoseArray, TOP_K_TOPIC)
-            self.prediction_pub = self._publisher(String, PREDICTION_TOPIC)
+            self.prediction_pub = self._publisher(AffordancePredictionMsg, PREDICTION_TOPIC)
         except Exception as exc:  # bad path, features mismatch, bad QoS choice, device, ...
             self._release()
             return self._fail("configure", exc)
@@ -589,7 +589,7 @@ class AffordanceNode(LifecycleNode):
         self.top_k_pub.publish(
             pose_array([(k.x, k.y, k.z) for k in c], frame, stamp, yaws=[k.yaw for k in c])
         )
-        self.prediction_pub.publish(to_string_msg(scored.prediction))
+        self.prediction_pub.publish(to_msg(scored.prediction))
         self.predictions += 1
         self.health.count("predictions")
         self.get_logger().info(

@@ -1,21 +1,25 @@
 """packer_node: packs an order through the cell (thesis algorithm 1 over DDS).
 
-For each item: present it (/pack/sim/present), wait for a prediction on the current scene and
-this item (/pack/affordance/prediction), command the drop at the best candidate (/pack/sim/place),
-wait for the outcome, retry at the next candidate if it was unstable, judge it (MS/MD, the
-plausibility rule) and publish a PackedItem (/pack/packer/item_result). After the order: an
-OrderResult (/pack/packer/result) and a report folder (report.md, results.json, PNGs).
+For each item: present it (the sim's pack/sim/present service), wait for a prediction on the
+current scene and this item (pack/affordance/prediction), drop it at the best candidate (the
+pack/sim/place service), retry at the next candidate if it was unstable, judge it (MS/MD, the
+plausibility rule) and publish a PackedItem (pack/packer/item_result). After the order: an
+OrderResult (pack/packer/result, latched) and a report folder (report.md, results.json, PNGs).
 
-Orders come from the ``order`` parameter (packed once at start-up) or as Order JSON on
-/pack/packer/order. Every wait has a timeout; a missing prediction is asked for again (the
-affordance node may be restarting), and an item that still fails is reported, not hung on.
-The order runs in a worker thread; callbacks only store messages and wake it. The placement
-itself is ``pack_cell.placement_loop`` (thesis algorithm 1), the code the evaluation and the
-tests run in-process: this node is its CellClient over the cell's topics.
+Orders come from the ``order`` parameter (packed once at start-up) or as goals of the
+pack/packer/pack_order action (pack_interfaces/action/PackOrder): one feedback per item as it
+lands, the OrderResult as the goal's result. Goals sent while an order is packed are queued and
+packed in turn. A cancel stops the order before its next item: the items packed stay in the box,
+the journal and the report, and the result says ``cancelled``. Every wait has a timeout and names
+the node it waits for; a missing prediction is asked for again (the affordance node may be
+restarting), and an item that still fails is reported, not hung on. The order runs in a worker
+thread; callbacks only store messages and wake it. The placement itself is
+``pack_cell.placement_loop`` (thesis algorithm 1), the code the evaluation and the tests run
+in-process: this node is its CellClient over the cell's topics and services.
 
-Every order received is answered on /pack/packer/result: a bad one (not JSON, a wrong field, an
-unknown item) at once with the reason, and under its order_id where one can be read. A set
-parameter applies from the next order on, or is refused (``STARTUP_ONLY``, and the read-only ones).
+Every goal is answered: a bad one (a wrong field, an unknown item) at once with the reason in its
+result (and on pack/packer/result). A set parameter applies from the next order on, or is refused
+(``STARTUP_ONLY``, and the read-only ones).
 
 An order cut short (a killed packer, an error) resumes when it is sent again with its order_id:
 with the items whose indexes its journal does not hold (``order_journal``), and only into the box
@@ -27,22 +31,27 @@ item missing or something the record does not explain (``order_journal.box_probl
 
 from __future__ import annotations
 
-import json
 import queue
 import re
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
+from pack_interfaces import msg as im
+from pack_interfaces.action import PackOrder
+from pack_interfaces.srv import Place, Present, Reset
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import String
 
 from pack_affordance.inference.heatmap import Heatmap
 from pack_cell.box_record import BoxRecord
@@ -70,14 +79,13 @@ from pack_cell.verification import (
 )
 from pack_msgs_py import (
     HEATMAP_TOPIC,
-    ORDER_TOPIC,
     PACK_ITEM_RESULT_TOPIC,
+    PACK_ORDER_ACTION,
     PACK_RESULT_TOPIC,
-    PLACE_COMMAND_TOPIC,
-    PLACE_RESULT_TOPIC,
+    PLACE_SERVICE,
     PREDICTION_TOPIC,
-    PRESENT_TOPIC,
-    RESET_TOPIC,
+    PRESENT_SERVICE,
+    RESET_SERVICE,
     SCENE_CLOUD_TOPIC,
     SCENE_STATE_TOPIC,
     AffordancePrediction,
@@ -86,17 +94,14 @@ from pack_msgs_py import (
     Order,
     OrderResult,
     PackedItem,
-    Payload,
     PayloadError,
     PlacementCommand,
     PlacementResult,
     ResetRequest,
     SceneState,
     command_qos,
-    from_string_msg,
     latched_qos,
     msg_to_cloud,
-    to_string_msg,
 )
 from pack_msgs_py.box import box_from_parameters, box_parameter_table
 from pack_msgs_py.node_support import (
@@ -108,6 +113,7 @@ from pack_msgs_py.node_support import (
     run_node,
     stamp_seconds,
 )
+from pack_msgs_py.typed_msgs import from_msg, time_to_seconds, to_msg
 from pack_sim.assets.catalogue import ItemSpec
 from pack_sim.assets.item_library import ItemLibrary
 from pack_sim.geometry import does_not_fit
@@ -115,6 +121,7 @@ from pack_sim.plausibility import SceneItem
 
 T = TypeVar("T")
 STAMP_TOLERANCE_S = 1e-6
+RETRIES_LIMIT = 100
 
 PARAMETERS = (
     Param(
@@ -132,7 +139,7 @@ PARAMETERS = (
         "retries",
         RETRIES,
         "Further top-k candidates tried after an unstable drop (0 = keep the first).",
-        limits=(0, 100),
+        limits=(0, RETRIES_LIMIT),
     ),
     Param(
         "prediction_attempts",
@@ -149,6 +156,12 @@ PARAMETERS = (
         "Wait for a prediction after presenting an item (s).",
         limits=(0.1, 86400),
     ),
+    Param(
+        "present_timeout_s",
+        120.0,
+        "Wait for the simulator to present an item (s; a mesh item's first presentation prepares it).",
+        limits=(0.1, 86400),
+    ),
     Param("place_timeout_s", 60.0, "Wait for a placement result (s).", limits=(0.1, 86400)),
     Param(
         "state_timeout_s",
@@ -160,7 +173,8 @@ PARAMETERS = (
     Param(
         "verify",
         True,
-        "Check the best candidates in a physics twin of the box before each drop (false: algorithm 1).",
+        "Check the best candidates in a physics twin of the box before each drop (false: algorithm 1);"
+        " an order's goal may say otherwise.",
         read_only=True,
     ),
     Param(
@@ -221,6 +235,24 @@ LOG_CHARS = 200
 a rejection naming them): a 1 MB item name is not echoed into a 1 MB log line."""
 
 
+SERVICE_WAIT_S = 10.0
+"""How long a request waits for the simulator's service to appear before the item fails."""
+CANCELLED = "cancelled by its sender"
+
+
+@dataclass
+class OrderJob:
+    """An order queued or being packed, and who waits for its answer: a PackOrder goal, or nobody
+    (the start-up order)."""
+
+    order: Order
+    goal: ServerGoalHandle | None = None
+    answer: Future = field(default_factory=Future)
+
+    def cancel_requested(self) -> bool:
+        return self.goal is not None and self.goal.is_cancel_requested
+
+
 class WaitTimeout(RuntimeError):
     """A wait ran past its deadline; the message says what was awaited."""
 
@@ -239,17 +271,6 @@ def order_id_problem(order_id: str) -> str | None:
     return None
 
 
-def order_id_of(text: str) -> str:
-    """The order_id of an order that may not be valid otherwise ('' if none can be read), so that
-    its answer names it."""
-    try:
-        data = json.loads(text)
-    except (ValueError, TypeError, RecursionError):
-        return ""
-    value = data.get("order_id", "") if isinstance(data, dict) else ""
-    return value if isinstance(value, str) else ""
-
-
 class PackerNode(Node):
     def __init__(self) -> None:
         super().__init__("packer_node")
@@ -262,30 +283,27 @@ class PackerNode(Node):
         self.record = BoxRecord()
         self._record_complete = False
         self._box_order: str | None = None  # the order whose box the cell holds, as far as it knows
-        self.verifier = (
-            TwinVerifier(
-                self.library,
-                self.box,
-                VerifyConfig(
-                    p["verify_k"],
-                    p["verify_budget_s"],
-                    p["verify_min_distance"],
-                    p["verify_fallback_k"],
-                    p["verify_fallback_budget_s"],
-                    p["verify_rank"],
-                ),
-                record=self.record,
-            )
-            if p["verify"]
-            else None
+        # the twin: used for the orders whose settings say verify (the parameter, or the goal's)
+        self.twin_verifier = TwinVerifier(
+            self.library,
+            self.box,
+            VerifyConfig(
+                p["verify_k"],
+                p["verify_budget_s"],
+                p["verify_min_distance"],
+                p["verify_fallback_k"],
+                p["verify_fallback_budget_s"],
+                p["verify_rank"],
+            ),
+            record=self.record,
         )
         self._cond = threading.Condition()
         self.state: SceneState | None = None
         self.prediction: AffordancePrediction | None = None
-        self.results: dict[str, PlacementResult] = {}
         self.heatmaps: dict[float, PointCloud2] = {}
         self.scene_cloud: PointCloud2 | None = None
-        self.orders: queue.Queue[Order | None] = queue.Queue()
+        self.orders: queue.Queue[OrderJob | None] = queue.Queue()
+        self._job: OrderJob | None = None  # the order being packed
         self._stopping = False
         self.done = threading.Event()  # set when exit_when_done has finished the orders (run_node stops)
         self._scene_stamp = 0.0  # the scene state the current item is placed into
@@ -293,21 +311,27 @@ class PackerNode(Node):
         # the order being packed (id, report folder, items so far), for the result of an abort
         self._packing: tuple[str, Path, list[PackedItem]] | None = None
 
-        self.present_pub = self.create_publisher(String, PRESENT_TOPIC, command_qos())
-        self.place_pub = self.create_publisher(String, PLACE_COMMAND_TOPIC, command_qos())
-        self.reset_pub = self.create_publisher(String, RESET_TOPIC, command_qos())
-        self.item_result_pub = self.create_publisher(String, PACK_ITEM_RESULT_TOPIC, command_qos())
-        self.order_result_pub = self.create_publisher(String, PACK_RESULT_TOPIC, latched_qos())
-        self.create_subscription(String, SCENE_STATE_TOPIC, self.on_state, latched_qos())
-        self.create_subscription(String, PREDICTION_TOPIC, self.on_prediction, latched_qos())
-        self.create_subscription(String, PLACE_RESULT_TOPIC, self.on_place_result, command_qos())
+        self.present_client = self.create_client(Present, PRESENT_SERVICE)
+        self.place_client = self.create_client(Place, PLACE_SERVICE)
+        self.reset_client = self.create_client(Reset, RESET_SERVICE)
+        self.item_result_pub = self.create_publisher(im.PackedItem, PACK_ITEM_RESULT_TOPIC, command_qos())
+        self.order_result_pub = self.create_publisher(im.OrderResult, PACK_RESULT_TOPIC, latched_qos())
+        self.create_subscription(im.SceneState, SCENE_STATE_TOPIC, self.on_state, latched_qos())
+        self.create_subscription(im.AffordancePrediction, PREDICTION_TOPIC, self.on_prediction, latched_qos())
         self.create_subscription(PointCloud2, HEATMAP_TOPIC, self.on_heatmap, latched_qos())
         self.create_subscription(PointCloud2, SCENE_CLOUD_TOPIC, self.on_scene_cloud, latched_qos())
-        self.create_subscription(String, ORDER_TOPIC, self.on_order, command_qos())
+        self.order_server = ActionServer(
+            self,
+            PackOrder,
+            PACK_ORDER_ACTION,
+            execute_callback=self._execute,
+            goal_callback=lambda goal: GoalResponse.ACCEPT,  # a bad one too: its result says why
+            cancel_callback=self._on_cancel,
+        )
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         if p["order"]:
-            self.orders.put(self._validated(Order(items=tuple(p["order"]), order_id=p["order_id"])))
+            self.orders.put(OrderJob(self._validated(Order(items=tuple(p["order"]), order_id=p["order_id"]))))
             if p["exit_when_done"]:
                 self.orders.put(None)
         self.health = Health()
@@ -317,12 +341,16 @@ class PackerNode(Node):
         publish_health(self, self.health)
         self._worker = threading.Thread(target=self._work, name="packer_worker", daemon=True)
         self._worker.start()
-        start = f"packing {', '.join(p['order'])}" if p["order"] else f"waiting for orders on {ORDER_TOPIC}"
+        start = (
+            f"packing {', '.join(p['order'])}" if p["order"] else f"waiting for orders ({PACK_ORDER_ACTION})"
+        )
         self.get_logger().info(f"ready: {start}")
 
     def _validated(self, order: Order) -> Order:
         """The order if the catalogue has every item and each fits the empty box; else ValueError
-        naming the first that does not."""
+        naming the first that does not (or an option out of range)."""
+        if order.retries is not None and not 0 <= order.retries <= RETRIES_LIMIT:
+            raise ValueError(f"order.retries: expected 0 to {RETRIES_LIMIT}, got {order.retries}")
         for k, name in enumerate(order.items):
             try:
                 spec = self.library.spec(name)
@@ -371,30 +399,24 @@ class PackerNode(Node):
             setter()
             self._cond.notify_all()
 
-    def _payload(self, msg: String, cls: type[T], what: str) -> T | None:
+    def _payload(self, msg: Any, cls: type[T], what: str) -> T | None:
         try:
-            return from_string_msg(msg, cls)  # type: ignore[type-var, return-value]
+            return from_msg(msg, cls)  # type: ignore[type-var, return-value]
         except PayloadError as exc:
             self.get_logger().warning(f"{what} ignored: {exc}")
             return None
 
     @guarded("scene state")
-    def on_state(self, msg: String) -> None:
+    def on_state(self, msg: im.SceneState) -> None:
         state = self._payload(msg, SceneState, "scene state")
         if state is not None:
             self._store(lambda: setattr(self, "state", state))
 
     @guarded("prediction")
-    def on_prediction(self, msg: String) -> None:
+    def on_prediction(self, msg: im.AffordancePrediction) -> None:
         prediction = self._payload(msg, AffordancePrediction, "prediction")
         if prediction is not None:
             self._store(lambda: setattr(self, "prediction", prediction))
-
-    @guarded("placement result")
-    def on_place_result(self, msg: String) -> None:
-        result = self._payload(msg, PlacementResult, "placement result")
-        if result is not None:
-            self._store(lambda: self.results.__setitem__(result.request_id, result))
 
     @guarded("heatmap")
     def on_heatmap(self, msg: PointCloud2) -> None:
@@ -409,18 +431,57 @@ class PackerNode(Node):
     def on_scene_cloud(self, msg: PointCloud2) -> None:
         self._store(lambda: setattr(self, "scene_cloud", msg))
 
-    @guarded("order")
-    def on_order(self, msg: String) -> None:
-        """Queue a good order; answer any other at once with the reason (its sender waits on the
-        result topic), naming it by its order_id where one can be read."""
+    # --- the PackOrder action: goals queue for the worker ---------------------------------------
+
+    def _on_cancel(self, goal: ServerGoalHandle) -> CancelResponse:
+        self.get_logger().info("cancel requested: the order stops before its next item")
+        return CancelResponse.ACCEPT
+
+    async def _execute(self, goal: ServerGoalHandle) -> PackOrder.Result:
+        """Queue the goal's order for the worker and await its answer without holding the executor
+        (goals sent meanwhile queue behind it); a bad goal is answered at once with the reason."""
+        request = goal.request
         try:
-            order = self._validated(from_string_msg(msg, Order))
-        except (PayloadError, ValueError) as exc:
-            data = msg.data if isinstance(msg.data, str) else ""
-            self._refuse(order_id_of(data), f"order rejected: {clip(str(exc), LOG_CHARS)}", what="rejected")
-            return
-        self.orders.put(order)
-        self.get_logger().info(clip(f"order queued: {', '.join(order.items)}", LOG_CHARS))
+            try:
+                order = self._validated(from_msg(request, Order))
+            except (PayloadError, ValueError) as exc:
+                reason = f"order rejected: {clip(str(exc), LOG_CHARS)}"
+                result = self._refuse(clip(request.order_id, 100), reason, what="rejected")
+            else:
+                job = OrderJob(order, goal)
+                self.orders.put(job)
+                self.get_logger().info(clip(f"order queued: {', '.join(order.items)}", LOG_CHARS))
+                result = await job.answer
+        except Exception as exc:  # answer whatever went wrong
+            result = self._refuse(clip(request.order_id, 100), f"{type(exc).__name__}: {exc}", what="failed")
+        if result.cancelled:
+            goal.canceled()
+        elif result.completed:
+            goal.succeed()
+        else:
+            goal.abort()
+        return PackOrder.Result(result=to_msg(result))
+
+    def _answer(self, job: OrderJob, result: OrderResult) -> None:
+        """Hand the worker's result to the goal awaiting it (and wake the executor that runs it)."""
+        job.answer.set_result(result)
+        executor = self.executor
+        if executor is not None:
+            executor.wake()
+
+    def _feedback(self, item: PackedItem, done: int, total: int) -> None:
+        job = self._job
+        if job is not None and job.goal is not None:
+            job.goal.publish_feedback(PackOrder.Feedback(item=to_msg(item), done=done, total=total))
+
+    def _cancelled(self) -> str:
+        """Why the order stops here, if its sender cancelled it ("" = go on)."""
+        job = self._job
+        return CANCELLED if job is not None and job.cancel_requested() else ""
+
+    def _verifier(self) -> TwinVerifier | None:
+        """The twin if this order verifies (the parameter, or its goal's), else None."""
+        return self.twin_verifier if self.cfg["verify"] else None
 
     # --- waiting ---------------------------------------------------------------------------------
 
@@ -439,12 +500,24 @@ class PackerNode(Node):
                     raise WaitTimeout(f"no {what} within {timeout_s:.0f} s")
                 self._cond.wait(timeout=min(left, 0.5))
 
-    def _publish(self, publisher: Any, payload: Payload, what: str) -> None:
-        """Publish a command once the receiver is matched (a command sent into nothing is lost)."""
+    def _call(self, client: Any, request: Any, timeout_s: float, node: str, what: str) -> Any:
+        """Call a service and wait for its answer, or raise WaitTimeout naming the node."""
         self._wait(
-            lambda: True if publisher.get_subscription_count() > 0 else None, 10.0, f"subscriber of {what}"
+            lambda: True if client.service_is_ready() else None,
+            SERVICE_WAIT_S,
+            f"{client.srv_name} service (is {node} running?)",
         )
-        publisher.publish(to_string_msg(payload))
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: self._store(lambda: None))
+        try:
+            return self._wait(
+                lambda: future.result() if future.done() else None,
+                timeout_s,
+                f"answer from {node} to {what}",
+            )
+        finally:
+            if not future.done():
+                client.remove_pending_request(future)
 
     def _now(self) -> float:
         return stamp_seconds(self.get_clock().now().to_msg())
@@ -459,23 +532,33 @@ class PackerNode(Node):
     def _work(self) -> None:
         count = 0
         while not self._stopping:
-            order = self.orders.get()
-            if order is None:
+            job = self.orders.get()
+            if job is None:
                 break
             count += 1
-            self._packing = None
+            order = job.order
+            self._packing, self._job = None, job
             with self._cond:
-                self.cfg = dict(self.p)  # this order's settings
+                self.cfg = dict(self.p)  # this order's settings: the parameters, then its goal's
+            if order.retries is not None:
+                self.cfg["retries"] = order.retries
+            if order.verify is not None:
+                self.cfg["verify"] = order.verify
             try:
-                self.pack(order, count)
+                result = self.pack(order, count)
             except OrderRefused as exc:
-                self._refuse(order.order_id, str(exc))
+                result = self._refuse(order.order_id, str(exc))
             except WaitTimeout as exc:
                 if self._stopping:
+                    self._answer(
+                        job, self._refuse(order.order_id, "the packer is shutting down", what="stopped")
+                    )
                     return
-                self._abort(order, str(exc))
+                result = self._abort(order, str(exc))
             except Exception as exc:  # keep serving later orders whatever went wrong with this one
-                self._abort(order, f"{type(exc).__name__}: {exc}")
+                result = self._abort(order, f"{type(exc).__name__}: {exc}")
+            self._job = None
+            self._answer(job, result)
         if self.p["exit_when_done"] and not self._stopping:
             self.get_logger().info("done; shutting down (exit_when_done)")
             self.done.set()
@@ -563,14 +646,15 @@ class PackerNode(Node):
             items.append(item)
             if later.get(index) is item:
                 return
-            if self.verifier is None and item.placed:  # (the verifier records its own releases)
+            if self._verifier() is None and item.placed:  # (the verifier records its own releases)
                 self.record.release(item.item, item.x, item.y, item.yaw)
             journal.add_item(item)
             try:  # the journal holds the item; the report is written again after the order
                 report.write(order.items, items, {"seconds": time.perf_counter() - t0})
             except OSError as exc:
                 self.get_logger().warning(f"order {order_id}: report not written at item {index + 1}: {exc}")
-            self.item_result_pub.publish(to_string_msg(item))
+            self.item_result_pub.publish(to_msg(item))
+            self._feedback(item, index + 1, len(order.items))
             self.health.count("items_placed" if item.placed else "items_not_placed")
             if item.placed:
                 self.get_logger().info(describe_item(item))
@@ -583,8 +667,8 @@ class PackerNode(Node):
             order.items,
             place,
             start=start,
-            stop_before=restarted,
-            stop_after=lambda item: restarted() or box_full(item),
+            stop_before=lambda: restarted() or self._cancelled(),
+            stop_after=lambda item: restarted() or box_full(item) or self._cancelled(),
             not_packed=lambda i, name, why: (
                 later.get(i) or failed_item(order_id, i, self.library.spec(name), f"not packed: {why}", 0.0)
             ),
@@ -635,8 +719,9 @@ class PackerNode(Node):
             report_dir=str(folder.resolve()),
             seconds=seconds,
             error="; ".join([stop] * bool(stop) + not_written),
+            cancelled=stop == CANCELLED,
         )
-        self.order_result_pub.publish(to_string_msg(result))
+        self.order_result_pub.publish(to_msg(result))
         self.get_logger().info(
             f"order {order_id}: {sum(i.placed for i in items)}/{len(items)} placed, "
             f"{sum(i.placed and i.stable for i in items)} stable, in {seconds:.1f} s"
@@ -656,10 +741,11 @@ class PackerNode(Node):
         request = ResetRequest(
             seed=p["reset_seed"], items=tuple(p["reset_items"]), request_id=f"{order_id}/reset"
         )
-        self._publish(self.reset_pub, request, "reset")
-        state = self._state_after(t, p["state_timeout_s"], "scene state after the reset")
-        if state.error and state.request_id == request.request_id:
+        answer = self._call(self.reset_client, to_msg(request), p["state_timeout_s"], "sim_node", "the reset")
+        state = from_msg(answer.state, SceneState)
+        if state.error:
             raise OrderRefused(state.error)
+        self._state_after(t, p["state_timeout_s"], "scene state after the reset")
         self.record.reset(request.items)
         self._record_complete = True
 
@@ -691,8 +777,8 @@ class PackerNode(Node):
         except (CloudFormatError, ValueError) as exc:
             return f"cannot check it: {exc}"
         problem = box_problem(twin, journal.record_complete)
-        if not problem and self.verifier is not None:  # the first item's twin refines from here
-            self.verifier.last_twin = twin
+        if not problem and self._verifier() is not None:  # the first item's twin refines from here
+            self.twin_verifier.last_twin = twin
         return problem
 
     def _sim_restarted(self, generation: str) -> str:
@@ -719,7 +805,7 @@ class PackerNode(Node):
         result = OrderResult(
             order_id=order_id, items=items, completed=False, report_dir=report_dir, seconds=0.0, error=reason
         )
-        self.order_result_pub.publish(to_string_msg(result))
+        self.order_result_pub.publish(to_msg(result))
         return result
 
     def _abort(self, order: Order, reason: str) -> OrderResult:
@@ -739,13 +825,18 @@ class PackerNode(Node):
             what="stopped",
         )
 
-    def _prediction_for(self, t_request: float, scene_stamp: float) -> AffordancePrediction | None:
+    def _prediction_for(self, item_stamp: float, scene_stamp: float) -> AffordancePrediction | None:
+        """The prediction for the item cloud of ``item_stamp`` on a scene at least as new, if here."""
         pr = self.prediction
-        if pr is None or pr.item_stamp < t_request or pr.scene_stamp < scene_stamp - STAMP_TOLERANCE_S:
+        if (
+            pr is None
+            or pr.item_stamp < item_stamp - STAMP_TOLERANCE_S
+            or pr.scene_stamp < scene_stamp - STAMP_TOLERANCE_S
+        ):
             return None
         return pr
 
-    # --- the placement loop's CellClient over the cell's topics ------------------------------------
+    # --- the placement loop's CellClient over the cell's topics and services ----------------------
 
     def item_spec(self, name: str) -> ItemSpec:
         return self.library.spec(name)
@@ -757,35 +848,50 @@ class PackerNode(Node):
         return [SceneItem.from_state(s.to_dict()) for s in state.items]
 
     def predict(self, name: str, request_id: str, seed: int) -> Prediction:
-        """Present the item and wait for a prediction on this scene and this item (asked again if
-        none comes: the affordance node may be restarting). ``seed`` is the affordance node's."""
+        """Present the item and wait for a prediction on this scene and this item's cloud (asked
+        again if none comes: the affordance node may be restarting). The wait for the prediction
+        starts once the simulator has published the cloud, so a slow presentation (a mesh item
+        prepared the first time) never counts against the affordance node, and each message names
+        the node that was slow. ``seed`` is the affordance node's."""
         attempts = self.cfg["prediction_attempts"]
         t0 = time.perf_counter()
+        verifier = self._verifier()
         for attempt in range(1, attempts + 1):
-            t_request = self._now()
+            t_present = time.perf_counter()
             try:  # no simulator to present the item: this item fails and the order goes on
-                self._publish(self.present_pub, ItemRequest(item=name, request_id=request_id), "present")
+                answer = self._call(
+                    self.present_client,
+                    to_msg(ItemRequest(item=name, request_id=request_id)),
+                    self.cfg["present_timeout_s"],
+                    "sim_node",
+                    f"present {name}",
+                )
             except WaitTimeout as exc:
                 if self._stopping:
                     raise
-                raise PlacementFailed(f"{exc} (is sim_node running?)") from exc
+                raise PlacementFailed(str(exc)) from exc
+            if not answer.accepted:
+                raise PlacementFailed(answer.error or f"sim_node refused to present {name}")
+            presented_s = time.perf_counter() - t_present
+            item_stamp = time_to_seconds(answer.item_stamp)
             try:
                 prediction = self._wait(
-                    lambda t=t_request: self._prediction_for(t, self._scene_stamp),
+                    lambda t=item_stamp: self._prediction_for(t, self._scene_stamp),
                     self.cfg["prediction_timeout_s"],
-                    f"prediction for {name}",
+                    f"prediction for {name} from affordance_node",
                 )
             except WaitTimeout as exc:
                 if self._stopping:
                     raise
                 self.get_logger().warning(
-                    f"{exc} (attempt {attempt}/{attempts}): is affordance_node running?"
+                    f"{exc} (attempt {attempt}/{attempts}; sim_node presented the item in "
+                    f"{presented_s:.1f} s): is affordance_node running?"
                 )
                 continue
-            wanted = self.cfg["heatmap_png"] or self.verifier is not None
+            wanted = self.cfg["heatmap_png"] or verifier is not None
             self._step_heatmap = self._heatmap_for(prediction) if wanted else None
-            scene_xyz = self._scene_xyz_for(prediction) if self.verifier is not None else None
-            heatmap = self._decoded_heatmap(self._step_heatmap) if self.verifier is not None else None
+            scene_xyz = self._scene_xyz_for(prediction) if verifier is not None else None
+            heatmap = self._decoded_heatmap(self._step_heatmap) if verifier is not None else None
             present_s = max(time.perf_counter() - t0 - prediction.seconds, 0.0)
             return Prediction(
                 prediction.candidates,
@@ -795,24 +901,24 @@ class PackerNode(Node):
                 heatmap=heatmap,
                 scene_xyz=scene_xyz,
             )
-        raise PlacementFailed("no prediction")
+        raise PlacementFailed(f"no prediction from affordance_node after {attempts} attempt(s)")
 
     def place(self, command: PlacementCommand) -> PlacementResult:
         """Command the drop and wait for its result (and, if the item stays, the new scene state)."""
         t_command = self._now()
         try:
-            self._publish(self.place_pub, command, "place")
-            result = self._wait(
-                lambda r=command.request_id: self.results.pop(r, None),
-                self.cfg["place_timeout_s"],
-                "placement result",
+            answer = self._call(
+                self.place_client, to_msg(command), self.cfg["place_timeout_s"], "sim_node", "the placement"
             )
+            result = from_msg(answer.result, PlacementResult)
             if result.kept:
                 self._state_after(t_command, self.cfg["state_timeout_s"], "scene state after the placement")
         except WaitTimeout as exc:
             if self._stopping:
                 raise
             raise PlacementFailed(str(exc)) from exc
+        except PayloadError as exc:
+            raise PlacementFailed(f"sim_node's answer to the placement: {exc}") from exc
         return result
 
     def pack_item(self, order_id: str, index: int, name: str) -> tuple[PackedItem, PointCloud2 | None]:
@@ -827,7 +933,7 @@ class PackerNode(Node):
                 retries=self.cfg["retries"],
                 request_id=f"{order_id}/{index}",
                 on_unstable=self.get_logger().warning,
-                verifier=self.verifier,
+                verifier=self._verifier(),
             )
             item = step.packed_item(order_id)
         except PlacementFailed as exc:

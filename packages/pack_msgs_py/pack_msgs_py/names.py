@@ -20,15 +20,15 @@ __all__ = [
     "HEATMAP_TOPIC",
     "ITEM_CLOUD_TOPIC",
     "ITEM_FRAME",
-    "ORDER_TOPIC",
+    "PACK_ORDER_ACTION",
     "PACK_ITEM_RESULT_TOPIC",
     "PACK_RESULT_TOPIC",
-    "PLACE_COMMAND_TOPIC",
+    "PLACE_SERVICE",
     "PLACE_RESULT_TOPIC",
     "PREDICTION_TOPIC",
-    "PRESENT_TOPIC",
+    "PRESENT_SERVICE",
     "REALSENSE_CLOUD_TOPIC",
-    "RESET_TOPIC",
+    "RESET_SERVICE",
     "SCENE_CLOUD_TOPIC",
     "SCENE_STATE_TOPIC",
     "TOP_K_TOPIC",
@@ -44,10 +44,10 @@ ITEM_CLOUD_TOPIC = "pack/item/cloud"
 """sensor_msgs/PointCloud2 of the item to be placed next, in ITEM_FRAME; latched."""
 
 SCENE_STATE_TOPIC = "pack/scene/state"
-"""std_msgs/String with a ``SceneState`` JSON payload: ground truth of the simulated box."""
+"""pack_interfaces/SceneState: ground truth of the simulated box, same stamp as its cloud; latched."""
 
 HEATMAP_TOPIC = "pack/affordance/heatmap"
-"""sensor_msgs/PointCloud2 with an extra float32 ``affordance`` field, for RViz (Intensity)."""
+"""sensor_msgs/PointCloud2 with extra float32 ``affordance`` and ``yaw`` fields, for RViz."""
 
 BEST_PLACEMENT_TOPIC = "pack/affordance/best_placement"
 """geometry_msgs/PoseStamped of the best placement (position + yaw) in BOX_FRAME; latched."""
@@ -56,28 +56,30 @@ TOP_K_TOPIC = "pack/affordance/top_k"
 """geometry_msgs/PoseArray of the k best placements, best first, in BOX_FRAME; latched."""
 
 PREDICTION_TOPIC = "pack/affordance/prediction"
-"""std_msgs/String with an ``AffordancePrediction`` JSON payload: top k with scores and input stamps."""
-
-PLACE_COMMAND_TOPIC = "pack/sim/place"
-"""std_msgs/String with a ``PlacementCommand`` JSON payload: asks the simulator to drop an item."""
+"""pack_interfaces/AffordancePrediction: top k with scores and the input clouds' stamps; latched."""
 
 PLACE_RESULT_TOPIC = "pack/sim/place_result"
-"""std_msgs/String with a ``PlacementResult`` JSON payload: what the simulated drop did."""
-
-PRESENT_TOPIC = "pack/sim/present"
-"""std_msgs/String with an ``ItemRequest`` JSON payload: present this item next (its cloud follows)."""
-
-RESET_TOPIC = "pack/sim/reset"
-"""std_msgs/String: empty text empties the box; a ``ResetRequest`` JSON payload builds a given scene."""
-
-ORDER_TOPIC = "pack/packer/order"
-"""std_msgs/String with an ``Order`` JSON payload: the grocery items to pack."""
+"""pack_interfaces/PlacementResult of every drop (also the Place service's answer), for observers."""
 
 PACK_ITEM_RESULT_TOPIC = "pack/packer/item_result"
-"""std_msgs/String with a ``PackedItem`` JSON payload: one item of an order placed (or failed)."""
+"""pack_interfaces/PackedItem: one item of an order placed (or failed)."""
 
 PACK_RESULT_TOPIC = "pack/packer/result"
-"""std_msgs/String with an ``OrderResult`` JSON payload: the packer's summary of a whole order."""
+"""pack_interfaces/OrderResult: the packer's summary of a whole order; latched."""
+
+# --- services and actions -----------------------------------------------------------------
+
+PRESENT_SERVICE = "pack/sim/present"
+"""pack_interfaces/srv/Present: present this item next (its cloud is published on ITEM_CLOUD_TOPIC)."""
+
+PLACE_SERVICE = "pack/sim/place"
+"""pack_interfaces/srv/Place: drop an item at (x, y, yaw) and answer with what the drop did."""
+
+RESET_SERVICE = "pack/sim/reset"
+"""pack_interfaces/srv/Reset: rebuild the box (the default request empties it)."""
+
+PACK_ORDER_ACTION = "pack/packer/pack_order"
+"""pack_interfaces/action/PackOrder: pack an order, one feedback per item, cancel between items."""
 
 REALSENSE_CLOUD_TOPIC = "/camera/camera/depth/color/points"
 """Default cloud of realsense2_camera (node /camera/camera); older wrappers drop one ``camera``."""

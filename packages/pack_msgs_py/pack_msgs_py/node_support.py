@@ -17,7 +17,16 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from rclpy.node import Node
 
-__all__ = ["Health", "Param", "declare_parameters", "guarded", "publish_health", "run_node", "stamp_seconds"]
+__all__ = [
+    "Health",
+    "Param",
+    "declare_parameters",
+    "guarded",
+    "guarded_service",
+    "publish_health",
+    "run_node",
+    "stamp_seconds",
+]
 
 
 @dataclass(frozen=True)
@@ -283,6 +292,32 @@ def guarded(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
                     health.problem(message)
                 self.get_logger().error(message)
                 return None
+
+        return wrapper
+
+    return decorate
+
+
+def guarded_service(
+    what: str, answer: Callable[[Any, Any, Any, str], Any]
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``guarded`` for a service callback, which must answer: an unexpected exception is logged
+    (and on /diagnostics) and ``answer(node, request, response, message)`` fills the response with
+    the reason, so the caller gets it instead of waiting for an answer that never comes."""
+    import functools
+
+    def decorate(callback: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(callback)
+        def wrapper(self: Any, request: Any, response: Any) -> Any:
+            try:
+                return callback(self, request, response)
+            except Exception as exc:
+                message = f"{what}: unexpected {type(exc).__name__}: {exc}"
+                health = getattr(self, "health", None)
+                if health is not None:
+                    health.problem(message)
+                self.get_logger().error(message + "; still serving")
+                return answer(self, request, response, message)
 
         return wrapper
 

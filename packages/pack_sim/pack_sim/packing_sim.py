@@ -75,10 +75,15 @@ class PackingSim:
 
         ``require_fit``: a scene with an item that does not end up in the box (see
         ``pack_sim.geometry.outside_reason``) raises SceneDoesNotFitError and the previous scene
-        stays, as a cell must refuse to start from a box it cannot hold."""
+        stays, as a cell must refuse to start from a box it cannot hold. A scene that cannot be built
+        (an unknown item) leaves the previous one too."""
         previous = self.world, self.scene
         self.world = PackingWorld(self.library, self.world.box, self.world.physics, visual=False)
-        self.scene = generate_scene(self.world, seed, mode, pool, items)
+        try:
+            self.scene = generate_scene(self.world, seed, mode, pool, items)
+        except Exception:  # an unknown item, a bad mode: the box stays as it was
+            self.world, self.scene = previous
+            raise
         if require_fit:
             outside = [
                 f"{s['instance']} {reason}"

@@ -1,45 +1,46 @@
 """sim_node: the simulated packing cell on ROS 2 (a thin adapter around PackingSim).
 
 Publishes (latched: reliable + transient local, depth 1, so late subscribers get the last one)
-  /pack/scene/cloud     sensor_msgs/PointCloud2 x,y,z,rgb in the box frame, after every change
-  /pack/scene/state     std_msgs/String SceneState JSON, same stamp as the cloud it goes with
-  /pack/item/cloud      sensor_msgs/PointCloud2 x,y,z,rgb of the presented item, in the item frame
-and (reliable, volatile) /pack/sim/place_result: PlacementResult JSON for each command.
+  pack/scene/cloud      sensor_msgs/PointCloud2 x,y,z,rgb in the box frame, after every change
+  pack/scene/state      pack_interfaces/SceneState, same stamp as the cloud it goes with
+  pack/item/cloud       sensor_msgs/PointCloud2 x,y,z,rgb of the presented item, in the item frame
+and (reliable, volatile) pack/sim/place_result: the PlacementResult of every drop, for observers.
 
-Subscribes (reliable)
-  /pack/sim/present  ItemRequest JSON: publish that item's complete cloud
-  /pack/sim/place    PlacementCommand JSON: drop the item at (x, y, yaw), then publish the outcome
-  /pack/sim/reset    empty text (empty box) or ResetRequest JSON (seeded or given scene)
+Serves (pack_interfaces/srv)
+  pack/sim/present  Present: publish that item's complete cloud; answers its stamp
+  pack/sim/place    Place: drop the item at (x, y, yaw); answers what the drop did
+  pack/sim/reset    Reset: an empty box (the default request), a seeded or a given scene
 
 Every request gets an answer and bad ones are logged with the reason; the node keeps serving:
-a placement command (malformed JSON, unknown item, a position outside the box) with a
-PlacementResult whose ``error`` says why; a reset with the scene state it leads to, or, refused
-(malformed, unknown items, items that do not fit in the box), with the unchanged state and its
-``error``. A drop that comes to rest outside the box is taken out again (``outside`` says why).
-Every scene state carries this process's ``generation``, so a packer notices a restarted sim.
+a refused present (an unknown item, a bad field) with ``accepted`` false and the reason; a
+placement command (a bad field, an unknown item, a position outside the box) with a result whose
+``error`` says why; a reset with the scene state it leads to, or, refused (a bad field, unknown
+items, items that do not fit in the box), with the unchanged state and its ``error``. A drop that
+comes to rest outside the box is taken out again (``outside`` says why). Every scene state carries
+this process's ``generation``, so a packer notices a restarted sim.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import time
 import uuid
 
+from pack_interfaces import msg as im
+from pack_interfaces.srv import Place, Present, Reset
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import String
 
 from pack_msgs_py import (
     BOX_FRAME,
     ITEM_CLOUD_TOPIC,
     ITEM_FRAME,
-    PLACE_COMMAND_TOPIC,
     PLACE_RESULT_TOPIC,
-    PRESENT_TOPIC,
-    RESET_TOPIC,
+    PLACE_SERVICE,
+    PRESENT_SERVICE,
+    RESET_SERVICE,
     SCENE_CLOUD_TOPIC,
     SCENE_STATE_TOPIC,
     ItemRequest,
@@ -47,23 +48,23 @@ from pack_msgs_py import (
     PlacementCommand,
     PlacementResult,
     ResetRequest,
+    SceneState,
     cloud_to_msg,
     command_qos,
-    from_string_msg,
     latched_qos,
-    to_string_msg,
 )
 from pack_msgs_py.box import box_from_parameters, box_parameter_table
 from pack_msgs_py.node_support import (
     Health,
     Param,
     declare_parameters,
-    guarded,
+    guarded_service,
     publish_health,
     run_node,
     stamp_seconds,
 )
 from pack_msgs_py.sensing import ITEM_POINTS, SCENE_POINTS
+from pack_msgs_py.typed_msgs import from_msg, to_msg
 from pack_sim.assets.catalogue import UnknownItemError
 from pack_sim.camera import CameraConfig
 from pack_sim.packing_sim import PackingSim, placement_result
@@ -156,17 +157,17 @@ class SimNode(Node):
             catalogue=p["catalogue"] or None,
         )
         self.scene_pub = self.create_publisher(PointCloud2, SCENE_CLOUD_TOPIC, latched_qos())
-        self.state_pub = self.create_publisher(String, SCENE_STATE_TOPIC, latched_qos())
+        self.state_pub = self.create_publisher(im.SceneState, SCENE_STATE_TOPIC, latched_qos())
         self.item_pub = self.create_publisher(PointCloud2, ITEM_CLOUD_TOPIC, latched_qos())
-        self.result_pub = self.create_publisher(String, PLACE_RESULT_TOPIC, command_qos())
+        self.result_pub = self.create_publisher(im.PlacementResult, PLACE_RESULT_TOPIC, command_qos())
         self.observations = 0
         self.generation = uuid.uuid4().hex[:12]
         self.health = Health()
         publish_health(self, self.health)
         self._reset(ResetRequest(seed=p["seed"], items=tuple(p["scene_items"]), mode=p["scene_mode"]))
-        self.create_subscription(String, PRESENT_TOPIC, self.on_present, command_qos())
-        self.create_subscription(String, PLACE_COMMAND_TOPIC, self.on_place, command_qos())
-        self.create_subscription(String, RESET_TOPIC, self.on_reset, command_qos())
+        self.create_service(Present, PRESENT_SERVICE, self.on_present)
+        self.create_service(Place, PLACE_SERVICE, self.on_place)
+        self.create_service(Reset, RESET_SERVICE, self.on_reset)
         self.get_logger().info(
             f"ready in {time.perf_counter() - t:.1f} s: {len(self.sim.world.items)} item(s) in the box, "
             f"scene cloud on {SCENE_CLOUD_TOPIC} ({BOX_FRAME} frame)"
@@ -174,8 +175,8 @@ class SimNode(Node):
 
     # --- publishing ----------------------------------------------------------------------------
 
-    def publish_scene(self, request_id: str = "", error: str = "") -> float:
-        """Render, publish the scene cloud and the matching state with one stamp; return it (s)."""
+    def publish_scene(self, request_id: str = "", error: str = "") -> SceneState:
+        """Render, publish the scene cloud and the matching state with one stamp; return the state."""
         self.observations += 1
         cloud = self.sim.observe(seed=self.params["seed"] + self.observations, instances=False).cloud
         stamp = self.get_clock().now().to_msg()
@@ -186,69 +187,86 @@ class SimNode(Node):
             request_id=request_id,
             error=error,
         )
-        self.state_pub.publish(to_string_msg(state))
-        return stamp_seconds(stamp)
+        self.state_pub.publish(to_msg(state))
+        return state
 
     # --- requests ------------------------------------------------------------------------------
 
-    def _reset(self, request: ResetRequest) -> None:
+    def _reset(self, request: ResetRequest) -> SceneState:
         items = list(request.items) if request.items is not None else None
         self.sim.reset(seed=request.seed, items=items, mode=request.mode, require_fit=True)  # type: ignore[arg-type]
-        self.publish_scene(request.request_id)
+        return self.publish_scene(request.request_id)
 
-    @guarded("reset")
-    def on_reset(self, msg: String) -> None:
-        request_id = _request_id(msg.data)
+    def _refused(self, what: str, exc: object) -> str:
+        message = f"{what} rejected: {exc}"
+        self.health.problem(message)
+        self.get_logger().error(message)
+        return message
+
+    def _reset_refused(
+        self, request: Reset.Request, response: Reset.Response, message: str
+    ) -> Reset.Response:
+        """The answer to a refused reset: the box as it is, under the request's id, with the reason."""
+        response.state = to_msg(self.publish_scene(request.request_id, message))
+        return response
+
+    @guarded_service(
+        "reset", lambda node, request, response, message: node._reset_refused(request, response, message)
+    )
+    def on_reset(self, request: Reset.Request, response: Reset.Response) -> Reset.Response:
         try:
-            request = ResetRequest() if not msg.data.strip() else from_string_msg(msg, ResetRequest)
-            if request.mode not in SCENE_MODES:
+            reset = from_msg(request, ResetRequest)
+            if reset.mode not in SCENE_MODES:
                 raise PayloadError(
-                    f"reset_request.mode: expected one of {', '.join(SCENE_MODES)}, got {request.mode!r}"
+                    f"reset_request.mode: expected one of {', '.join(SCENE_MODES)}, got {reset.mode!r}"
                 )
-            self._reset(request)
+            response.state = to_msg(self._reset(reset))
         except (PayloadError, UnknownItemError, ValueError, RuntimeError) as exc:
-            self.health.problem(f"reset rejected: {exc}")
-            self.get_logger().error(f"reset rejected: {exc}")
-            self.publish_scene(request_id, f"reset rejected: {exc}")  # the answer: the unchanged box
-            return
-        self.get_logger().info(f"reset (seed {request.seed}): {len(self.sim.world.items)} item(s) in the box")
+            return self._reset_refused(request, response, self._refused("reset", exc))
+        self.get_logger().info(f"reset (seed {reset.seed}): {len(self.sim.world.items)} item(s) in the box")
+        return response
 
-    @guarded("present")
-    def on_present(self, msg: String) -> None:
+    @guarded_service("present", lambda node, request, response, message: _present_refused(response, message))
+    def on_present(self, request: Present.Request, response: Present.Response) -> Present.Response:
         try:
-            request = from_string_msg(msg, ItemRequest)
-            cloud = self.sim.item_cloud(request.item, self.params["item_points"], seed=self.params["seed"])
+            present = from_msg(request, ItemRequest)
+            cloud = self.sim.item_cloud(present.item, self.params["item_points"], seed=self.params["seed"])
         except (PayloadError, UnknownItemError, ValueError) as exc:
-            self.health.problem(f"present rejected: {exc}")
-            self.get_logger().error(f"present rejected: {exc}")
-            # the answer, as to a refused reset: the box as it is, under the request's id, with the reason
-            self.publish_scene(_request_id(msg.data), f"present rejected: {exc}")
-            return
+            return _present_refused(response, self._refused("present", exc))
         stamp = self.get_clock().now().to_msg()
         self.item_pub.publish(cloud_to_msg(cloud.xyz, cloud.rgb, frame_id=ITEM_FRAME, stamp=stamp))
-        self.get_logger().info(f"presented {request.item} ({len(cloud)} points)")
+        response.accepted = True
+        response.item_stamp = stamp
+        response.item_points = len(cloud)
+        self.get_logger().info(f"presented {present.item} ({len(cloud)} points)")
+        return response
 
-    @guarded("placement")
-    def on_place(self, msg: String) -> None:
+    def _answer_place(self, response: Place.Response, result: PlacementResult) -> Place.Response:
+        """The drop's result: the caller's answer, and on the result topic for observers."""
+        response.result = to_msg(result)
+        self.result_pub.publish(response.result)
+        return response
+
+    @guarded_service(
+        "placement",
+        lambda node, request, response, message: node._answer_place(
+            response, _error_result(_command_of(request), message)
+        ),
+    )
+    def on_place(self, request: Place.Request, response: Place.Response) -> Place.Response:
         try:
-            command = from_string_msg(msg, PlacementCommand)
+            command = from_msg(request, PlacementCommand)
         except PayloadError as exc:
-            self.health.problem(f"placement command rejected: {exc}")
-            self.get_logger().error(f"placement command rejected: {exc}")
-            # Answer even this: its sender waits on the request id, if it sent one.
-            unreadable = PlacementCommand(item="?", x=0.0, y=0.0, request_id=_request_id(msg.data))
-            self.result_pub.publish(to_string_msg(_error_result(unreadable, f"rejected: {exc}")))
-            return
+            message = self._refused("placement command", exc)
+            return self._answer_place(response, _error_result(_command_of(request), message))
         t = time.perf_counter()
         try:
             outcome = self.sim.place(
                 command.item, command.x, command.y, command.yaw, keep_if_unstable=command.keep_if_unstable
             )
         except Exception as exc:  # an unknown item, a position outside the box, or anything else: answer it
-            self.health.problem(f"placement of {command.item!r} rejected: {exc}")
-            self.get_logger().error(f"placement of {command.item!r} rejected: {exc}")
-            self.result_pub.publish(to_string_msg(_error_result(command, str(exc))))
-            return
+            message = self._refused(f"placement of {command.item!r}", exc)
+            return self._answer_place(response, _error_result(command, message))
         physics_s = time.perf_counter() - t
         kept = self.sim.keeps(outcome, command.keep_if_unstable)
         if kept:
@@ -260,7 +278,6 @@ class SimNode(Node):
             physics_s=physics_s,
             render_s=render_s,
         )
-        self.result_pub.publish(to_string_msg(result))
         self.health.count("placements")
         self.get_logger().info(
             f"placed {command.item} at ({command.x:+.3f}, {command.y:+.3f}), "
@@ -268,16 +285,28 @@ class SimNode(Node):
             f"{'stable' if outcome.stable else 'UNSTABLE'}, on {outcome.support}"
             f"{'' if kept else ', taken out again'} ({time.perf_counter() - t:.2f} s)"
         )
+        return self._answer_place(response, result)
 
 
-def _request_id(text: str) -> str:
-    """The request_id of a JSON request that may not be valid otherwise ('' if there is none)."""
-    try:
-        data = json.loads(text)
-    except (ValueError, TypeError):
-        return ""
-    value = data.get("request_id", "") if isinstance(data, dict) else ""
-    return value if isinstance(value, str) else ""
+def _present_refused(response: Present.Response, message: str) -> Present.Response:
+    response.accepted = False
+    response.error = message
+    return response
+
+
+def _finite(value: float) -> float:
+    return value if math.isfinite(value) else 0.0
+
+
+def _command_of(request: Place.Request) -> PlacementCommand:
+    """A command that could not be read, as far as it can be (its answer names it)."""
+    return PlacementCommand(
+        item=request.item or "?",
+        x=_finite(request.x),
+        y=_finite(request.y),
+        yaw=_finite(request.yaw),
+        request_id=request.request_id,
+    )
 
 
 def _error_result(command: PlacementCommand, error: str) -> PlacementResult:
