@@ -25,6 +25,6 @@ setup(
     ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": ["pack_topic = pack_msgs_py.topic_tool:main"],
     },
 )
