@@ -12,10 +12,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from std_msgs.msg import String
 
 from pack_cell.bringup import NODE_DIED, how_it_ended
-from pack_msgs_py import PACK_ITEM_RESULT_TOPIC, command_qos
+from pack_msgs_py import PACK_ITEM_RESULT_TOPIC, PackedItem, command_qos
 
 if TYPE_CHECKING:
     from cell_helpers import Listener
@@ -51,7 +50,7 @@ def test_a_node_killed_mid_order_exits_non_zero_and_names_it(
 ) -> None:
     """SIGKILL one node after the first item: pack_cell exits NODE_DIED, says which node and how it
     ended, and counts the items against the order (1/5, not 1/1)."""
-    placed = listener.collect(String, PACK_ITEM_RESULT_TOPIC, command_qos())
+    placed = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, command_qos())
     proc = subprocess.Popen(
         [sys.executable, "-m", "pack_cell.bringup", "--quiet", "--timeout", "400"]
         + ["--order", ",".join(ORDER), "--order-id", "killed", "--report-dir", str(tmp_path)],
