@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from cell_helpers import affordance_node_with_item
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import String
 
 from pack_msgs_py import (
     HEATMAP_TOPIC,
@@ -25,7 +24,6 @@ from pack_msgs_py import (
     OrderResult,
     PackedItem,
     cloud_to_msg,
-    from_string_msg,
     latched_qos,
     msg_to_cloud,
 )
@@ -54,8 +52,8 @@ def _reliable() -> object:
 
 
 def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, tmp_path: Path) -> None:
-    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    items = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
     sim = cell.start("pack_sim.sim_node", seed=1)
     affordance = cell.start("pack_affordance.affordance_node")
     packer = cell.start(
@@ -72,8 +70,8 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
         return bool(results)
 
     assert listener.spin_until(done, 180.0), cell.log(packer)
-    packed = [from_string_msg(m, PackedItem) for m in items]
-    result = from_string_msg(results[0], OrderResult)
+    packed = list(items)
+    result = results[0]
     assert [p.item for p in packed] == ["cracker_box", "apple", "chips_can"]
     # The packer only reads and draws heatmaps: it never loads torch, figures included (its twin
     # is SAPIEN physics, which it does load).
@@ -163,8 +161,8 @@ def test_affordance_node_survives_malformed_clouds(cell: Cell, listener: Listene
 def test_packer_continues_after_the_affordance_node_is_restarted(
     cell: Cell, listener: Listener, tmp_path: Path
 ) -> None:
-    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    items = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
     cell.start("pack_sim.sim_node")
     affordance = cell.start("pack_affordance.affordance_node")
     packer = cell.start(
@@ -184,7 +182,7 @@ def test_packer_continues_after_the_affordance_node_is_restarted(
     assert listener.spin_until(lambda: "no prediction for" in cell.log(packer), 60.0), cell.log(packer)
     cell.start("pack_affordance.affordance_node", name="affordance_node_restarted")
     assert listener.spin_until(lambda: bool(results), 180.0), cell.log(packer)
-    result = from_string_msg(results[0], OrderResult)
+    result = results[0]
     assert result.completed, cell.log(packer)
     assert [i.item for i in result.items] == ["sugar_box", "orange", "pudding_box"]
     assert all(i.placed for i in result.items)

@@ -29,6 +29,7 @@ setup(
         "console_scripts": [
             "packer_node = pack_cell.packer_node:main",
             "pack_cell = pack_cell.bringup:main",
+            "pack_order = pack_cell.order_client:main",
             "evaluate_affordance = pack_cell.evaluation.cli:main",
         ],
         # data generation (pack_sim) finds the model order packer here, without importing pack_cell

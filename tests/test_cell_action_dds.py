@@ -1,0 +1,155 @@
+"""The PackOrder action over DDS, from clients in other processes (issue 35): a plain rclpy script
+that imports only pack_interfaces and the standard messages gets one feedback per item and the
+order's result, and cancels a second order mid-way (its packed items stay in its report); goals
+sent together are queued and packed in turn; a bad goal is answered with the field it got wrong;
+`pack_order` prints each item and Ctrl-C cancels."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pytest
+from action_msgs.msg import GoalStatus
+
+if TYPE_CHECKING:
+    from cell_helpers import Cell, Listener
+
+pytestmark = pytest.mark.dds
+pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures
+ROOT = Path(__file__).resolve().parents[1]
+PLAIN_CLIENT = ROOT / "scripts" / "pack_order_plain.py"
+
+
+def _start_cell(cell: Cell, listener: Listener, reports: Path) -> object:
+    cell.start("pack_sim.sim_node")
+    cell.start("pack_affordance.affordance_node")
+    packer = cell.start("pack_cell.packer_node", report_dir=str(reports), verify=False)
+    assert listener.spin_until(lambda: "ready" in cell.log(packer), 120.0), cell.log(packer)
+    return packer
+
+
+def _plain(env: dict[str, str], *args: str) -> list[dict]:
+    """Run the plain client; its JSON lines."""
+    done = subprocess.run(
+        [sys.executable, str(PLAIN_CLIENT), *args], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    return [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+
+
+def test_the_pack_order_action_from_other_processes(
+    cell: Cell, listener: Listener, cell_env: dict[str, str], tmp_path: Path
+) -> None:
+    """One cell (its start-up is most of the cost) for the three clients."""
+    packer = _start_cell(cell, listener, tmp_path / "reports")
+    _plain_client_gets_feedback_per_item_and_cancels_an_order_mid_way(cell, packer, cell_env)
+    _goals_sent_together_queue_and_a_bad_goal_names_its_field(cell, packer, listener)
+    _pack_order_prints_each_item_and_ctrl_c_cancels(cell_env)
+    assert "Traceback" not in cell.log(packer)
+
+
+def _plain_client_gets_feedback_per_item_and_cancels_an_order_mid_way(
+    cell: Cell, packer: object, cell_env: dict[str, str]
+) -> None:
+    code = PLAIN_CLIENT.read_text()
+    imported = {
+        line.split()[1].split(".")[0] for line in code.splitlines() if line.startswith(("import ", "from "))
+    }
+    assert imported <= {"__future__", "argparse", "json", "sys", "rclpy", "action_msgs", "pack_interfaces"}
+
+    lines = _plain(cell_env, "apple", "lemon", "sugar_box", "--order-id", "whole")
+    feedback, (result,) = lines[:-1], lines[-1:]
+    assert [(f["feedback"], f["done"], f["total"]) for f in feedback] == [
+        ("apple", 1, 3),
+        ("lemon", 2, 3),
+        ("sugar_box", 3, 3),
+    ], lines
+    assert result["status"] == "succeeded" and result["completed"] and not result["cancelled"], result
+    assert result["placed"] == ["apple", "lemon", "sugar_box"]
+
+    lines = _plain(
+        cell_env,
+        "orange",
+        "plum",
+        "cracker_box",
+        "pudding_box",
+        "--order-id",
+        "halted",
+        "--cancel-after",
+        "1",
+    )
+    result = lines[-1]
+    assert result["status"] == "canceled" and result["cancelled"] and not result["completed"], lines
+    placed = result["placed"]
+    assert placed[:1] == ["orange"] and len(placed) < 4, lines  # stopped before the next item
+    report = json.loads((Path(result["report_dir"]) / "results.json").read_text())
+    assert [i["item"] for i in report["items"] if i["placed"]] == placed
+    assert all("cancelled by its sender" in i["error"] for i in report["items"] if not i["placed"])
+    assert "cancelled" in (Path(result["report_dir"]) / "report.md").read_text()
+
+
+def _goals_sent_together_queue_and_a_bad_goal_names_its_field(
+    cell: Cell, packer: object, listener: Listener
+) -> None:
+    first = listener.order(["apple", "lemon"], "first")
+    second = listener.order(["plum"], "second")
+    bad = listener.order(["apple", "durian"], "bad")
+    result, status = bad.result(60.0)  # answered at once, while the first is still packing
+    assert status == GoalStatus.STATUS_ABORTED and not result.completed
+    assert result.error.startswith("order rejected: order.items[1]: unknown item 'durian'"), result.error
+    one, one_status = first.result()
+    two, two_status = second.result()
+    assert one.completed and two.completed and one_status == two_status == GoalStatus.STATUS_SUCCEEDED
+    assert [i.item for i in first.feedback] == ["apple", "lemon"] and first.progress == [(1, 2), (2, 2)]
+    assert [i.item for i in second.feedback] == ["plum"]
+    log = cell.log(packer)
+    assert log.index("order first:") < log.index("order second:"), log  # packed in turn
+
+
+def _pack_order_prints_each_item_and_ctrl_c_cancels(cell_env: dict[str, str]) -> None:
+    exe = str(Path(sys.executable).parent / "pack_order")
+    done = subprocess.run(
+        [exe, "apple", "lemon", "--order-id", "cli"],
+        env=cell_env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "[1/2] #1 apple (soft)" in done.stdout and "[2/2] #2 lemon" in done.stdout, done.stdout
+    assert "order 'cli' completed: 2/2 placed" in done.stdout and "report.md" in done.stdout
+
+    proc = subprocess.Popen(
+        [exe, "orange", "plum", "cracker_box", "pudding_box", "sugar_box", "--order-id", "cli_cancel"],
+        env=cell_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    out = []
+    assert proc.stdout is not None
+    deadline = time.monotonic() + 300
+    for line in proc.stdout:
+        out.append(line)
+        if line.startswith("[1/5]"):
+            proc.send_signal(signal.SIGINT)
+            break
+        assert time.monotonic() < deadline, "".join(out)
+    rest, _ = proc.communicate(timeout=120)
+    text = "".join(out) + rest
+    assert proc.returncode == 130, text
+    assert "cancelling" in text and "order 'cli_cancel' cancelled:" in text, text
+
+    missing = subprocess.run(
+        [exe, "apple", "--wait", "2", "--namespace", "nobody_here"],
+        env=cell_env,
+        capture_output=True,
+        text=True,
+    )
+    assert missing.returncode == 2 and "no cell serves /nobody_here/pack/packer/pack_order" in missing.stdout
