@@ -46,12 +46,49 @@ def _plain(env: dict[str, str], *args: str) -> list[dict]:
 def test_the_pack_order_action_from_other_processes(
     cell: Cell, listener: Listener, cell_env: dict[str, str], tmp_path: Path
 ) -> None:
-    """One cell (its start-up is most of the cost) for the three clients."""
+    """One cell (its start-up is most of the cost) for the clients and the topic tool."""
     packer = _start_cell(cell, listener, tmp_path / "reports")
+    tool = str(Path(sys.executable).parent / "pack_topic")
+    hz = subprocess.Popen(
+        [tool, "hz", "pack/scene/cloud", "--duration", "25"],
+        env=cell_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     _plain_client_gets_feedback_per_item_and_cancels_an_order_mid_way(cell, packer, cell_env)
+    rate, _ = hz.communicate(timeout=120)
+    assert hz.returncode == 0 and "average rate:" in rate, rate  # the scene cloud, once per change
+    echo = subprocess.run(
+        [tool, "echo", "pack/packer/result", "--once", "--timeout", "20"],
+        env=cell_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert echo.returncode == 0, echo.stdout + echo.stderr
+    assert "order_id: halted" in echo.stdout and "cancelled: true" in echo.stdout, echo.stdout
+    assert "- order_id: halted" in echo.stdout and "item: orange" in echo.stdout  # its items, as YAML
     _goals_sent_together_queue_and_a_bad_goal_names_its_field(cell, packer, listener)
     _pack_order_prints_each_item_and_ctrl_c_cancels(cell_env)
+    _no_json_strings_on_the_graph(listener)
     assert "Traceback" not in cell.log(packer)
+
+
+def _no_json_strings_on_the_graph(listener: Listener) -> None:
+    """Every topic of the running cell is typed (no std_msgs/String left), and its services and
+    action are on the graph with their pack_interfaces types."""
+    node = listener.main
+    topics = dict(node.get_topic_names_and_types())
+    cell_topics = {name: types for name, types in topics.items() if name.startswith("/pack/")}
+    assert "/pack/scene/state" in cell_topics and "/pack/packer/result" in cell_topics, sorted(topics)
+    assert not [n for n, types in cell_topics.items() if "std_msgs/msg/String" in types], cell_topics
+    assert cell_topics["/pack/packer/item_result"] == ["pack_interfaces/msg/PackedItem"]
+    services = dict(node.get_service_names_and_types())
+    assert services["/pack/sim/place"] == ["pack_interfaces/srv/Place"]
+    assert services["/pack/packer/pack_order/_action/send_goal"] == [
+        "pack_interfaces/action/PackOrder_SendGoal"
+    ]
 
 
 def _plain_client_gets_feedback_per_item_and_cancels_an_order_mid_way(
