@@ -1,6 +1,6 @@
-"""Draw the cell's node graph (nodes, topics, who publishes what) as docs/figures/node_graph.png.
+"""Draw the cell's node graph (nodes, topics, services, the action) as docs/figures/node_graph.png.
 
-The topic names come from pack_msgs_py.names, so the picture cannot drift from the contract:
+The names come from pack_msgs_py.names, so the picture cannot drift from the contract:
 
     .venv/bin/python scripts/draw_node_graph.py [--out docs/figures/node_graph.png]
 """
@@ -31,7 +31,7 @@ EDGES = [
     (
         (0.80, 0.755),
         (0.22, 0.755),
-        [names.PRESENT_TOPIC, names.PLACE_COMMAND_TOPIC, names.RESET_TOPIC],
+        [f"services: {names.PRESENT_SERVICE}", names.PLACE_SERVICE, names.RESET_SERVICE],
         (0.51, 0.9),
         0.3,
     ),
@@ -39,7 +39,7 @@ EDGES = [
 ]
 OUTSIDE = [  # (anchor node, text, start xy, end xy)
     ("camera_node", f"driver / recording\n{names.REALSENSE_CLOUD_TOPIC}", (0.16, 0.02), (0.16, 0.17)),
-    ("packer_node", f"orders in: {names.ORDER_TOPIC}", (0.86, 0.98), (0.86, 0.75)),
+    ("packer_node", f"orders in (action): {names.PACK_ORDER_ACTION}", (0.86, 0.98), (0.86, 0.75)),
     (
         "packer_node",
         f"out: {names.PACK_ITEM_RESULT_TOPIC}\n{names.PACK_RESULT_TOPIC}\nreport folder (report.md, PNGs)",
@@ -93,7 +93,7 @@ def draw(out: Path) -> Path:
         )
         ax.text(start[0] + 0.012, (start[1] + end[1]) / 2, text, fontsize=8, color="0.35", va="center")
     ax.set_title(
-        "The packing cell: nodes and topics (std_msgs/String topics carry pack_msgs_py JSON payloads)",
+        "The packing cell: nodes, topics, services and the PackOrder action (types: pack_interfaces)",
         fontsize=11,
     )
     return save_figure(fig, out, dpi=110)
