@@ -116,6 +116,12 @@ class Listener(Participant):
 
         return OrderCall(self, Order(items=tuple(items), order_id=order_id, **options))
 
+    def send_goal(self, goal: Any) -> OrderCall:
+        """Send a PackOrder goal message as given (``PackOrder.Goal(items=[""], verify=3)``): what a
+        script that builds the message itself may send, which the Order payload would refuse to
+        build at the sender; the returned call collects its feedback and result."""
+        return OrderCall(self, goal)
+
 
 class OrderCall:
     """One PackOrder goal sent by a Listener: its feedback (PackedItem payloads) as it comes, and
@@ -132,7 +138,8 @@ class OrderCall:
         self.progress: list[tuple[int, int]] = []
         self.client = ActionClient(listener.main, PackOrder, PACK_ORDER_ACTION)
         assert listener.spin_until(lambda: self.client.server_is_ready(), 120.0), "no PackOrder server"
-        self._goal = self.client.send_goal_async(to_msg(order), feedback_callback=self._on_feedback)
+        goal = order if isinstance(order, PackOrder.Goal) else to_msg(order)
+        self._goal = self.client.send_goal_async(goal, feedback_callback=self._on_feedback)
         self._result: Any = None
 
     def _on_feedback(self, msg: Any) -> None:

@@ -1,6 +1,7 @@
 """Orders that go wrong, over DDS between separate processes on an isolated domain (issue 37, second
 round): a torn journal line, bad orders, parameters set while the packer runs, and a resumed order
-whose box was reset in between."""
+whose box was reset in between. Orders are PackOrder goals (issue 35); the packer's start-up orders
+are answered on its latched result topic."""
 
 from __future__ import annotations
 
@@ -10,23 +11,20 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pytest
-from std_msgs.msg import String
+from action_msgs.msg import GoalStatus
+from pack_interfaces.action import PackOrder
 
 from pack_cell.order_journal import OrderJournal
 from pack_cell.placement_loop import failed_item
 from pack_msgs_py import (
-    ORDER_TOPIC,
     PACK_ITEM_RESULT_TOPIC,
     PACK_RESULT_TOPIC,
     SCENE_STATE_TOPIC,
-    Order,
     OrderResult,
     PackedItem,
     SceneState,
     command_qos,
-    from_string_msg,
     latched_qos,
-    to_string_msg,
 )
 from pack_sim.assets.catalogue import get_item
 
@@ -48,24 +46,16 @@ def _kill(node: NodeProcess) -> None:
     node.proc.wait(timeout=10)
 
 
-def _order_publisher(listener: Listener) -> Any:
-    pub = listener.main.create_publisher(String, ORDER_TOPIC, command_qos())
-    assert listener.spin_until(lambda: pub.get_subscription_count() > 0, 60.0)
-    return pub
+def _answer(listener: Listener, call: Any, node: NodeProcess, cell: Cell) -> tuple[OrderResult, int]:
+    """The result of a PackOrder goal and its final status (asserts it comes)."""
+    try:
+        return call.result(WAIT_S)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}: {cell.log(node)[-3000:]}") from None
 
 
-def _answer(
-    listener: Listener, results: list, pub: Any, text: str, node: NodeProcess, cell: Cell
-) -> OrderResult:
-    """Publish ``text`` as an order and wait for the next order result."""
-    n = len(results)
-    pub.publish(String(data=text))
-    assert listener.spin_until(lambda: len(results) > n, WAIT_S), (text[:200], cell.log(node)[-3000:])
-    return from_string_msg(results[-1], OrderResult)
-
-
-def _indexes(items: list) -> list[int]:
-    return [from_string_msg(m, PackedItem).index for m in items]
+def _indexes(items: list[PackedItem]) -> list[int]:
+    return [i.index for i in items]
 
 
 def test_a_torn_journal_line_neither_loses_an_item_nor_packs_one_twice(
@@ -76,9 +66,9 @@ def test_a_torn_journal_line_neither_loses_an_item_nor_packs_one_twice(
     once, in order. It used to glue the third item's record onto the fragment, so the second resume
     went on by a count of records: results indexes [0, 1, 3, 3, 4], the third item lost, the fourth
     in the box twice; and the damaged line was never logged."""
-    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, command_qos())
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
-    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    items = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, command_qos())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
+    states = listener.collect_payloads(SceneState, SCENE_STATE_TOPIC, latched_qos())
     order = ["sugar_box", "apple", "cracker_box", "orange", "peach"]
     reports = tmp_path / "reports"
     args = dict(order=order, order_id="torn", report_dir=str(reports), heatmap_png=False)
@@ -104,50 +94,47 @@ def test_a_torn_journal_line_neither_loses_an_item_nor_packs_one_twice(
 
     third = cell.start("pack_cell.packer_node", name="packer_third", **args)
     assert listener.spin_until(lambda: bool(results), WAIT_S), cell.log(third)[-3000:]
-    result = from_string_msg(results[-1], OrderResult)
+    result = results[-1]
     assert [i.index for i in result.items] == [0, 1, 2, 3, 4], [(i.index, i.item) for i in result.items]
     assert [i.item for i in result.items] == order and result.completed, result.error
     assert "resuming after item 4/5" in cell.log(third)
-    in_box = sorted(i.name for i in from_string_msg(states[-1], SceneState).items)
+    in_box = sorted(i.name for i in states[-1].items)
     assert in_box == sorted(order)  # each item once: none lost, none packed twice
 
 
 BAD_ORDERS = {
+    "empty items": (PackOrder.Goal(items=[], order_id="b1"), "order.items: expected at least 1 item"),
+    "an empty item name": (
+        PackOrder.Goal(items=["apple", ""], order_id="b2"),
+        "order.items[1]: expected a non-empty string",
+    ),
     "unknown item mid-order": (
-        '{"type": "order", "version": 1, "items": ["apple", "durian", "lemon"], "order_id": "b1"}',
-        "b1",
+        PackOrder.Goal(items=["apple", "durian", "lemon"], order_id="b3"),
         "order.items[1]: unknown item 'durian'",
     ),
-    "not JSON": ("apple, lemon", "", "malformed JSON"),
-    "items as a string": (
-        '{"type": "order", "version": 1, "items": "apple", "order_id": "b3"}',
-        "b3",
-        "order.items: expected a list, got string 'apple'",
-    ),
-    "empty items": (
-        '{"type": "order", "version": 1, "items": [], "order_id": "b4"}',
-        "b4",
-        "at least 1 item",
-    ),
-    "version 99": (
-        '{"type": "order", "version": 99, "items": ["apple"], "order_id": "b5"}',
-        "b5",
-        "unsupported version 99",
-    ),
-    "an integer order id": (
-        '{"type": "order", "version": 1, "items": ["apple"], "order_id": 6}',
-        "",
-        "order.order_id: expected a string, got 6",
-    ),
-    "a null item": (
-        '{"type": "order", "version": 1, "items": ["apple", null], "order_id": "b7"}',
-        "b7",
-        "order.items[1]: expected a string, got null",
+    "items as a string": (  # rosidl sends a str's characters as the list (field checks are off)
+        PackOrder.Goal(items="apple", order_id="b9"),
+        "order.items[0]: unknown item 'a'",
     ),
     "a 1 MB item name": (
-        json.dumps({"type": "order", "version": 1, "items": ["x" * 1_000_000], "order_id": "b8"}),
-        "b8",
+        PackOrder.Goal(items=["x" * 1_000_000], order_id="b4"),
         "order.items[0]: unknown item 'xxxx",
+    ),
+    "retries -2": (
+        PackOrder.Goal(items=["apple"], order_id="b5", retries=-2),
+        "order.retries: expected DEFAULT (-1) or a count >= 0, got -2",
+    ),
+    "retries over the limit": (
+        PackOrder.Goal(items=["apple"], order_id="b6", retries=101),
+        "order.retries: expected 0 to 100, got 101",
+    ),
+    "verify 3": (
+        PackOrder.Goal(items=["apple"], order_id="b7", verify=3),
+        "order.verify: expected DEFAULT (-1), 0 or 1, got 3",
+    ),
+    "an order id that is a path": (
+        PackOrder.Goal(items=["apple"], order_id="../b8"),
+        "order_id '../b8' must be a plain name",
     ),
 }
 
@@ -155,23 +142,41 @@ BAD_ORDERS = {
 def test_every_bad_order_gets_an_answer_and_a_good_one_is_still_packed(
     cell: Cell, listener: Listener, tmp_path: Path
 ) -> None:
-    """Item B: each of eight bad orders is answered on the result topic with the reason and its
-    order id where one can be read (it used to get no answer at all: its sender waited forever);
-    no log line echoes the 1 MB item name; then a good order is packed."""
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    """Item B: each bad PackOrder goal is answered with a result (goal aborted, nothing packed, no
+    feedback) whose error names the field and carries the goal's order id, and the same answer is
+    on the result topic (a bad order used to get no answer at all: its sender waited forever); no
+    answer and no log line echoes the 1 MB item name; then a good order is packed.
+
+    The JSON-only bad orders of the String topic cannot be sent any more: the type system refuses
+    them at the sender (not JSON and version 99 have no typed form; an integer order id or a null
+    item makes rclpy's serialisation of the goal raise TypeError before anything is sent). These are
+    the bad goals that can be sent, each built as a raw goal message as a script that skips the
+    Order payload would build it (the payload refuses to build the empty ones and verify 3)."""
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
+    reports = tmp_path / "reports"
     cell.start("pack_sim.sim_node")
     cell.start("pack_affordance.affordance_node")
-    packer = cell.start("pack_cell.packer_node", report_dir=str(tmp_path), heatmap_png=False)
-    pub = _order_publisher(listener)
-    for case, (text, order_id, reason) in BAD_ORDERS.items():
-        answer = _answer(listener, results, pub, text, packer, cell)
-        assert not answer.completed and not answer.items and answer.order_id == order_id, (case, answer)
-        assert answer.error.startswith("order rejected: ") and reason in answer.error, (case, answer.error)
+    packer = cell.start("pack_cell.packer_node", report_dir=str(reports), heatmap_png=False)
+    assert listener.spin_until(lambda: "ready" in cell.log(packer), WAIT_S), cell.log(packer)[-3000:]
+    for case, (goal, reason) in BAD_ORDERS.items():
+        call = listener.send_goal(goal)
+        answer, status = _answer(listener, call, packer, cell)
+        assert status == GoalStatus.STATUS_ABORTED, (case, status)
+        assert not answer.completed and not answer.cancelled and not answer.items, (case, answer)
+        assert answer.order_id == goal.order_id and not call.feedback, (case, answer.order_id[:100])
+        assert reason in answer.error, (case, answer.error)
+        if case != "an order id that is a path":  # refused by the worker, as a used id would be
+            assert answer.error.startswith("order rejected: "), (case, answer.error)
         assert len(answer.error) < 400, (case, len(answer.error))
-    good = _answer(
-        listener, results, pub, to_string_msg(Order(items=("apple",), order_id="good")).data, packer, cell
-    )
-    assert good.order_id == "good" and good.completed and good.items[0].placed, good.error
+        assert listener.spin_until(lambda o=goal.order_id: any(r.order_id == o for r in results), 30.0), case
+        assert next(r for r in results if r.order_id == goal.order_id) == answer, case
+    assert not reports.exists() and not (tmp_path / "b8").exists()  # no report folder for any of them
+    good = listener.order(["apple"], "good")
+    result, status = _answer(listener, good, packer, cell)
+    assert result.order_id == "good" and result.completed and result.items[0].placed, result.error
+    listener.spin_until(lambda: bool(good.feedback), 10.0)  # a topic: it may trail the result
+    assert status == GoalStatus.STATUS_SUCCEEDED and good.progress == [(1, 1)], (status, good.progress)
+    assert [i.item for i in good.feedback] == ["apple"] and good.feedback[0] == result.items[0]
     log = cell.log(packer)
     assert max(len(line) for line in log.splitlines()) < 1000 and "x" * 300 not in log
     assert "Traceback" not in log and packer.stop() == 0, log[-3000:]
@@ -203,7 +208,6 @@ def test_parameters_set_while_the_packer_runs_are_applied_or_refused(
     heatmap PNG, the report's retries); what is read at start-up only (order) or read-only
     (verify) and an empty report_dir are refused with the reason. They used to be accepted and
     ignored: the report went to the old folder, with a heatmap per step."""
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
     cell.start("pack_sim.sim_node")
     cell.start("pack_affordance.affordance_node")
     before, after = tmp_path / "before", tmp_path / "after"
@@ -218,11 +222,12 @@ def test_parameters_set_while_the_packer_runs_are_applied_or_refused(
     )
     assert not any(r.successful for r in refused), refused
     assert "read at start-up" in refused[0].reason and "not a folder" in refused[2].reason, refused
-    pub = _order_publisher(listener)
-    result = _answer(
-        listener, results, pub, to_string_msg(Order(items=("apple",), order_id="c1")).data, packer, cell
-    )
-    assert result.completed and Path(result.report_dir) == (after / "c1").resolve(), result
+    result, status = _answer(listener, listener.order(["apple"], "c1"), packer, cell)
+    assert (
+        status == GoalStatus.STATUS_SUCCEEDED
+        and result.completed
+        and Path(result.report_dir) == (after / "c1").resolve()
+    ), result
     assert not (before / "c1").exists()
     assert not list((after / "c1").glob("step_*.png")) and (after / "c1" / "packed_box.png").is_file()
     meta = json.loads((after / "c1" / "results.json").read_text())["meta"]
@@ -239,9 +244,9 @@ def test_a_resumed_order_refuses_a_box_that_was_reset_in_between(
     scene cloud does not show the journalled items where the journal has them. Nothing is packed
     into the other order's box. It used to answer "resuming after item 2/4", completed 4/4, with
     the other order's item and two of this one's in the box."""
-    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, command_qos())
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
-    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    items = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, command_qos())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
+    states = listener.collect_payloads(SceneState, SCENE_STATE_TOPIC, latched_qos())
     order = ("sugar_box", "apple", "cracker_box", "orange")
     reports = tmp_path / "reports"
     cell.start("pack_sim.sim_node")
@@ -259,13 +264,10 @@ def test_a_resumed_order_refuses_a_box_that_was_reset_in_between(
         "pack_cell.packer_node", name="packer_second", order=["peach"], order_id="other", **args
     )
     assert listener.spin_until(lambda: bool(results), WAIT_S), cell.log(second)[-3000:]
-    other = from_string_msg(results[-1], OrderResult)
+    other = results[-1]
     assert other.order_id == "other" and other.completed, other.error
-    pub = _order_publisher(listener)
-    refused = _answer(
-        listener, results, pub, to_string_msg(Order(items=order, order_id="d1")).data, second, cell
-    )
-    assert refused.order_id == "d1" and not refused.completed, refused
+    refused, status = _answer(listener, listener.order(order, "d1"), second, cell)
+    assert refused.order_id == "d1" and not refused.completed and status == GoalStatus.STATUS_ABORTED, refused
     assert "the box is not the one its journal describes" in refused.error, refused.error
     assert "reset or packed the box for order 'other'" in refused.error, refused.error
     _kill(second)
@@ -273,9 +275,9 @@ def test_a_resumed_order_refuses_a_box_that_was_reset_in_between(
     n = len(results)
     third = cell.start("pack_cell.packer_node", name="packer_third", order=list(order), order_id="d1", **args)
     assert listener.spin_until(lambda: len(results) > n, WAIT_S), cell.log(third)[-3000:]
-    refused = from_string_msg(results[-1], OrderResult)
+    refused = results[-1]
     assert refused.order_id == "d1" and not refused.completed, refused
     assert "is not where the journal has it" in refused.error, refused.error
-    assert [i.name for i in from_string_msg(states[-1], SceneState).items] == ["peach"]  # nothing packed
+    assert [i.name for i in states[-1].items] == ["peach"]  # nothing packed
     assert [i.index for i in OrderJournal(reports / "d1").read().items] == [0, 1]  # the journal as it was
     assert third.stop() == 0, cell.log(third)[-3000:]
