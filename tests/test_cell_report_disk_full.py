@@ -13,23 +13,14 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import pytest
-from std_msgs.msg import String
+from action_msgs.msg import GoalStatus
 
 from pack_cell.order_journal import JOURNAL, OrderJournal
 from pack_cell.order_report import STAGING
-from pack_msgs_py import (
-    ORDER_TOPIC,
-    PACK_RESULT_TOPIC,
-    Order,
-    OrderResult,
-    command_qos,
-    from_string_msg,
-    latched_qos,
-    to_string_msg,
-)
+from pack_msgs_py import PACK_RESULT_TOPIC, OrderResult, latched_qos
 
 if TYPE_CHECKING:
     from cell_helpers import Cell, Listener
@@ -43,22 +34,31 @@ pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures, 
 WAIT_S = 240.0  # an item, a packer's start-up or an answer, on a loaded two-core machine
 
 
-def _packer(cell: Cell, listener: Listener, reports: Path) -> tuple[NodeProcess, Any, list]:
-    """sim, affordance and packer nodes (heatmap figures on); the order publisher and the results."""
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+def _packer(cell: Cell, listener: Listener, reports: Path) -> tuple[NodeProcess, list]:
+    """sim, affordance and packer nodes (heatmap figures on), and the packer's latched results."""
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
     cell.start("pack_sim.sim_node")
     cell.start("pack_affordance.affordance_node")
     packer = cell.start("pack_cell.packer_node", report_dir=str(reports), heatmap_png=True)
-    pub = listener.main.create_publisher(String, ORDER_TOPIC, command_qos())
-    assert listener.spin_until(lambda: pub.get_subscription_count() > 0, 60.0), cell.log(packer)
-    return packer, pub, results
+    assert listener.spin_until(lambda: "ready" in cell.log(packer), WAIT_S), cell.log(packer)[-3000:]
+    return packer, results
 
 
-def _order(listener: Listener, cell: Cell, packer: NodeProcess, pub: Any, results: list, order: Order):
-    n = len(results)
-    pub.publish(to_string_msg(order))
-    assert listener.spin_until(lambda: len(results) > n, WAIT_S), cell.log(packer)[-3000:]
-    return from_string_msg(results[-1], OrderResult)
+def _order(
+    listener: Listener, cell: Cell, packer: NodeProcess, results: list, items: tuple[str, ...], order_id: str
+) -> OrderResult:
+    """Send the order as a PackOrder goal: its result, after one feedback per item; the same
+    result is on the latched result topic."""
+    call = listener.order(items, order_id)
+    result, status = call.result(WAIT_S)
+    assert result.order_id == order_id, (result, cell.log(packer)[-3000:])
+    assert status == (GoalStatus.STATUS_SUCCEEDED if result.completed else GoalStatus.STATUS_ABORTED)
+    listener.spin_until(lambda: len(call.feedback) >= len(items), 10.0)  # a topic: it may trail the result
+    assert [i.item for i in call.feedback] == list(items) == [i.item for i in result.items]
+    assert call.progress == [(k + 1, len(items)) for k in range(len(items))], call.progress
+    assert listener.spin_until(lambda: any(r.order_id == order_id for r in results), 30.0)
+    assert next(r for r in results if r.order_id == order_id) == result
+    return result
 
 
 def _unwritable(reports: Path, order_id: str, *names: str) -> None:
@@ -76,10 +76,10 @@ def test_figures_or_a_report_that_cannot_be_written_leave_the_order_packed(
     where every item is. Both used to be answered "aborted after 1 of 1 items: IsADirectoryError"
     with the journal left unfinished, though the item was placed and journalled."""
     reports = tmp_path / "reports"
-    packer, pub, results = _packer(cell, listener, reports)
+    packer, results = _packer(cell, listener, reports)
 
     _unwritable(reports, "figs", "step_01_apple.png", "packed_box.png")
-    result = _order(listener, cell, packer, pub, results, Order(items=("apple",), order_id="figs"))
+    result = _order(listener, cell, packer, results, ("apple",), "figs")
     assert result.completed and [(i.item, i.placed) for i in result.items] == [("apple", True)], result
     assert "2 figure(s) not written" in result.error and "aborted" not in result.error, result.error
     folder = reports / "figs"
@@ -89,7 +89,7 @@ def test_figures_or_a_report_that_cannot_be_written_leave_the_order_packed(
     assert "| 1 | apple |" in (folder / "report.md").read_text()
 
     _unwritable(reports, "nofile", "results.json", "report.md", "step_01_lemon.png")
-    result = _order(listener, cell, packer, pub, results, Order(items=("lemon",), order_id="nofile"))
+    result = _order(listener, cell, packer, results, ("lemon",), "nofile")
     assert result.completed and [(i.item, i.placed) for i in result.items] == [("lemon", True)], result
     assert "the report not written" in result.error and "aborted" not in result.error, result.error
     assert f"every item is in {reports / 'nofile' / JOURNAL}" in result.error, result.error
@@ -111,8 +111,8 @@ def test_a_journal_that_is_only_a_torn_first_line_is_packed_as_a_new_order(
     header = json.dumps({"type": "order", "order_id": "torn", "items": ["peach"], "reset": "no"})
     (reports / "torn").mkdir(parents=True)
     (reports / "torn" / JOURNAL).write_text(header[: len(header) // 2])
-    packer, pub, results = _packer(cell, listener, reports)
-    result = _order(listener, cell, packer, pub, results, Order(items=("peach",), order_id="torn"))
+    packer, results = _packer(cell, listener, reports)
+    result = _order(listener, cell, packer, results, ("peach",), "torn")
     assert result.completed and [i.item for i in result.items] == ["peach"], result.error
     journal = OrderJournal(reports / "torn").read()
     assert journal.finished and not journal.damaged and [i.item for i in journal.items] == ["peach"]
