@@ -14,6 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ["pack_msgs_py", "pack_sim", "pack_perception", "pack_affordance", "pack_cell"]
 EXECUTABLES = {
+    "pack_msgs_py": ["pack_topic"],
     "pack_sim": ["build_scene", "run_trial", "generate_data", "dataset_stats", "sim_node"],
     "pack_perception": ["camera_node", "record_sim_bag"],
     "pack_affordance": [
@@ -22,7 +23,7 @@ EXECUTABLES = {
         "validate_affordance",
         "affordance_node",
     ],
-    "pack_cell": ["packer_node", "pack_cell", "evaluate_affordance"],
+    "pack_cell": ["packer_node", "pack_cell", "pack_order", "evaluate_affordance"],
 }
 
 
