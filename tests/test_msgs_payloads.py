@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from std_msgs.msg import String
 
 from pack_msgs_py.payloads import (
     Order,
@@ -18,11 +17,9 @@ from pack_msgs_py.payloads import (
     PlacementResult,
     SceneItemState,
     SceneState,
-    from_string_msg,
     parse_payload,
     payload_types,
     spec,
-    to_string_msg,
 )
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1] / "packages" / "pack_msgs_py"
@@ -80,13 +77,6 @@ def test_json_round_trip(payload: Payload) -> None:
     assert data["type"] == payload.TYPE and data["version"] == 1
     assert type(payload).from_json(text) == payload
     assert parse_payload(text) == payload
-
-
-@pytest.mark.parametrize("payload", SAMPLES, ids=lambda p: type(p).__name__)
-def test_string_msg_round_trip(payload: Payload) -> None:
-    msg = to_string_msg(payload)
-    assert isinstance(msg, String)
-    assert from_string_msg(msg, type(payload)) == payload
 
 
 def test_envelope_and_defaults() -> None:
@@ -268,15 +258,6 @@ def test_parse_payload_rejects_unknown_type() -> None:
         parse_payload('{"type": "pizza", "version": 1}')
     with pytest.raises(PayloadError, match=r"^payload: malformed JSON"):
         parse_payload("{")
-
-
-def test_from_string_msg_checks_the_message_and_payload_type() -> None:
-    with pytest.raises(PayloadError, match=r"^order: expected a std_msgs/String, got int$"):
-        from_string_msg(3, Order)
-    with pytest.raises(
-        PayloadError, match=r"^order\.type: expected 'order', got string 'placement_command'$"
-    ):
-        from_string_msg(to_string_msg(PlacementCommand(item="a", x=0.0, y=0.0)), Order)
 
 
 def test_new_payloads_take_a_few_lines() -> None:

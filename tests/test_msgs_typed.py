@@ -136,7 +136,8 @@ def test_every_payload_has_a_message() -> None:
     from pack_msgs_py.payloads import payload_types
 
     covered = {type(p) for p in SAMPLES}
-    assert covered == set(payload_types().values())
+    suite = {cls for cls in payload_types().values() if cls.__module__ == "pack_msgs_py.payloads"}
+    assert covered == suite
 
 
 def test_stamps_survive_both_ways() -> None:

@@ -15,7 +15,7 @@ tuple[X, ...], fixed tuple[X, Y, ...] and nested Payload classes. A new payload 
         sender: str = spec(non_empty=True)
         delay: float = 0.0
 
-This module imports no ROS package at import time (std_msgs only inside the String helpers).
+This module imports no ROS package.
 """
 
 from __future__ import annotations
@@ -26,10 +26,7 @@ import math
 import types
 import typing
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar, Self, TypeVar, Union, dataclass_transform
-
-if TYPE_CHECKING:
-    from std_msgs.msg import String
+from typing import Any, ClassVar, Self, TypeVar, Union, dataclass_transform
 
 __all__ = [
     "AffordancePrediction",
@@ -45,11 +42,9 @@ __all__ = [
     "ResetRequest",
     "SceneItemState",
     "SceneState",
-    "from_string_msg",
     "parse_payload",
     "payload_types",
     "spec",
-    "to_string_msg",
 ]
 
 P = TypeVar("P", bound="Payload")
@@ -325,21 +320,6 @@ def parse_payload(text: str | bytes) -> Payload:
             f"payload.type: unknown payload type {_describe(kind)} (known: {sorted(_REGISTRY)})"
         )
     return cls.from_dict(data)
-
-
-def to_string_msg(payload: Payload) -> String:
-    """Wrap a payload's JSON in a std_msgs/String for publishing."""
-    from std_msgs.msg import String
-
-    return String(data=payload.to_json())
-
-
-def from_string_msg(msg: Any, cls: type[P]) -> P:
-    """Validate a received std_msgs/String as payload class ``cls``."""
-    data = getattr(msg, "data", None)
-    if not isinstance(data, str):
-        raise PayloadError(f"{cls.TYPE}: expected a std_msgs/String, got {type(msg).__name__}")
-    return cls.from_json(data)
 
 
 # --- the suite's payloads ----------------------------------------------------------------------

@@ -115,9 +115,10 @@ def cloud_subscription_qos(
 
 
 def command_qos() -> QoSProfile:
-    """Reliable, volatile, keep all: for std_msgs/String command and result topics.
+    """Reliable, volatile, keep all: for result topics every one of which counts (packed items,
+    placement results).
 
-    Every command must arrive and be answered (reliable, and keep all: a burst of commands is
+    Every result must arrive (reliable, and keep all: a burst of commands is
     queued, never overwritten as a keep-last queue would), but a node that starts later must not
     act on an old one (volatile: no replay).
     """
