@@ -190,3 +190,31 @@ def _pack_order_prints_each_item_and_ctrl_c_cancels(cell_env: dict[str, str]) ->
         text=True,
     )
     assert missing.returncode == 2 and "no cell serves /nobody_here/pack/packer/pack_order" in missing.stdout
+
+
+def test_pack_cell_serve_keeps_the_cell_up_for_pack_order(cell_env: dict[str, str], tmp_path: Path) -> None:
+    """`pack_cell --serve` (no start-up order) packs what pack_order sends and stops on Ctrl-C."""
+    bindir = Path(sys.executable).parent
+    cell = subprocess.Popen(
+        [str(bindir / "pack_cell"), "--serve", "--report-dir", str(tmp_path / "served"), "--quiet"],
+        env=cell_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        done = subprocess.run(
+            [str(bindir / "pack_order"), "apple", "orange", "--order-id", "served", "--wait", "120"],
+            env=cell_env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert "order 'served' completed: 2/2 placed" in done.stdout, done.stdout
+        assert (tmp_path / "served" / "served" / "report.md").is_file()
+    finally:
+        cell.send_signal(signal.SIGINT)
+        out, _ = cell.communicate(timeout=60)
+    assert cell.returncode == 0, out
+    assert "serving orders on /pack/packer/pack_order" in out and "pack_cell: stopped" in out, out

@@ -11,10 +11,11 @@ to this terminal. Every launch argument is an option here (scene_source -> --sce
     pack_cell --order apple,lemon --report-dir out/cell
     pack_cell --checkpoint baseline --seed 3 --scene-items cracker_box,orange
     pack_cell --scene-source realsense_bag --bag-path box.bag --order apple
+    pack_cell --serve                           # no order: the cell waits for pack_order goals
 
-Exit status: 0 every item of the order was placed; 2 some were not; 3 a node died before the
-order was done (the message names it and says how it ended); 1 no report, a bad option, a timeout
-or an interrupt.
+Exit status: 0 every item of the order was placed (--serve: stopped with Ctrl-C); 2 some were not;
+3 a node died before the order was done (the message names it and says how it ended); 1 no
+report, a bad option, a timeout or an interrupt.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import yaml
 
 from pack_cell.config import CellConfig, CellConfigError, load_cell_config
 from pack_cell.launch_plan import NodeLaunch, cell_nodes
+from pack_msgs_py import PACK_ORDER_ACTION
 
 
 @dataclass
@@ -170,19 +172,26 @@ def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, CellC
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
     ap.add_argument("--timeout", type=float, default=900.0, help="give up after this many seconds")
     ap.add_argument("--quiet", action="store_true", help="only the packer's output on the terminal")
+    ap.add_argument(
+        "--serve",
+        action="store_true",
+        help="no start-up order: keep the cell up for orders sent with pack_order (Ctrl-C stops it)",
+    )
     return ap.parse_args(argv), config
 
 
 def plan(args: argparse.Namespace, config: CellConfig) -> list[NodeLaunch]:
-    """The launch plan for these options; the packer exits after the order, reports go to an
-    absolute folder (the nodes may run elsewhere)."""
+    """The launch plan for these options; the packer exits after the order (``--serve``: it has
+    none and waits for goals), reports go to an absolute folder (the nodes may run elsewhere)."""
     given = {a: getattr(args, a) for a in config.arguments if getattr(args, a) is not None}
     nodes = cell_nodes(config, given)
     for n in nodes:
         if n.executable == "packer_node":
             n.parameters.update(
-                exit_when_done=True, report_dir=str(Path(n.parameters["report_dir"]).resolve())
+                exit_when_done=not args.serve, report_dir=str(Path(n.parameters["report_dir"]).resolve())
             )
+            if args.serve:
+                n.parameters["order"] = []
     return nodes
 
 
@@ -212,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pack_cell: {exc}", file=sys.stderr)
         return 1
     packer_params = next(n for n in nodes_plan if n.executable == "packer_node").parameters
+    if args.serve:
+        return serve(args, nodes_plan, Path(packer_params["report_dir"]))
     if not packer_params["order"]:
         print("pack_cell: --order is empty", file=sys.stderr)
         return 1
@@ -224,20 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     report_dir = Path(packer_params["report_dir"])
     logs = report_dir / "logs"
-    params = write_params_file(logs / "cell_params.yaml", nodes_plan)
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if args.domain_id is not None:
-        env["ROS_DOMAIN_ID"] = str(args.domain_id)
-    procs = {
-        n.executable: NodeProcess(
-            n.executable.removesuffix("_node"),
-            node_command(n, params),
-            logs / f"{n.executable}.log",
-            echo=not args.quiet or n.executable == "packer_node",
-        )
-        for n in nodes_plan
-    }
+    procs, env = _processes(args, nodes_plan, logs)
     packer = procs.pop("packer_node")
     nodes = list(procs.values())
     t0 = time.monotonic()
@@ -276,6 +274,61 @@ def main(argv: list[str] | None = None) -> int:
         print("pack_cell: interrupted", file=sys.stderr)
     finally:
         for node in [packer] + nodes:
+            node.stop()
+    return status
+
+
+def _processes(
+    args: argparse.Namespace, nodes_plan: list[NodeLaunch], logs: Path
+) -> tuple[dict[str, NodeProcess], dict[str, str]]:
+    """The nodes' processes (not started yet), by executable, and their environment."""
+    params = write_params_file(logs / "cell_params.yaml", nodes_plan)
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    procs = {
+        n.executable: NodeProcess(
+            n.executable.removesuffix("_node"),
+            node_command(n, params),
+            logs / f"{n.executable}.log",
+            echo=not args.quiet or n.executable == "packer_node",
+        )
+        for n in nodes_plan
+    }
+    return procs, env
+
+
+def serve(args: argparse.Namespace, nodes_plan: list[NodeLaunch], report_dir: Path) -> int:
+    """Keep the cell up for orders sent as PackOrder goals until Ctrl-C (status 0) or until a node
+    ends by itself (NODE_DIED, naming it)."""
+    logs = report_dir / "logs"
+    procs, env = _processes(args, nodes_plan, logs)
+    namespace = next(n.namespace for n in nodes_plan if n.executable == "packer_node")
+    action = "/" + "/".join(s for s in (namespace.strip("/"), PACK_ORDER_ACTION) if s)
+    status = 0
+    try:
+        for node in procs.values():
+            node.start(env)
+        print(f"pack_cell: serving orders on {action} (pack_order apple lemon ...; Ctrl-C stops the cell)")
+        while True:
+            dead = [n for n in procs.values() if n.proc is not None and n.proc.poll() is not None]
+            if dead:
+                for n in dead:
+                    n.stop()
+                    code = n.proc.returncode if n.proc is not None else None
+                    print(
+                        f"pack_cell: {n.name} node {how_it_ended(code)}: {last_lines(n.log_path)}",
+                        file=sys.stderr,
+                    )
+                print(f"pack_cell: node logs in {logs}", file=sys.stderr)
+                status = NODE_DIED
+                break
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        print("pack_cell: stopped", file=sys.stderr)
+    finally:
+        for node in procs.values():
             node.stop()
     return status
 
