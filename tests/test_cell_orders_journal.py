@@ -156,3 +156,61 @@ def test_a_journal_that_is_only_a_torn_header_is_logged_and_starts_anew(tmp_path
     assert not journal.discard_torn_header() and journal.exists()
     journal.path.write_bytes(b"")  # killed before a byte of it was written
     assert journal.discard_torn_header() and not journal.exists()
+
+
+def test_a_drop_journalled_as_an_intent_is_found_in_the_box_or_placed_again(sim, tmp_path: Path) -> None:
+    """Item 4: a kill between a drop and its journal line left an item in the box that the journal
+    did not explain, and the resumed order refused the box. Each drop is journalled first (an
+    intent: index, name, x, y, yaw); on resume the twin, built from the rendered cloud with the
+    intent's release added, looks for the item: not dropped, it is not found (placed again);
+    dropped, it is found and journalled as packed, judged from the cloud, and the box passes."""
+    from pack_cell.order_journal import Intent, recovered_item
+    from pack_cell.twin import BoxTwin
+    from pack_msgs_py.payloads import PlacementCommand
+
+    logged: list[str] = []
+    journal = OrderJournal(tmp_path, logged.append)
+    journal.start(
+        {"order_id": "o", "items": ORDER, "reset": "no", "box_record": record_json(BoxRecord(), True)}
+    )
+    sim.reset(7, [], "semantic")
+    for k, (name, x, y, yaw) in enumerate(RELEASES[:2]):
+        assert sim.place(name, x, y, yaw).stable
+        journal.add_item(_item(k, name, x, y, yaw))
+    name, x, y, yaw = RELEASES[2]
+    journal.add_intent(2, PlacementCommand(item=name, x=x, y=y, yaw=yaw, request_id="o/2/1"))
+    state = journal.read()
+    assert state.pending_intent == Intent(2, name, x, y, yaw, "o/2/1") and state.next_index == 2
+
+    def with_intent() -> BoxTwin:
+        record = state.record()
+        record.release(name, x, y, yaw)
+        return _twin(sim, record)
+
+    assert recovered_item("o", state.pending_intent, with_intent(), sim.library, sim.world.box) is None
+    assert box_problem(_twin(sim, state.record()), True) == ""  # not dropped: the journal's box
+
+    assert sim.place(name, x, y, yaw).stable  # dropped, then killed before its record
+    assert "does not record" in box_problem(_twin(sim, state.record()), True)  # what was refused
+    twin = with_intent()
+    item = recovered_item("o", state.pending_intent, twin, sim.library, sim.world.box)
+    assert item is not None and item.placed and item.stable and (item.index, item.item) == (2, name)
+    assert (item.x, item.y, item.yaw, item.attempts) == (x, y, yaw, 1) and "recovered on resume" in item.error
+    assert math.dist(item.final_position[:2], (x, y)) < 0.02 and item.clause and item.md is not None
+    assert box_problem(twin, True) == ""
+    journal.add_item(item)
+    again = journal.read()
+    assert (
+        again.pending_intent is None
+        and again.next_index == 3
+        and box_problem(_twin(sim, again.record()), True) == ""
+    )
+
+    with open(journal.path, "a") as fh:  # an intent for an item the order does not have there
+        fh.write(
+            json.dumps({"type": "intent", "index": 3, "item": "durian", "x": 0, "y": 0, "yaw": 0}) + "\n"
+        )
+    assert journal.read().pending_intent is None
+    assert any("line 6: item 'durian' at index 3 is not the order's, ignored" in line for line in logged), (
+        logged
+    )

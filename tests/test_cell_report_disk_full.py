@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from pack_cell.bringup import NodeProcess
 
 pytestmark = pytest.mark.dds
-DDS_DOMAIN_ID = 1 + os.getpid() % 9  # 1..9: below every other DDS test file's domains
+DDS_DOMAIN_ID = 1 + os.getpid() % 4  # 1..4 (test_cell_intent_dds: 5..9; the others: 10 and up)
 pytest_plugins = ("cell_helpers",)  # the cell, cell_env and listener fixtures, on DDS_DOMAIN_ID
 
 WAIT_S = 240.0  # an item, a packer's start-up or an answer, on a loaded two-core machine

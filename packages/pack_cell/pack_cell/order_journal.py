@@ -2,9 +2,17 @@
 
 ``<report folder>/journal.jsonl`` holds one JSON object per line, each written, flushed and
 fsync'd before the packer moves on: first the order (its items, the reset, the simulator's
-generation, the cell's record of the box it starts from), then one ``packed_item`` per item, then
-``finished``. The report is rendered from it; a packer killed at any point leaves every finished
-item here, and a restarted packer resumes the order from it.
+generation, the cell's record of the box it starts from), then per item an ``intent`` before each
+drop (write-ahead: the item index, the name and the commanded x, y, yaw) and its ``packed_item``,
+then ``finished``. The report is rendered from it; a packer killed at any point leaves every
+finished item here, and a restarted packer resumes the order from it.
+
+A kill between a drop and its ``packed_item`` leaves an intent with no result, and the item may be
+in the box. The resumed order reconciles it from the scene cloud, never the simulator's state
+(``recovered_item``): the twin, built from the cloud and the journal's record with the intent's
+release added, looks for the item where the command would have left it; found (it fits the cloud
+at least ``MIN_FITNESS``), it is journalled as packed, judged where the twin located it; not
+found, it was never dropped (or was taken out again) and is placed again.
 
 A kill mid-write leaves a last line without its newline: a fragment. Reading logs every damaged
 line (the file and the line number) and ignores it; the next append first cuts a fragment off, so
@@ -18,17 +26,20 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pack_cell.box_record import BoxRecord, Release
-from pack_msgs_py.payloads import PackedItem, PayloadError
+from pack_msgs_py.box import BoxSpec
+from pack_msgs_py.payloads import PackedItem, PayloadError, PlacementCommand
 
 if TYPE_CHECKING:
     from pack_cell.twin import BoxTwin
+    from pack_sim.assets.item_library import ItemLibrary
 
 JOURNAL = "journal.jsonl"
 ECHO_CHARS = 80
@@ -44,6 +55,43 @@ def clip(text: str, limit: int) -> str:
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
+@dataclass(frozen=True)
+class Intent:
+    """A drop the packer commanded, journalled before it (write-ahead): the order's item ``index``,
+    its name and the commanded pose (box frame, the command's x, y and yaw)."""
+
+    index: int
+    item: str
+    x: float
+    y: float
+    yaw: float
+    request_id: str = ""
+
+    @property
+    def attempt(self) -> int:
+        """Which attempt at the item it was (the request id's last part, ``order/index/attempt``)."""
+        last = self.request_id.rsplit("/", 1)[-1]
+        return int(last) if last.isdigit() and int(last) > 0 else 1
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> Intent:
+        """From its journal record; ValueError naming what is wrong."""
+        try:
+            intent = cls(
+                int(record["index"]),
+                str(record["item"]),
+                float(record["x"]),
+                float(record["y"]),
+                float(record["yaw"]),
+                str(record.get("request_id", "")),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"a bad intent record: {exc!r}") from exc
+        if not all(math.isfinite(v) for v in (intent.x, intent.y, intent.yaw)):
+            raise ValueError("a bad intent record: its pose is not finite")
+        return intent
+
+
 @dataclass
 class JournalState:
     """What a journal says about its order: its header and the items it holds, by index."""
@@ -52,6 +100,7 @@ class JournalState:
     items: list[PackedItem] = field(default_factory=list)  # in index order, one per index
     finished: bool = False
     damaged: list[str] = field(default_factory=list)  # why each ignored line was ignored
+    pending_intent: Intent | None = None  # the last commanded drop with no result line
 
     @property
     def order(self) -> tuple[str, ...]:
@@ -141,6 +190,20 @@ class OrderJournal:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._append({"type": "order", **header})
 
+    def add_intent(self, index: int, command: PlacementCommand) -> None:
+        """Before a drop: the commanded placement of the order's item ``index`` (write-ahead)."""
+        self._append(
+            {
+                "type": "intent",
+                "index": index,
+                "item": command.item,
+                "x": command.x,
+                "y": command.y,
+                "yaw": command.yaw,
+                "request_id": command.request_id,
+            }
+        )
+
     def add_item(self, item: PackedItem) -> None:
         self._append({"type": "packed_item", **item.to_dict()})
 
@@ -203,8 +266,18 @@ class OrderJournal:
         header = {k: v for k, v in records[0][1].items() if k != "type"}
         state = JournalState(header, damaged=damaged)
         by_index: dict[int, PackedItem] = {}
+        intents: list[Intent] = []
         for number, r in records[1:]:
-            if r.get("type") == "packed_item":
+            if r.get("type") == "intent":
+                try:
+                    intent = Intent.from_record(r)
+                    if not 0 <= intent.index < len(state.order) or intent.item != state.order[intent.index]:
+                        raise ValueError(f"item {intent.item!r} at index {intent.index} is not the order's")
+                except ValueError as exc:
+                    self.log(f"{self.path} line {number}: {clip(str(exc), ECHO_CHARS)}, ignored")
+                    continue
+                intents.append(intent)
+            elif r.get("type") == "packed_item":
                 item = self._item(number, r)
                 if not 0 <= item.index < len(state.order):
                     raise JournalError(
@@ -218,6 +291,8 @@ class OrderJournal:
             elif r.get("type") == "finished":
                 state.finished = True
         state.items = [by_index[k] for k in sorted(by_index)]
+        pending = [i for i in intents if i.index not in by_index]
+        state.pending_intent = pending[-1] if pending and not state.finished else None
         return state
 
     def _item(self, number: int, record: dict[str, Any]) -> PackedItem:
@@ -259,3 +334,58 @@ def box_problem(twin: BoxTwin, record_complete: bool) -> str:
             f"(at most {MAX_UNKNOWN_COLUMNS})"
         )
     return "; ".join(problems)
+
+
+def recovered_item(
+    order_id: str, intent: Intent, twin: BoxTwin, library: ItemLibrary, box: BoxSpec
+) -> PackedItem | None:
+    """The intent's item as packed if the twin found it in the box, else None (place it again).
+
+    ``twin`` is built from the scene cloud and the journal's record with the intent's release
+    added last. The item is found where it fits the cloud at least MIN_FITNESS, where the twin let
+    it come to rest from the command or, rolled away, among what nothing else explains; one the
+    twin could only keep where it was (``covered``: an item on it, which nothing released after it
+    can be) is not found. Found, it is judged where the twin located it, by the rule and MS / MD
+    against the twin's other items, like every placement (``judgement.judge_placement``); its
+    ``error`` notes that it was recovered."""
+    from pack_cell.judgement import judge_placement
+    from pack_cell.placement_loop import failed_item
+    from pack_sim.plausibility import expected_rest
+
+    loc = twin.located[-1] if twin.located else None  # the record's last release: the intent's
+    if loc is None or loc.name != intent.item or loc.how == "covered" or loc.fitness < MIN_FITNESS:
+        return None
+    spec = library.spec(intent.item)
+    scene = [s for s in twin.scene_items if s.instance != loc.instance]
+    pose = loc.pose
+    rest = expected_rest(spec.size, (pose.x, pose.y), pose.yaw, scene, box)
+    outcome = {
+        "final_position": (pose.x, pose.y, pose.z),
+        "final_quaternion_wxyz": (math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2)),
+        "support": rest.supports[0],
+        "supports": rest.supports,
+        "touching": rest.touching,
+        "stable": True,
+    }
+    j = judge_placement(spec, (intent.x, intent.y), outcome, scene, box)
+    note = (
+        f"recovered on resume: dropped before a kill, found in the scene cloud (fitness "
+        f"{loc.fitness:.2f}, {'where commanded' if loc.how == 'release' else 'moved from where commanded'})"
+    )
+    base = failed_item(order_id, intent.index, spec, note, 0.0)
+    return replace(
+        base,
+        placed=True,
+        x=intent.x,
+        y=intent.y,
+        z=float(pose.z),
+        yaw=intent.yaw,
+        attempts=intent.attempt,
+        stable=True,
+        ms=j.distances.ms,
+        md=j.distances.md,
+        ms_lt_md=j.distances.ms_lt_md,
+        plausible=j.plausible,
+        clause=j.clause,
+        final_position=(float(pose.x), float(pose.y), float(pose.z)),
+    )

@@ -55,7 +55,15 @@ from sensor_msgs.msg import PointCloud2
 
 from pack_affordance.inference.heatmap import Heatmap
 from pack_cell.box_record import BoxRecord
-from pack_cell.order_journal import JournalError, JournalState, OrderJournal, box_problem, clip, record_json
+from pack_cell.order_journal import (
+    JournalError,
+    JournalState,
+    OrderJournal,
+    box_problem,
+    clip,
+    record_json,
+    recovered_item,
+)
 from pack_cell.order_report import ReportFolder, describe_item
 from pack_cell.placement_loop import (
     RETRIES,
@@ -310,6 +318,7 @@ class PackerNode(Node):
         self._step_heatmap: PointCloud2 | None = None
         # the order being packed (id, report folder, items so far), for the result of an abort
         self._packing: tuple[str, Path, list[PackedItem]] | None = None
+        self._before_drop: Callable[[PlacementCommand], None] | None = None  # journals the intent
 
         self.present_client = self.create_client(Present, PRESENT_SERVICE)
         self.place_client = self.create_client(Place, PLACE_SERVICE)
@@ -589,6 +598,10 @@ class PackerNode(Node):
                 return self._refuse(
                     order_id, f"order id {order_id!r} was used before (see {folder}): give the order a new id"
                 )
+            if previous.pending_intent is not None and not self._sim_restarted(
+                previous.header.get("generation", "")
+            ):
+                previous, record = self._reconcile_intent(order_id, journal, previous, record)
             header, start = previous.header, previous.next_index
             if not self._sim_restarted(header.get("generation", "")) and (
                 why := self._box_differs(order_id, previous, record)
@@ -635,7 +648,11 @@ class PackerNode(Node):
         def place(index: int, name: str) -> PackedItem:
             if index in later:  # packed before the order was cut short: in the box and the journal
                 return later[index]
-            item, heatmap = self.pack_item(order_id, index, name)
+            self._before_drop = lambda command: journal.add_intent(index, command)  # write-ahead
+            try:
+                item, heatmap = self.pack_item(order_id, index, name)
+            finally:
+                self._before_drop = None
             if heatmap is not None:
                 heatmaps.append((index, name, heatmap))
             if (why := restarted()) and item.placed:  # it went into a box that is no longer this order's
@@ -760,16 +777,8 @@ class PackerNode(Node):
         the journal recorded (``order_journal.box_problem``)."""
         if self._box_order not in (None, order_id):
             return f"this packer has reset or packed the box for order {clip(self._box_order, 60)!r} since"
-
-        def current() -> PointCloud2 | None:
-            msg, state = self.scene_cloud, self.state
-            if msg is None or state is None:
-                return None
-            return msg if stamp_seconds(msg.header.stamp) >= state.stamp - STAMP_TOLERANCE_S else None
-
         try:
-            msg = self._wait(current, self.cfg["state_timeout_s"], "the scene cloud of the box")
-            twin = BoxTwin.build(msg_to_cloud(msg).xyz, record, self.library, self.box)
+            twin = BoxTwin.build(self._current_scene_xyz(), record, self.library, self.box)
         except WaitTimeout as exc:
             if self._stopping:
                 raise
@@ -780,6 +789,52 @@ class PackerNode(Node):
         if not problem and self._verifier() is not None:  # the first item's twin refines from here
             self.twin_verifier.last_twin = twin
         return problem
+
+    def _current_scene_xyz(self) -> np.ndarray:
+        """The scene cloud of the box as it is now (not older than the latest scene state)."""
+
+        def current() -> PointCloud2 | None:
+            msg, state = self.scene_cloud, self.state
+            if msg is None or state is None:
+                return None
+            return msg if stamp_seconds(msg.header.stamp) >= state.stamp - STAMP_TOLERANCE_S else None
+
+        return msg_to_cloud(
+            self._wait(current, self.cfg["state_timeout_s"], "the scene cloud of the box")
+        ).xyz
+
+    def _reconcile_intent(
+        self, order_id: str, journal: OrderJournal, previous: JournalState, record: BoxRecord
+    ) -> tuple[JournalState, BoxRecord]:
+        """A drop journalled as an intent with no result (killed between the drop and its record):
+        the item found in the scene cloud where the twin looks for it is journalled as packed; not
+        found, it is placed again (``order_journal.recovered_item``). Only when this packer has not
+        reset or packed the box for another order since (then the resume is refused anyway)."""
+        intent = previous.pending_intent
+        assert intent is not None
+        if self._box_order not in (None, order_id):
+            return previous, record
+        with_intent = BoxRecord(record.reset_items, [*record.releases])
+        with_intent.release(intent.item, intent.x, intent.y, intent.yaw)
+        what = (
+            f"order {order_id}: item {intent.index + 1} ({intent.item}) was commanded to "
+            f"({intent.x:+.3f}, {intent.y:+.3f}) before the packer stopped"
+        )
+        try:
+            twin = BoxTwin.build(self._current_scene_xyz(), with_intent, self.library, self.box)
+        except (WaitTimeout, CloudFormatError, ValueError) as exc:
+            if self._stopping:
+                raise
+            self.get_logger().warning(f"{what}; cannot look for it: {exc}")
+            return previous, record  # the box check that follows refuses a box it cannot read
+        item = recovered_item(order_id, intent, twin, self.library, self.box)
+        if item is None:
+            self.get_logger().warning(f"{what}; not in the box: placing it again")
+            return previous, record
+        self.get_logger().warning(f"{what}; {item.error}: journalled as packed")
+        journal.add_item(item)
+        previous = journal.read()
+        return previous, previous.record()
 
     def _sim_restarted(self, generation: str) -> str:
         state = self.state
@@ -904,7 +959,10 @@ class PackerNode(Node):
         raise PlacementFailed(f"no prediction from affordance_node after {attempts} attempt(s)")
 
     def place(self, command: PlacementCommand) -> PlacementResult:
-        """Command the drop and wait for its result (and, if the item stays, the new scene state)."""
+        """Command the drop and wait for its result (and, if the item stays, the new scene state);
+        the command is journalled first (the intent: a kill before its result leaves it there)."""
+        if self._before_drop is not None:
+            self._before_drop(command)
         t_command = self._now()
         try:
             answer = self._call(
