@@ -29,6 +29,7 @@ from pack_interfaces.srv import Place, Present, Reset
 from std_msgs.msg import Header
 
 from .names import BOX_FRAME
+from .node_support import stamp_seconds as time_to_seconds  # a Time as float seconds
 from .payloads import (
     AffordancePrediction,
     ItemRequest,
@@ -60,11 +61,6 @@ def seconds_to_time(seconds: float) -> Time:
     if nanosec >= 1_000_000_000:
         whole, nanosec = whole + 1, nanosec - 1_000_000_000
     return Time(sec=int(whole), nanosec=int(nanosec))
-
-
-def time_to_seconds(stamp: Time) -> float:
-    """A Time as float seconds (how the payloads carry stamps)."""
-    return int(stamp.sec) + int(stamp.nanosec) * 1e-9
 
 
 def _point(xyz: tuple[float, float, float]) -> Point:
