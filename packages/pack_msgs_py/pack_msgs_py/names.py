@@ -20,6 +20,7 @@ __all__ = [
     "HEATMAP_TOPIC",
     "ITEM_CLOUD_TOPIC",
     "ITEM_FRAME",
+    "MARKERS_TOPIC",
     "PACK_ORDER_ACTION",
     "PACK_ITEM_RESULT_TOPIC",
     "PACK_RESULT_TOPIC",
@@ -66,6 +67,10 @@ PACK_ITEM_RESULT_TOPIC = "pack/packer/item_result"
 
 PACK_RESULT_TOPIC = "pack/packer/result"
 """pack_interfaces/OrderResult: the packer's summary of a whole order; latched."""
+
+MARKERS_TOPIC = "pack/packer/markers"
+"""visualization_msgs/MarkerArray of the box as the packer knows it (walls, the items it recorded,
+the current item's candidates), for RViz and Foxglove; each array replaces the last; latched."""
 
 # --- services and actions -----------------------------------------------------------------
 
