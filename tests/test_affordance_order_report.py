@@ -96,3 +96,15 @@ def test_packed_box_figure_is_written(tmp_path: Path) -> None:
     ]
     path = save_packed_box_png(tmp_path / "box.png", xyz, None, state, ITEMS)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_legend_says_what_n_a_means_and_what_the_rule_decided_on(tmp_path: Path) -> None:
+    """A soft item on the floor with only hard boxes in the box reads MS n.a., MD to the box, and
+    the rule's far_from_other (issue 37: it read "MS 0.131, MD n.a." beside that verdict, the
+    special case counting the box as its class); the legend says what n.a. means for each clause
+    and where the special case holds."""
+    row = _item(1, "apple", False, md=0.131, plausible=False, clause="far_from_other")
+    text = write_order_report(tmp_path / "r", "o", ["sugar_box", "apple"], [ITEMS[0], row], {}).read_text()
+    assert "| n.a. | 0.131 | n.a. | no | far_from_other |" in text
+    assert "MS n.a.: the first of its class" in text and "clause far_from_other" in text
+    assert "both n.a.: an empty box" in text and "only where it came to rest on one" in text

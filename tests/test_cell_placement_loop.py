@@ -3,8 +3,6 @@ one judgement the packer node and the evaluation share."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from pack_affordance.inference.defaults import PlacementSettings
@@ -42,9 +40,13 @@ def test_an_order_is_packed_and_every_item_judged(sim, predictor) -> None:
     assert len(sim.item_states()) == 3
     first, second, third = items
     assert first.ms is None and first.md is None and first.clause in ("corner", "support", "on_item")
-    # apple (soft) with only the sugar box (hard stackable) in the box: thesis 3.3's special case
-    # counts the sugar box as the apple's own class, so MS is defined and MD is n.a.
-    assert second.ms is not None and second.md is None
+    # apple (soft) with only the sugar box (hard stackable) in the box: on the sugar box thesis
+    # 3.3's special case counts it as the apple's class (MS defined, MD n.a.); on the floor it is
+    # the other class, as for the rule (MS n.a., MD defined, clause far_from_other)
+    if second.clause == "on_item":
+        assert second.ms is not None and second.md is None
+    else:
+        assert second.ms is None and second.md is not None and second.clause == "far_from_other"
     assert third.ms is not None and third.md is not None and third.ms_lt_md == (third.ms < third.md)
     for item, step in results:
         assert step is not None and 1 <= item.attempts <= 2 and 0 <= item.score <= 1
@@ -86,15 +88,30 @@ def _result(x: float, y: float, support: str = "floor") -> dict:
     ).to_dict()
 
 
-def test_judgement_uses_the_special_case_and_na_for_an_absent_class(sim) -> None:
+def test_the_metric_counts_the_classes_as_the_rule_does(sim) -> None:
+    """Issue 37: a soft apple on the floor beside the only item, a hard stackable sugar box, read
+    "MS 0.100, MD n.a." (the special case counted the box as the apple's class) beside the rule's
+    far_from_other, "too close to the other class". The special case (thesis 3.3: "MD is invalid
+    because the apple can be placed on top") holds where the apple rests on the box; on the floor
+    the box is the other class, for the metric as for the rule. n.a. where a class is absent."""
     sugar = SceneItem("sugar_box", "sugar_box_0", True, True, (0.1, 0.1, 0.0), (0.17, 0.09, 0.04))
     bleach = SceneItem("bleach_cleanser", "b_0", True, False, (-0.1, 0.1, 0.0), (0.1, 0.07, 0.25))
-    apple = get_item("apple")
-    j = judge_placement(apple, (0.1, 0.0), _result(0.1, 0.0), [sugar], sim.world.box)
-    assert j.distances.special_case and j.distances.ms == pytest.approx(0.1) and j.distances.md is None
-    j = judge_placement(apple, (0.1, 0.0), _result(0.1, 0.0), [sugar, bleach], sim.world.box)
-    assert j.distances.md == pytest.approx(math.hypot(0.2, 0.1))  # bleach: hard, not stackable
-    j = judge_placement(get_item("chips_can"), (0.0, 0.0), _result(0.0, 0.0), [], sim.world.box)
+    apple, box = get_item("apple"), sim.world.box
+    j = judge_placement(apple, (0.1, 0.0), _result(0.1, 0.0), [sugar], box)
+    assert not j.distances.special_case and j.distances.ms is None and j.distances.md == pytest.approx(0.1)
+    assert j.clause == "far_from_other" and not j.plausible
+    j = judge_placement(apple, (0.1, 0.0), _result(0.1, 0.0), [sugar, bleach], box)
+    assert j.distances.ms is None and j.distances.md == pytest.approx(0.1)  # the sugar box, nearer
+    on_top = _result(0.1, 0.1, "sugar_box_0")
+    j = judge_placement(apple, (0.1, 0.1), on_top, [sugar, bleach], box)
+    assert j.distances.special_case and j.distances.ms == pytest.approx(0.0)
+    assert j.distances.md == pytest.approx(0.2) and j.distances.ms_lt_md  # bleach: hard, not stackable
+    assert j.clause == "on_item" and j.plausible
+    j = judge_placement(apple, (0.1, 0.1), on_top, [sugar], box)
+    assert j.distances.ms == pytest.approx(0.0) and j.distances.md is None  # all hard stackable: n.a.
+    j = judge_placement(get_item("orange"), (-0.1, 0.1), _result(-0.1, 0.1, "b_0"), [sugar, bleach], box)
+    assert not j.distances.special_case and not j.plausible  # on the bleach bottle: not stackable
+    j = judge_placement(get_item("chips_can"), (0.0, 0.0), _result(0.0, 0.0), [], box)
     assert j.distances.ms is None and j.distances.md is None and j.distances.ms_lt_md is None
 
 

@@ -17,7 +17,7 @@ from pack_cell.evaluation.statistics import (
     mean_sd,
     wilson_interval,
 )
-from pack_sim.plausibility import SceneItem, ms_md
+from pack_sim.plausibility import SceneItem, ms_md, special_case_applies
 
 
 def item(name: str, hard: bool, x: float, y: float, stackable: bool = False) -> SceneItem:
@@ -56,6 +56,22 @@ def test_soft_item_counts_hard_stackable_items_as_its_own_class() -> None:
     # Hard acting items are not affected by stackability.
     d = ms_md((-0.1, -0.05), True, [SUGAR, APPLE], special_case=True)
     assert not d.special_case and d.ms == pytest.approx(0.05) and d.md == pytest.approx(0.15)
+
+
+def test_the_special_case_holds_where_a_soft_item_rests_on_a_hard_stackable_item() -> None:
+    """Thesis 3.3's reason ("it can be placed on top") and the rule agree there; on the floor beside
+    the sugar box, the box is the other class (issue 37: the report read MD n.a. beside the rule's
+    "too close to the other class")."""
+    assert special_case_applies(False, (SUGAR.instance,), [SUGAR, APPLE])
+    assert special_case_applies(False, ("floor", SUGAR.instance), [SUGAR, APPLE])
+    assert not special_case_applies(False, ("floor",), [SUGAR, APPLE])
+    assert not special_case_applies(False, (CHIPS.instance,), [CHIPS, SUGAR])  # not stackable
+    assert not special_case_applies(True, (SUGAR.instance,), [SUGAR])  # a hard item: strict
+    on_top = SceneItem("orange", "orange#0", False, False, (-0.1, -0.1, 0.07), (0.07, 0.07, 0.07))
+    beside = SceneItem("orange", "orange#1", False, False, (-0.1, 0.0, 0.0), (0.07, 0.07, 0.07))
+    top, floor = after_all_ms_md([SUGAR, on_top])[1], after_all_ms_md([SUGAR, beside])[1]
+    assert top.special_case and top.ms == pytest.approx(0.0) and top.md is None
+    assert not floor.special_case and floor.ms is None and floor.md == pytest.approx(0.1)
 
 
 def test_after_all_placed_distances_exclude_the_item_itself() -> None:

@@ -93,10 +93,16 @@ def test_results_are_finite_and_recomputable(report: Path) -> None:
     ]
     assert len(rows) > 40
     for row in rows:
-        # Eq. 3.1-3.2 by hand, with thesis 3.3's special case: for a soft item with a hard
-        # stackable item in the box, hard stackable items count as its own class.
-        special = not row["hard"] and any(s["hard"] and s["stackable"] for s in row["scene"])
-        assert row["special_case"] == special
+        # Eq. 3.1-3.2 by hand, with thesis 3.3's special case where a soft item rests on a hard
+        # stackable item (hard stackable items count as its class there); on the floor the strict
+        # classes the rule judges by. A row keeps only the main support: it may rest on more.
+        support = row["support"].rsplit("#", 1)[0]
+        on_one = any(s["name"] == support and s["hard"] and s["stackable"] for s in row["scene"])
+        if not row["hard"] and on_one:
+            assert row["special_case"]
+        if row["hard"] or row["clause"] in ("corner", "near_same", "far_from_other"):
+            assert not row["special_case"]
+        special = row["special_case"]
         same = [s for s in row["scene"] if s["hard"] == row["hard"] or (special and s["stackable"])]
         other = [s for s in row["scene"] if s not in same]
         for got, group in ((row["ms"], same), (row["md"], other)):

@@ -80,10 +80,16 @@ def markdown_report(order_id: str, order: Sequence[str], items: Sequence[PackedI
         + f"packed {s['placed']} of {s['items']} items in {meta.get('seconds', float('nan')):.1f} s.",
         "",
         "MS / MD (thesis eq. 3.1-3.2): xy distance (m) from the predicted position to the nearest centre "
-        "of an item of the same / the other class already in the box; n.a. where the box holds none. "
-        "Plausible: the training data's rule, judged where the item came to rest. Twin: the "
-        "candidates the physics twin of the box checked before the drop, the rank of the one executed "
-        "and the twin's verdict on it (beside it, stable / plausible: the real drop's).",
+        "of an item of the same / the other hard-soft class already in the box, the classes the rule "
+        "judges by; n.a. where the box holds no item of that class (MS n.a.: the first of its class, "
+        "which the rule wants far from the other class, clause far_from_other; both n.a.: an empty box, "
+        "clause corner). Hard stackable items count as a soft item's class only where it came to rest "
+        "on one (thesis 3.3's special case; the rule allows it, clause on_item); beside one on the floor "
+        "they are the other class. MS < MD is the thesis's test (eq. 3.3); the rule asks more of a place "
+        "on the floor: beside its class (near_same) and 2 cm clear of the other class. Plausible: the "
+        "training data's rule, judged where the item came to rest; clause: the rule's clause that "
+        "decided. Twin: the candidates the physics twin of the box checked before the drop, the rank of "
+        "the one executed and the twin's verdict on it (beside it, stable / plausible: the real drop's).",
         "",
         "| # | item | class | x | y | yaw (deg) | score | attempts | twin | stable | MS | MD | MS < MD "
         "| plausible | clause | predict (s) | total (s) | note |",

@@ -26,6 +26,13 @@ stackable/nonstackable labels):
 
 MS/MD are between xy centres in the box frame, as in the thesis's metric (eq. 3.1-3.2, unchanged);
 the clearance is between footprint rectangles.
+
+The metric's special case (thesis 3.3: "MD is invalid because the apple can be placed on top of
+the two hard stackable items", so hard stackable items count as the soft item's class) holds where
+its reason does and the rule agrees: for a soft item resting on a hard stackable item (clause 2).
+On the floor, the rule keeps a soft item apart from every hard item, stackable or not, and MS / MD
+are by the strict classes the rule's clauses 4-5 judge: a soft item on the floor beside a cracker
+box is near the other class, not its own (``special_case_applies``).
 """
 
 from __future__ import annotations
@@ -130,7 +137,8 @@ class Verdict:
 
 @dataclass(frozen=True)
 class Distances:
-    """MS / MD of one position (thesis eq. 3.1-3.2); None ('n.a.') where the box holds no such item."""
+    """MS / MD of one position (thesis eq. 3.1-3.2); None ('n.a.') where the box holds no such item
+    (of the class as counted: with the special case, hard stackable items are the soft item's)."""
 
     ms: float | None
     md: float | None
@@ -142,6 +150,17 @@ class Distances:
         return None if self.ms is None or self.md is None else self.ms < self.md
 
 
+def special_case_applies(hard: bool, supports: Sequence[str], scene: Sequence[SceneItem]) -> bool:
+    """Whether thesis 3.3's special case holds for an acting item (``hard``) that rests on
+    ``supports`` (instance names, 'floor'...): a soft item resting on a hard stackable item of
+    ``scene``, where the thesis's reason ("it can be placed on top") holds and the rule allows it.
+    A soft item on the floor beside one does not: the rule counts it as the other class there."""
+    if hard:
+        return False
+    by_instance = {s.instance: s for s in scene}
+    return any((b := by_instance.get(name)) is not None and b.hard and b.stackable for name in supports)
+
+
 def nearest_of_each_class(
     xy: Sequence[float], hard: bool, scene: Sequence[SceneItem], special_case: bool = False
 ) -> tuple[SceneItem | None, SceneItem | None, bool]:
@@ -149,7 +168,9 @@ def nearest_of_each_class(
 
     ``special_case`` is thesis 3.3: a soft item may go on hard stackable items, so for a soft
     acting item those count as its own class (with only stackable hard items in the box, the
-    thesis counts "all scene objects as the same class", and MD becomes n.a.).
+    thesis counts "all scene objects as the same class", and MD becomes n.a.). Pass it where the
+    item rests on one (``special_case_applies``); it applies only to a soft item with a hard
+    stackable item in the box.
     """
     p = np.asarray(xy[:2], dtype=float)
     special = special_case and not hard and any(s.hard and s.stackable for s in scene)
@@ -172,7 +193,8 @@ def ms_md(
     the other hard-soft class (thesis eq. 3.1-3.2); None where the box holds no item of that class.
 
     The one implementation of the metric: the rule (strict classes), the packer and the
-    evaluation (``special_case=True``, see ``nearest_of_each_class``) all call it.
+    evaluation (``special_case`` where the item rests on a hard stackable item, see
+    ``special_case_applies``) all call it.
     """
     same, other, special = nearest_of_each_class(xy, hard, scene, special_case)
 

@@ -41,7 +41,9 @@ def save_placement_png(
         if p.heatmap is not None:
             draw_affordance(fig, ax, p.heatmap, size=1.5)
         draw_items(ax, p.scene_before)
-        same, other, special = nearest_of_each_class(p.xy, p.hard, p.scene_before, special_case=True)
+        same, other, special = nearest_of_each_class(
+            p.xy, p.hard, p.scene_before, special_case=p.distances.special_case
+        )
         for target, colour in ((same, SOFT), (other, HARD)):  # MS green, MD red
             if target is not None:
                 ax.annotate(

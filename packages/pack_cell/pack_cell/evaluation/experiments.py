@@ -29,7 +29,7 @@ from pack_cell.evaluation.statistics import (
 from pack_cell.placement_loop import pack_order
 from pack_msgs_py.sensing import ITEM_POINTS
 from pack_sim.packing_sim import PackingSim
-from pack_sim.plausibility import Distances, SceneItem, ms_md
+from pack_sim.plausibility import Distances, SceneItem, expected_rest, ms_md, special_case_applies
 
 
 @dataclass
@@ -120,7 +120,7 @@ def _case_summary(placements: list[Placement]) -> dict:
         "stable": sum(p.stable for p in placements),
         "plausible": sum(p.plausible for p in placements),
         "n": len(placements),
-        "special_case": placements[0].distances.special_case,
+        "special_case": sum(p.distances.special_case for p in placements),  # placements on hard stackables
         "placements": [p.row() for p in placements],
     }
 
@@ -136,8 +136,9 @@ def single_items(ev: Evaluation, novel: bool) -> Section:
         "Novel items (thesis 3.4)" if novel else "Single known items (thesis 3.3)",
         f"Each case: the acting item placed at the best point of each model in {repeats} scenes with "
         "the same items (scene seeds 0.., so the items lie differently each time); MS/MD of the "
-        "predicted position (eq. 3.1-3.2; * = the special case of a soft item with hard stackable "
-        "items, counted as its own class). 'first' is the first scene, shown in the figure."
+        "predicted position (eq. 3.1-3.2; * = some placements of the soft acting item came to rest on "
+        "a hard stackable item: thesis 3.3's special case counts those as its class there; on the "
+        "floor the classes are strict, as the rule's). 'first' is the first scene, shown in the figure."
         + (" The acting items were never seen in training." if novel else ""),
     )
     for case in cases:
@@ -152,7 +153,7 @@ def single_items(ev: Evaluation, novel: bool) -> Section:
         section.figures.append(ev.rel(figure))
         summaries = {m: _case_summary(ps) for m, ps in by_model.items()}
         section.results[case.item] = {"scene": list(case.scene), "models": summaries}
-        star = " *" if summaries["developed"]["special_case"] else ""
+        star = " *" if any(s["special_case"] for s in summaries.values()) else ""
         rows = []
         for model, s in summaries.items():
             rows.append([model, "first", fmt(s["first"]["ms"]), fmt(s["first"]["md"]), "", ""])
@@ -186,7 +187,7 @@ def single_items(ev: Evaluation, novel: bool) -> Section:
                 f"{pct(b['ms_lt_md'], b['defined'])} of the baseline's"
             )
         else:
-            verdict = "MD n.a. (every scene item counts as its class: the special case)"
+            verdict = "MD n.a. (the special case: resting on hard stackable items, which count as its class)"
         section.findings.append(
             f"{case.item}: {verdict}; mean MS {fmt(d['ms_mean'])} m (developed) vs {fmt(b['ms_mean'])} m "
             f"(baseline); plausible {pct(d['plausible'], d['n'])} vs {pct(b['plausible'], b['n'])}."
@@ -264,14 +265,18 @@ def real_data(ev: Evaluation, recordings: Sequence[tuple[Path, str]] = ()) -> Se
     for k, case in enumerate(tqdm(cases, desc="real", leave=False)):
         rec = record_scene(ev, k, case, rec_dir)
         item = ev.sim.item_cloud(case.item, ITEM_POINTS)
-        hard = ev.sim.library.spec(case.item).hard
+        spec = ev.sim.library.spec(case.item)
+        hard = spec.hard
         result = {"item": case.item, "scene": list(case.scene), "bag": ev.rel(rec.bag), "models": {}}
         for model, placer in ev.models.items():
             for source, (xyz, rgb) in (("recording", rec.recorded), ("clean", rec.clean)):
                 heatmap = placer.predictor.predict(
                     xyz, rgb, item.xyz, item.rgb, placer.settings.yaws, seed=ev.seed
                 )
-                d = ms_md(heatmap.best_xyz[:2], hard, rec.scene, special_case=True)
+                best_xy = heatmap.best_xyz[:2]
+                rest = expected_rest(spec.size, best_xy, heatmap.best_yaw, rec.scene, ev.sim.world.box)
+                special = special_case_applies(hard, rest.supports, rec.scene)  # on a hard stackable top
+                d = ms_md(best_xy, hard, rec.scene, special_case=special)
                 result["models"].setdefault(model, {})[source] = {
                     "best": [round(float(v), 4) for v in heatmap.best_xyz],
                     "score": heatmap.best_score,

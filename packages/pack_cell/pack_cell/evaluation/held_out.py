@@ -3,7 +3,8 @@
 Thesis 3.4 in the form a new user meets it: each held-out family (in a held-out look) and each of
 several table 2.1 items recoloured in one solid colour is placed by each model in 10 scenes that
 hold both classes (a hard nonstackable item, another hard item, two soft items, in their catalogue
-look), and MS < MD is counted (eq. 3.3, special case applied). A model that learned colour as a
+look), and MS < MD is counted (eq. 3.3; the special case where a soft item rests on a hard
+stackable item). A model that learned colour as a
 stand-in for the class fails the recoloured cases though it knows the shapes.
 """
 
@@ -63,7 +64,8 @@ def held_out_items(ev: Evaluation) -> Section:
         f"Each acting item placed by each model in {repeats} scenes holding both classes (a hard "
         "nonstackable item, another hard item, two soft items, catalogue look; scene seeds "
         f"{ev.seed + SCENE_SEED}..). Held-out families wear a held-out look; recoloured items are table "
-        "2.1 items in one solid colour. MS < MD: eq. 3.3 at the predicted position (special case applied).",
+        "2.1 items in one solid colour. MS < MD: eq. 3.3 at the predicted position (the special case where "
+        "a soft item rests on a hard stackable item).",
     )
     return both_class_placements(ev, section, cases, repeats, "held_out")
 
@@ -83,8 +85,9 @@ def user_items(ev: Evaluation, names: list[str]) -> Section:
         "Your own items (the catalogue file's), as held_out evaluates the held-out families",
         f"Each item of the catalogue file placed by each model in {repeats} scenes holding both classes (a "
         "hard nonstackable item, another hard item, two soft items of table 2.1, catalogue look; scene "
-        f"seeds {ev.seed + SCENE_SEED}..). MS < MD: eq. 3.3 at the predicted position (special case "
-        "applied). Its class is the catalogue file's: the model sees only the cloud.",
+        f"seeds {ev.seed + SCENE_SEED}..). MS < MD: eq. 3.3 at the predicted position (the special case "
+        "where a soft item rests on a hard stackable item). Its class is the catalogue file's: the model "
+        "sees only the cloud.",
     )
     cases = [("your item", name) for name in names]
     return both_class_placements(ev, section, cases, repeats, "items")

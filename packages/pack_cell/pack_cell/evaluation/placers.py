@@ -2,7 +2,8 @@
 
 Every placer drops the item into the PackingSim for real and keeps it where it comes to rest;
 ``place`` returns a Placement judged the same way for all of them (stability from the trial,
-MS/MD with the special case, the data generator's plausibility rule), so the comparison is fair.
+MS/MD with the special case where a soft item rests on a hard stackable one, the data generator's
+plausibility rule), so the comparison is fair.
 """
 
 from __future__ import annotations

@@ -138,8 +138,9 @@ def success_rates(
         f"{100 * EMPTY_SHARE:.0f} % of the scenes are empty boxes and {100 * ORDER_SHARE:.0f} % the "
         "first 1-9 items of an order, as in training. Sets: "
         + "; ".join(f"**{s.name}**: {s.title}" for s in SCENE_SETS)
-        + ". Stable: came to rest in the box; MS < MD: where both classes are present (special case "
-        "applied); plausible: the data's rule where the item came to rest (never when unstable). "
+        + ". Stable: came to rest in the box; MS < MD: where both classes are present (the special case "
+        "where a soft item rests on a hard stackable item); plausible: the data's rule where the item came "
+        "to rest (never when unstable). "
         "Intervals: 95 % (Wilson; Newcombe for differences).",
     )
     rates: dict[str, dict[str, dict]] = {}

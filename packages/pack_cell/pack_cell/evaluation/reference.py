@@ -43,8 +43,9 @@ SINGLE_CASES: tuple[SingleCase, ...] = (
         "apple",
         ("sugar_box", "cracker_box", "apple"),
         {"baseline": {"figure": (0.278, None)}, "developed": {"figure": (0.173, None)}},
-        "Thesis figure 3.3: the special case (soft item, hard stackable items): all scene items count as "
-        "the apple's class, so MD is n.a.",
+        "Thesis figure 3.3: the special case (soft item, hard stackable items): the thesis counts all "
+        "scene items as the apple's class, so its MD is n.a. Here that holds for placements on top of "
+        "the boxes; on the floor the classes are strict, as the rule's (docs/method.md).",
     ),
     SingleCase("pudding_box", ("cracker_box", "peach", "bleach_cleanser"), note="Not in the thesis."),
     SingleCase(

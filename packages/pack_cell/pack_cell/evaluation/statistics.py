@@ -1,7 +1,8 @@
 """The evaluation's statistics: after-all MS/MD, cluster centres, means and 95 % intervals.
 
-MS / MD itself (thesis eq. 3.1-3.2, with the special case of thesis 3.3) is
-``pack_sim.plausibility.ms_md``, the one implementation the rule and the packer use too.
+MS / MD itself (thesis eq. 3.1-3.2, with the special case of thesis 3.3 where a soft item rests
+on a hard stackable item) is ``pack_sim.plausibility.ms_md``, the one implementation the rule and
+the packer use too.
 """
 
 from __future__ import annotations
@@ -12,15 +13,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pack_sim.plausibility import Distances, SceneItem, ms_md
+from pack_sim.geometry import footprint_gap
+from pack_sim.plausibility import Distances, SceneItem, ms_md, special_case_applies
+
+
+def resting_on(item: SceneItem, others: Sequence[SceneItem], tolerance: float = 0.01) -> tuple[str, ...]:
+    """The instances ``item`` rests on where the items finally lie: those under its footprint whose
+    top is within ``tolerance`` of its bottom (("floor",) if none)."""
+    bottom = item.position[2]
+    under = tuple(
+        o.instance
+        for o in others
+        if abs(o.position[2] + o.size[2] - bottom) <= tolerance
+        and footprint_gap(item.corners, o.corners) == 0.0
+    )
+    return under or ("floor",)
 
 
 def after_all_ms_md(items: Sequence[SceneItem]) -> list[Distances]:
-    """Each item's MS / MD against all the other items where they finally lie (thesis tables 3.7-3.8)."""
-    return [
-        ms_md(it.position, it.hard, [o for j, o in enumerate(items) if j != i], special_case=True)
-        for i, it in enumerate(items)
-    ]
+    """Each item's MS / MD against all the other items where they finally lie (thesis tables 3.7-3.8),
+    with the special case for a soft item resting on a hard stackable one."""
+    out = []
+    for i, it in enumerate(items):
+        others = [o for j, o in enumerate(items) if j != i]
+        special = special_case_applies(it.hard, resting_on(it, others), others)
+        out.append(ms_md(it.position, it.hard, others, special_case=special))
+    return out
 
 
 @dataclass(frozen=True)
