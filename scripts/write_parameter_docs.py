@@ -26,6 +26,7 @@ NODES = (
     ("affordance_node", "pack_affordance.affordance_node"),
     ("packer_node", "pack_cell.packer_node"),
     ("camera_node", "pack_perception.camera_node"),
+    ("recorder_node", "pack_cell.recorder_node"),
 )
 BOX_PREFIX = "box."
 

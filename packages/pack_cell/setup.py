@@ -30,6 +30,7 @@ setup(
             "packer_node = pack_cell.packer_node:main",
             "pack_cell = pack_cell.bringup:main",
             "pack_order = pack_cell.order_client:main",
+            "recorder_node = pack_cell.recorder_node:main",
             "evaluate_affordance = pack_cell.evaluation.cli:main",
         ],
         # data generation (pack_sim) finds the model order packer here, without importing pack_cell

@@ -166,8 +166,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, CellC
     for a in config.arguments.values():
         shown = ",".join(a.default) if isinstance(a.default, list) else a.default
         extra = " (comma-separated)" if isinstance(a.default, list) else ""
+        flag = {"nargs": "?", "const": "true"} if isinstance(a.default, bool) else {}  # --record alone
         ap.add_argument(
-            option(a.name), default=None, choices=a.choices, help=f"{a.description}{extra} [{shown}]"
+            option(a.name), default=None, choices=a.choices, help=f"{a.description}{extra} [{shown}]", **flag
         )
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
     ap.add_argument("--timeout", type=float, default=900.0, help="give up after this many seconds")

@@ -18,7 +18,7 @@ from pack_affordance.inference.defaults import PlacementSettings
 from pack_cell.placement_loop import RETRIES
 from pack_msgs_py.box import BoxSpec
 
-NODES = ("sim_node", "affordance_node", "packer_node", "camera_node")
+NODES = ("sim_node", "affordance_node", "packer_node", "camera_node", "recorder_node")
 
 CODE_DEFAULTS: dict[str, Any] = {"retries": RETRIES}
 """Launch arguments whose default is the node's own (written once, in code): cell.yaml may leave

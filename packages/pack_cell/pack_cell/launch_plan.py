@@ -16,6 +16,7 @@ cloud is remapped to /pack/sim/scene_cloud, so the affordance node sees only the
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -177,4 +178,15 @@ def cell_nodes(config: CellConfig, values: Mapping[str, Any] | None = None) -> l
             ),
         )
     )
+    if v["record"]:  # first, so that it subscribes before the others publish
+        nodes.insert(
+            0, NodeLaunch("pack_cell", "recorder_node", params("recorder_node", bag_path=recording_path(v)))
+        )
     return [replace(n, namespace=namespace) for n in nodes]
+
+
+def recording_path(v: Mapping[str, Any]) -> str:
+    """Where ``record`` puts the bag: beside the reports, named by the start-up order, or, with no
+    start-up order (goals later), by the time the cell started."""
+    name = v["order_id"] if v["order"] else time.strftime("cell_%Y%m%d_%H%M%S")
+    return str(Path(_path(v["report_dir"])) / "recordings" / name)

@@ -4,10 +4,9 @@
 int8 UNKNOWN=-1              # not applicable (no item of that class in the box; verification off)
 int8 NO=0
 int8 YES=1
-# chosen_from
+# chosen_from ("" when verification was off: an empty constant would trip bag readers)
 string FROM_NETWORK="network" # one of the network's candidates
 string FROM_RULE="rule"        # one of the twin's own places
-string FROM_NONE=""           # verification off
 
 string order_id
 uint32 index                 # position in the order, from 0
@@ -34,7 +33,7 @@ string error
 uint32 checked               # candidates the twin checked before the drop (0: verification off)
 uint32 chosen_rank           # the executed one's rank among those checked (0: verification off)
 uint32 rule_checked          # of checked, the twin's own places
-string chosen_from           # FROM_NETWORK, FROM_RULE or FROM_NONE
+string chosen_from           # FROM_NETWORK, FROM_RULE, or "" (verification off)
 int8 twin_accepted           # the twin accepted the executed candidate: YES, NO or UNKNOWN
 string twin_clause           # the twin's deciding clause for it
 float64 verify_s             # building the twin and checking, before the drop

@@ -9,11 +9,12 @@ source:=realsense_bag  replays a RealSense Viewer / SDK recording (.bag or .db3:
 
 Each cloud is transformed into the box frame (``camera_position`` / ``camera_rpy_deg``: the
 camera's pose in the box frame; or ``box_frame: detect`` finds the floor and the wall tops in the
-first cloud and logs the pose it found), cropped to the inner walls, cleaned of statistical outliers and
-resampled to ``n_points``, then published latched on /pack/scene/cloud, where the affordance node
-listens: replacing sim_node's scene cloud with this one needs no code change. Output stamps are
-the publishing time by default (``stamp: source`` keeps the recording's), so a replayed cloud is
-never older than an item presented now.
+first cloud and logs the pose it found; a cloud already in the box frame, as the cell's own
+recordings hold (``pack_cell --record``), is taken as it is), cropped to the inner walls, cleaned
+of statistical outliers and resampled to ``n_points``, then published latched on /pack/scene/cloud,
+where the affordance node listens: replacing sim_node's scene cloud with this one needs no code
+change. Output stamps are the publishing time by default (``stamp: source`` keeps the recording's),
+so a replayed cloud is never older than an item presented now.
 """
 
 from __future__ import annotations
@@ -263,10 +264,12 @@ class CameraNode(Node):
         self, xyz: np.ndarray, rgb: np.ndarray | None, frame: str, stamp: tuple[int, int], received: int
     ) -> None:
         t = time.perf_counter()
-        if self.detect_box and not self._detect(xyz, frame):
+        in_box_frame = frame == BOX_FRAME  # the cell's own recording: already where it belongs
+        if self.detect_box and not in_box_frame and not self._detect(xyz, frame):
             return
         try:
-            out = condition_cloud(xyz, rgb, self.box_from_camera, self.config)
+            transform = np.eye(4) if in_box_frame else self.box_from_camera
+            out = condition_cloud(xyz, rgb, transform, self.config)
         except ConditioningError as exc:
             self.health.problem(f"cloud from {frame!r} skipped: {exc}")
             self.get_logger().warning(f"cloud from {frame!r} skipped: {exc}")

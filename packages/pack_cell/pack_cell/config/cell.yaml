@@ -21,7 +21,7 @@ arguments:
       PointCloud2), realsense_bag (a RealSense .bag recording), topic (a live driver cloud).
   order:
     default: *thesis_order
-    description: Items to pack once at start-up; [] = wait for orders on the order topic.
+    description: Items to pack once at start-up; [] = wait for PackOrder goals (pack_order).
   order_id:
     default: thesis_order
     description: Name of the start-up order (its report subfolder).
@@ -62,6 +62,11 @@ arguments:
     description: >-
       ROS namespace of every node of this cell (e.g. cell_a); cells in different namespaces share
       a ROS domain without cross-talk. Empty = the root namespace.
+  record:
+    default: false
+    description: >-
+      Record the cell's topics into a ROS 2 bag (MCAP) beside the report, for Foxglove and
+      `ros2 bag play`: <report_dir>/recordings/<order_id> (recorder_node).
 
 # Parameters per node that differ from the node's own defaults (docs/cell.md lists every node's
 # parameters and defaults); the launch arguments above set the ones they name. The scoring settings
@@ -72,3 +77,4 @@ nodes:
   affordance_node: {}
   packer_node: {}
   camera_node: {}
+  recorder_node: {}
