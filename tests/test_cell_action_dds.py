@@ -49,15 +49,16 @@ def test_the_pack_order_action_from_other_processes(
     """One cell (its start-up is most of the cost) for the clients and the topic tool."""
     packer = _start_cell(cell, listener, tmp_path / "reports")
     tool = str(Path(sys.executable).parent / "pack_topic")
-    hz = subprocess.Popen(
-        [tool, "hz", "pack/scene/cloud", "--duration", "25"],
+    hz = subprocess.Popen(  # it prints the rate each second while clouds come; Ctrl-C ends it
+        [tool, "hz", "pack/scene/cloud", "--duration", "600"],
         env=cell_env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
     )
     _plain_client_gets_feedback_per_item_and_cancels_an_order_mid_way(cell, packer, cell_env)
-    rate, _ = hz.communicate(timeout=120)
+    hz.send_signal(signal.SIGINT)
+    rate, _ = hz.communicate(timeout=60)
     assert hz.returncode == 0 and "average rate:" in rate, rate  # the scene cloud, once per change
     echo = subprocess.run(
         [tool, "echo", "pack/packer/result", "--once", "--timeout", "20"],
@@ -136,10 +137,19 @@ def _goals_sent_together_queue_and_a_bad_goal_names_its_field(
 ) -> None:
     first = listener.order(["apple", "lemon"], "first")
     second = listener.order(["plum"], "second")
+    dropped = listener.order(["orange", "peach"], "dropped")
     bad = listener.order(["apple", "durian"], "bad")
     result, status = bad.result(60.0)  # answered at once, while the first is still packing
     assert status == GoalStatus.STATUS_ABORTED and not result.completed
     assert result.error.startswith("order rejected: order.items[1]: unknown item 'durian'"), result.error
+    dropped.cancel()  # while it waits its turn: answered cancelled, nothing packed, no report
+    gone, gone_status = dropped.result()
+    assert (
+        gone_status == GoalStatus.STATUS_CANCELED
+        and gone.cancelled
+        and gone.items == ()
+        and not gone.report_dir
+    )
     one, one_status = first.result()
     two, two_status = second.result()
     assert one.completed and two.completed and one_status == two_status == GoalStatus.STATUS_SUCCEEDED

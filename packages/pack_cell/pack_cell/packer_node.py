@@ -52,9 +52,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
 
 from pack_affordance.inference.heatmap import Heatmap
 from pack_cell.box_record import BoxRecord
+from pack_cell.markers import box_view
 from pack_cell.order_journal import (
     JournalError,
     JournalState,
@@ -87,6 +89,7 @@ from pack_cell.verification import (
 )
 from pack_msgs_py import (
     HEATMAP_TOPIC,
+    MARKERS_TOPIC,
     PACK_ITEM_RESULT_TOPIC,
     PACK_ORDER_ACTION,
     PACK_RESULT_TOPIC,
@@ -325,6 +328,8 @@ class PackerNode(Node):
         self.reset_client = self.create_client(Reset, RESET_SERVICE)
         self.item_result_pub = self.create_publisher(im.PackedItem, PACK_ITEM_RESULT_TOPIC, command_qos())
         self.order_result_pub = self.create_publisher(im.OrderResult, PACK_RESULT_TOPIC, latched_qos())
+        self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, latched_qos())
+        self._publish_markers()  # the box, for a viewer that opens before the first order
         self.create_subscription(im.SceneState, SCENE_STATE_TOPIC, self.on_state, latched_qos())
         self.create_subscription(im.AffordancePrediction, PREDICTION_TOPIC, self.on_prediction, latched_qos())
         self.create_subscription(PointCloud2, HEATMAP_TOPIC, self.on_heatmap, latched_qos())
@@ -471,6 +476,16 @@ class PackerNode(Node):
             goal.abort()
         return PackOrder.Result(result=to_msg(result))
 
+    def _cancelled_before(self, order: Order) -> OrderResult:
+        """The answer to an order cancelled before it began: nothing packed, the box untouched."""
+        self.get_logger().info(clip(f"order {order.order_id!r} cancelled before it began", LOG_CHARS))
+        result = OrderResult(
+            order_id=order.order_id, items=(), completed=False, report_dir="", seconds=0.0,
+            error=f"{CANCELLED} before it began", cancelled=True,
+        )  # fmt: skip
+        self.order_result_pub.publish(to_msg(result))
+        return result
+
     def _answer(self, job: OrderJob, result: OrderResult) -> None:
         """Hand the worker's result to the goal awaiting it (and wake the executor that runs it)."""
         job.answer.set_result(result)
@@ -553,6 +568,10 @@ class PackerNode(Node):
                 self.cfg["retries"] = order.retries
             if order.verify is not None:
                 self.cfg["verify"] = order.verify
+            if job.cancel_requested():  # cancelled while it waited its turn: nothing was done
+                self._job = None
+                self._answer(job, self._cancelled_before(order))
+                continue
             try:
                 result = self.pack(order, count)
             except OrderRefused as exc:
@@ -665,6 +684,7 @@ class PackerNode(Node):
                 return
             if self._verifier() is None and item.placed:  # (the verifier records its own releases)
                 self.record.release(item.item, item.x, item.y, item.yaw)
+            self._publish_markers(executed=(item.x, item.y, item.yaw) if item.placed else None)
             journal.add_item(item)
             try:  # the journal holds the item; the report is written again after the order
                 report.write(order.items, items, {"seconds": time.perf_counter() - t0})
@@ -764,6 +784,7 @@ class PackerNode(Node):
             raise OrderRefused(state.error)
         self._state_after(t, p["state_timeout_s"], "scene state after the reset")
         self.record.reset(request.items)
+        self._publish_markers()
         self._record_complete = True
 
     def _journal_problem(self, text: str) -> None:
@@ -963,6 +984,7 @@ class PackerNode(Node):
         the command is journalled first (the intent: a kill before its result leaves it there)."""
         if self._before_drop is not None:
             self._before_drop(command)
+        self._publish_markers(executed=(command.x, command.y, command.yaw))
         t_command = self._now()
         try:
             answer = self._call(
@@ -997,6 +1019,29 @@ class PackerNode(Node):
         except PlacementFailed as exc:
             item = failed_item(order_id, index, self.library.spec(name), str(exc), time.perf_counter() - t0)
         return item, self._step_heatmap if self.cfg["heatmap_png"] else None
+
+    def _publish_markers(self, executed: tuple[float, float, float] | None = None) -> None:
+        """The box as the cell knows it on pack/packer/markers (``pack_cell.markers``): its record,
+        where this order's twin located the items, and with ``executed`` (x, y, yaw: the drop being
+        made or made) this item's candidates and the twin's verdicts. Never fails an order."""
+        try:
+            verify = self._verifier() is not None
+            twin = self.twin_verifier.last_twin if verify and self.record.releases else None
+            step = executed is not None and self.prediction is not None
+            self.markers_pub.publish(
+                box_view(
+                    self.box,
+                    self.record,
+                    self.library,
+                    twin=twin,
+                    candidates=self.prediction.candidates if step and self.prediction else (),
+                    verification=self.twin_verifier.last if step and verify else None,
+                    executed=executed,
+                    stamp=self.get_clock().now().to_msg(),
+                )
+            )
+        except Exception as exc:  # a picture never stops the cell
+            self.get_logger().warning(f"markers not published: {type(exc).__name__}: {exc}")
 
     # --- figures -------------------------------------------------------------------------------------
 
