@@ -175,10 +175,23 @@ class ItemLibrary:
             source = _generator_version()
         return hashlib.sha256(f"{spec!r}|{source}".encode()).hexdigest()[:16]
 
+    def asset_folder(self, name: str) -> Path:
+        """Where the item's asset files are cached (one folder per item and source; see ``asset``)."""
+        return self.asset_dir / f"{name}-{self._cache_key(name)}"
+
+    def visual_file(self, name: str) -> Path | None:
+        """The item's visual mesh (OBJ, in its actor frame: bottom centre at the origin, metres) if
+        its asset is on disk already (``asset`` wrote it: the simulator's or a twin's), else None.
+        Writes nothing, so a viewer can ask without preparing a mesh."""
+        if name in self._assets:
+            return self._assets[name].visual_path
+        folder = self.asset_folder(name)
+        return folder / "visual.obj" if (folder / "done").exists() else None
+
     def asset(self, name: str) -> ItemAsset:
         if name in self._assets:
             return self._assets[name]
-        folder = self.asset_dir / f"{name}-{self._cache_key(name)}"
+        folder = self.asset_folder(name)
         if not (folder / "done").exists():
             self._write_asset(name, folder)
         mesh = self.mesh(name)
