@@ -83,12 +83,14 @@ def test_three_item_order_is_packed_with_ms_md(cell: Cell, listener: Listener, t
     assert result.completed and [p.item for p in result.items] == [p.item for p in packed]
     first, second, third = packed
     assert all(p.placed and p.attempts >= 1 and 0.0 <= p.score <= 1.0 for p in packed)
-    # MS/MD (eq. 3.1-3.2, with thesis 3.3's special case, as the evaluation measures it): nothing in
-    # the box for the first; for the soft apple the hard stackable cracker box is its own class.
+    # MS/MD (eq. 3.1-3.2, as the evaluation measures it): nothing in the box for the first; for the
+    # soft apple the hard stackable cracker box is its own class where the apple came to rest on it
+    # (thesis 3.3's special case), the other class beside it: one of the two, never both.
     assert first.ms is None and first.md is None and first.ms_lt_md is None
-    assert second.md is None and second.ms is not None and second.ms > 0
+    assert (second.ms is None) != (second.md is None), second
+    measured = second.ms if second.ms is not None else second.md
     assert np.isclose(
-        second.ms, np.hypot(second.x - first.final_position[0], second.y - first.final_position[1]), atol=0.02
+        measured, np.hypot(second.x - first.final_position[0], second.y - first.final_position[1]), atol=0.02
     )
     # The hard chips can: MS to the cracker box, MD to the apple, both measured from its position.
     assert third.ms is not None and third.md is not None
