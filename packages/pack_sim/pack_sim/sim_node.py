@@ -165,9 +165,11 @@ class SimNode(Node):
         self.health = Health()
         publish_health(self, self.health)
         self._reset(ResetRequest(seed=p["seed"], items=tuple(p["scene_items"]), mode=p["scene_mode"]))
-        self.create_service(Present, PRESENT_SERVICE, self.on_present)
-        self.create_service(Place, PLACE_SERVICE, self.on_place)
-        self.create_service(Reset, RESET_SERVICE, self.on_reset)
+        # keep all: a burst of requests queues while one is served (rclpy's default service QoS,
+        # keep last 10, dropped all but the last 10 of a burst, never answered)
+        self.create_service(Present, PRESENT_SERVICE, self.on_present, qos_profile=command_qos())
+        self.create_service(Place, PLACE_SERVICE, self.on_place, qos_profile=command_qos())
+        self.create_service(Reset, RESET_SERVICE, self.on_reset, qos_profile=command_qos())
         self.get_logger().info(
             f"ready in {time.perf_counter() - t:.1f} s: {len(self.sim.world.items)} item(s) in the box, "
             f"scene cloud on {SCENE_CLOUD_TOPIC} ({BOX_FRAME} frame)"
