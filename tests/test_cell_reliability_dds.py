@@ -1,5 +1,6 @@
 """Fault cases of the cell, over DDS between separate processes on an isolated domain: what a careless
-or hostile integrator does, and what the cell must do about it (issue: reliability)."""
+or hostile integrator does, and what the cell must do about it (issue: reliability), over the typed
+interfaces of issue 35 (PackOrder goals, the simulator's services, typed result topics)."""
 
 from __future__ import annotations
 
@@ -14,18 +15,21 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from cell_helpers import affordance_node_with_item
-from std_msgs.msg import String
 
 from pack_msgs_py import (
+    PACK_ITEM_RESULT_TOPIC,
+    PACK_RESULT_TOPIC,
     SCENE_STATE_TOPIC,
+    OrderResult,
+    PackedItem,
     SceneState,
     cloud_to_msg,
-    from_string_msg,
     latched_qos,
-    to_string_msg,
 )
 from pack_msgs_py.node_support import DIAGNOSTICS_TOPIC
+from pack_msgs_py.typed_msgs import to_msg
 
 if TYPE_CHECKING:
     from cell_helpers import Cell, Listener
@@ -48,7 +52,10 @@ def test_two_cells_share_a_domain_without_cross_talk(
 ) -> None:
     """Two whole cells at once on one ROS domain, in namespaces cell_a and cell_b: each sim holds
     only its own packer's items, each report only its own order."""
-    states = {ns: listener.collect(String, f"/{ns}/{SCENE_STATE_TOPIC}", latched_qos()) for ns in ("a", "b")}
+    states = {
+        ns: listener.collect_payloads(SceneState, f"/{ns}/{SCENE_STATE_TOPIC}", latched_qos())
+        for ns in ("a", "b")
+    }
     orders = {"a": "apple,orange", "b": "chips_can"}
     procs = {ns: _bringup(ns, orders[ns], tmp_path / ns, cell_env) for ns in orders}
     deadline = time.monotonic() + 420
@@ -60,7 +67,7 @@ def test_two_cells_share_a_domain_without_cross_talk(
     for ns, order in orders.items():
         report = json.loads((tmp_path / ns / ns / "results.json").read_text())
         assert [i["item"] for i in report["items"]] == order.split(",")
-        last = from_string_msg(states[ns][-1], SceneState)
+        last = states[ns][-1]
         assert sorted(i.name for i in last.items) == sorted(order.split(",")), (ns, last.items)
 
 
@@ -169,7 +176,7 @@ def test_a_full_box_ends_the_order_incomplete_and_nothing_rests_outside(
     """Finding 3: a 0.4 x 0.4 x 0.06 m box takes one layer of cracker boxes (a box on a box stands
     above the rim); once no candidate leaves one inside, the rest of the order is not packed and
     the order is incomplete, and nothing rests outside the box."""
-    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    states = listener.collect_payloads(SceneState, SCENE_STATE_TOPIC, latched_qos())
     config = _small_box_config(tmp_path)
     proc = subprocess.Popen(
         [sys.executable, "-m", "pack_cell.bringup", "--quiet", "--config", str(config)]
@@ -195,7 +202,7 @@ def test_a_full_box_ends_the_order_incomplete_and_nothing_rests_outside(
     from pack_sim.geometry import outside_reason
 
     box = BoxSpec(0.4, 0.4, 0.06)
-    last = from_string_msg(states[-1], SceneState)
+    last = states[-1]
     assert last.items and all(outside_reason(box, i.position, i.size[2]) is None for i in last.items)
     # A reset whose items cannot fit is refused, and so is the order that needed it.
     res = _run_bringup(
@@ -214,10 +221,9 @@ def test_a_killed_packer_loses_nothing_and_a_restarted_one_resumes(
     temporary file is left in the report folder; a new packer with the same order resumes it; the
     order id cannot be used again, nor a path as an order id."""
     from pack_cell.order_journal import OrderJournal
-    from pack_msgs_py import ORDER_TOPIC, PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, Order, OrderResult
 
-    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    items = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
     reports = tmp_path / "reports"
     order = ["sugar_box", "apple", "chips_can"]
     cell.start("pack_sim.sim_node")
@@ -238,69 +244,84 @@ def test_a_killed_packer_loses_nothing_and_a_restarted_one_resumes(
         "pack_cell.packer_node", name="packer_again", order=order, order_id="o1", report_dir=str(reports)
     )
     assert listener.spin_until(lambda: bool(results), 180.0), cell.log(again)
-    result = from_string_msg(results[-1], OrderResult)
+    result = results[-1]
     assert result.completed and [i.item for i in result.items] == order, cell.log(again)
     assert "resuming after item" in cell.log(again)
     assert OrderJournal(folder).read().finished
     first_placed = journal.items[0]
     assert result.items[0].to_dict() == first_placed.to_dict()  # the journalled item, not packed twice
 
-    order_pub = listener.main.create_publisher(String, ORDER_TOPIC, _reliable())
-    assert listener.spin_until(lambda: order_pub.get_subscription_count() > 0, 20.0)
     for order_id, reason in (("o1", "was used before"), ("..", "plain name"), ("a/b", "plain name")):
-        n = len(results)
-        order_pub.publish(to_string_msg(Order(items=("apple",), order_id=order_id)))
-        assert listener.spin_until(lambda n=n: len(results) > n, 60.0), cell.log(again)
-        refused = from_string_msg(results[-1], OrderResult)
-        assert not refused.completed and reason in refused.error, refused
+        refused, status = listener.order(["apple"], order_id).result(60.0)
+        assert refused.order_id == order_id and status == GoalStatus.STATUS_ABORTED, (refused, status)
+        assert not refused.completed and not refused.items and reason in refused.error, refused
     assert not (reports.parent / "results.json").exists()
+    assert OrderJournal(folder).read().finished and not (reports / "a").exists()
 
 
 def test_every_command_gets_an_answer(cell: Cell, listener: Listener) -> None:
-    """Finding 5: a burst of 40 placement commands gets 40 results; a malformed command gets an
-    error result under its request id; a malformed reset gets the unchanged state with an error."""
+    """Finding 5: a burst of 40 placement requests (sent at once, none awaited) gets 40 answers,
+    each on the result topic too; a malformed request (no item, a NaN coordinate) gets an error
+    answer under its request id naming the field; a malformed reset (an empty item name) gets the
+    unchanged state with an error naming the field, on the state topic too (issue 35: the
+    simulator's services; the String topics' JSON-only faults, a missing field or a seed "x", have
+    no typed form)."""
+    import math
+
+    from pack_interfaces.srv import Place, Reset
+
     from pack_msgs_py import (
-        PLACE_COMMAND_TOPIC,
         PLACE_RESULT_TOPIC,
-        RESET_TOPIC,
+        PLACE_SERVICE,
+        RESET_SERVICE,
         PlacementCommand,
         PlacementResult,
     )
 
-    answers = listener.collect(String, PLACE_RESULT_TOPIC, _reliable())
-    states = listener.collect(String, SCENE_STATE_TOPIC, latched_qos())
+    answers = listener.collect_payloads(PlacementResult, PLACE_RESULT_TOPIC, _reliable())
+    states = listener.collect_payloads(SceneState, SCENE_STATE_TOPIC, latched_qos())
     sim = cell.start("pack_sim.sim_node")
-    place_pub = listener.main.create_publisher(String, PLACE_COMMAND_TOPIC, _reliable())
-    reset_pub = listener.main.create_publisher(String, RESET_TOPIC, _reliable())
-    assert listener.spin_until(lambda: bool(states) and place_pub.get_subscription_count() > 0, 90.0)
+    place = listener.main.create_client(Place, PLACE_SERVICE)
+    assert listener.spin_until(lambda: bool(states) and place.service_is_ready(), 180.0), cell.log(sim)
+    assert listener.spin_until(lambda: "ready in" in cell.log(sim), 30.0), cell.log(sim)
     rng = np.random.default_rng(3)
+    futures = {}
     for k in range(40):
         x, y = rng.uniform(-0.15, 0.15, 2)
         command = PlacementCommand(item="apple", x=x, y=y, request_id=f"burst{k}", keep_if_unstable=False)
-        place_pub.publish(to_string_msg(command))
-    place_pub.publish(String(data='{"type": "placement_command", "version": 1, "request_id": "bad1"}'))
-    assert listener.spin_until(lambda: len(answers) >= 41, 120.0), (len(answers), cell.log(sim)[-2000:])
-    got = [from_string_msg(m, PlacementResult) for m in answers]
-    assert sorted(r.request_id for r in got if r.request_id.startswith("burst")) == sorted(
-        f"burst{k}" for k in range(40)
+        futures[command.request_id] = place.call_async(to_msg(command))
+    futures["bad1"] = place.call_async(Place.Request(item="", x=math.nan, request_id="bad1"))
+    assert listener.spin_until(lambda: all(f.done() for f in futures.values()), 300.0), (
+        sum(f.done() for f in futures.values()),
+        cell.log(sim)[-2000:],
     )
-    bad = next(r for r in got if r.request_id == "bad1")
-    assert bad.error and not bad.kept
-    n = len(states)
-    reset_pub.publish(String(data='{"type": "reset_request", "version": 1, "seed": "x", "request_id": "r9"}'))
-    assert listener.spin_until(lambda: len(states) > n, 30.0)
-    answer = from_string_msg(states[-1], SceneState)
-    assert answer.request_id == "r9" and "reset rejected" in answer.error
+    got = {rid: f.result().result for rid, f in futures.items()}
+    assert all(r.request_id == rid for rid, r in got.items()), [(rid, r.request_id) for rid, r in got.items()]
+    assert all(not got[f"burst{k}"].error for k in range(40)), [got[f"burst{k}"].error for k in range(40)]
+    bad = got["bad1"]
+    assert bad.error.startswith("placement command rejected: ") and not bad.kept, bad.error
+    assert "placement_command.item: expected a non-empty string" in bad.error, bad.error
+    assert listener.spin_until(lambda: len(answers) >= 41, 30.0), len(answers)  # observers see each
+    assert sorted(r.request_id for r in answers) == sorted(futures), sorted(r.request_id for r in answers)
+
+    kept = sum(r.kept for r in got.values())  # each apple that stayed is in the box, nothing else
+    assert listener.spin_until(lambda: len(states[-1].items) == kept, 30.0), (kept, states[-1].items)
+    before = states[-1]
+    answer = listener.call(Reset, RESET_SERVICE, Reset.Request(items=["apple", ""], request_id="r9"), 60.0)
+    error = answer.state.error
+    assert answer.state.request_id == "r9" and error.startswith("reset rejected"), error
+    assert "reset_request.items[1]: expected a non-empty string" in error, error
+    assert sorted(i.name for i in answer.state.items) == sorted(i.name for i in before.items)  # unchanged
+    assert listener.spin_until(lambda: states[-1].request_id == "r9", 30.0)
+    assert states[-1].error == error
     assert sim.proc is not None and sim.proc.poll() is None
 
 
 def test_a_restarted_sim_fails_the_order_clearly(cell: Cell, listener: Listener, tmp_path: Path) -> None:
     """Finding 6: the sim is killed and restarted mid-order: the packer sees the new generation and
     reports the rest of the order as not packed, instead of packing into the new, empty box."""
-    from pack_msgs_py import PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, OrderResult
-
-    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    items = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
     sim = cell.start("pack_sim.sim_node")
     cell.start("pack_affordance.affordance_node")
     packer = cell.start(
@@ -317,7 +338,7 @@ def test_a_restarted_sim_fails_the_order_clearly(cell: Cell, listener: Listener,
     sim.proc.wait(timeout=10)
     cell.start("pack_sim.sim_node", name="sim_restarted")
     assert listener.spin_until(lambda: bool(results), 240.0), cell.log(packer)
-    result = from_string_msg(results[-1], OrderResult)
+    result = results[-1]
     assert not result.completed and "simulator restarted" in result.error, result
     assert result.items[0].placed
     assert any("simulator restarted" in i.error for i in result.items[1:]), [i.error for i in result.items]
@@ -329,12 +350,12 @@ def test_items_the_simulator_cannot_take_fail_and_the_order_still_ends(
     """A scene state, then no simulator to present the items to (sim_node gone, or still coming
     back up): each item fails with the reason and the order ends with a result that lists every
     item and a report on disk (it used to abort with no items, though the journal held them)."""
-    from pack_msgs_py import PACK_RESULT_TOPIC, OrderResult
+    from pack_interfaces.msg import SceneState as SceneStateMsg
 
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
-    state_pub = listener.main.create_publisher(String, SCENE_STATE_TOPIC, latched_qos())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
+    state_pub = listener.main.create_publisher(SceneStateMsg, SCENE_STATE_TOPIC, latched_qos())
     stamp = listener.main.get_clock().now().nanoseconds * 1e-9
-    state_pub.publish(to_string_msg(SceneState(items=(), seed=None, stamp=stamp, generation="gone")))
+    state_pub.publish(to_msg(SceneState(items=(), seed=None, stamp=stamp, generation="gone")))
     packer = cell.start(
         "pack_cell.packer_node",
         order=["apple", "orange"],
@@ -343,9 +364,9 @@ def test_items_the_simulator_cannot_take_fail_and_the_order_still_ends(
         reset_before_order=False,
     )
     assert listener.spin_until(lambda: bool(results), 120.0), cell.log(packer)
-    result = from_string_msg(results[-1], OrderResult)
+    result = results[-1]
     assert not result.completed and [i.item for i in result.items] == ["apple", "orange"], result
-    assert all("no subscriber of present" in i.error for i in result.items), result
+    assert all("pack/sim/present service (is sim_node running?)" in i.error for i in result.items), result
     report = json.loads((Path(result.report_dir) / "results.json").read_text())
     assert [i["item"] for i in report["items"]] == ["apple", "orange"]
     assert packer.stop() == 0, cell.log(packer)[-4000:]
@@ -430,10 +451,8 @@ def test_an_order_cut_short_by_an_error_lists_what_it_had_packed(
     why it stopped; it used to come back with no items. The packer serves the next order."""
     import shutil
 
-    from pack_msgs_py import ORDER_TOPIC, PACK_ITEM_RESULT_TOPIC, PACK_RESULT_TOPIC, Order, OrderResult
-
-    items = listener.collect(String, PACK_ITEM_RESULT_TOPIC, _reliable())
-    results = listener.collect(String, PACK_RESULT_TOPIC, latched_qos())
+    items = listener.collect_payloads(PackedItem, PACK_ITEM_RESULT_TOPIC, _reliable())
+    results = listener.collect_payloads(OrderResult, PACK_RESULT_TOPIC, latched_qos())
     cell.start("pack_sim.sim_node")
     cell.start("pack_affordance.affordance_node")
     packer = cell.start(
@@ -448,13 +467,15 @@ def test_an_order_cut_short_by_an_error_lists_what_it_had_packed(
     shutil.rmtree(folder)
     folder.write_text("not a folder")
     assert listener.spin_until(lambda: bool(results), 120.0), cell.log(packer)
-    result = from_string_msg(results[-1], OrderResult)
+    result = results[-1]
     assert not result.completed and result.error.startswith("aborted after "), result.error
     assert "NotADirectoryError" in result.error and result.report_dir == "", result
     assert 1 <= len(result.items) < 4 and result.items[0].item == "sugar_box" and result.items[0].placed
-    order_pub = listener.main.create_publisher(String, ORDER_TOPIC, _reliable())
-    assert listener.spin_until(lambda: order_pub.get_subscription_count() > 0, 20.0)
-    order_pub.publish(to_string_msg(Order(items=("peach",), order_id="next")))
-    assert listener.spin_until(lambda: from_string_msg(results[-1], OrderResult).order_id == "next", 120.0)
-    assert from_string_msg(results[-1], OrderResult).items[0].item == "peach", cell.log(packer)
+    following = listener.order(["peach"], "next")
+    answer, status = following.result(120.0)
+    assert answer.order_id == "next" and answer.items[0].item == "peach", cell.log(packer)
+    assert status == (GoalStatus.STATUS_SUCCEEDED if answer.completed else GoalStatus.STATUS_ABORTED)
+    listener.spin_until(lambda: bool(following.feedback), 10.0)  # a topic: it may trail the result
+    assert [i.item for i in following.feedback] == ["peach"] and following.progress == [(1, 1)]
+    assert listener.spin_until(lambda: results[-1].order_id == "next", 30.0)  # and on the topic
     assert packer.stop() == 0, cell.log(packer)[-4000:]
