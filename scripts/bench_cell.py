@@ -10,7 +10,7 @@ the packer's results (the nodes measure their own parts):
     place     the simulated drop and settling (all attempts), in the sim node
     sense     rendering and publishing the new scene cloud after the placement, in the sim node
     verify    building the box's twin and checking candidates in it, in the packer (verify on)
-    overhead  the rest: DDS transport, JSON, the packer's waits and judgement
+    overhead  the rest: DDS transport and service calls, the packer's waits and judgement
     total     request to judged result
 
 With --budgets, the same orders run under each thread budget in turn (interleaved, a fresh cell

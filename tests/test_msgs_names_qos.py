@@ -17,16 +17,23 @@ from pack_msgs_py import (
 )
 
 TOPICS = [getattr(names, n) for n in names.__all__ if n.endswith("_TOPIC")]
+SERVICES = [getattr(names, n) for n in names.__all__ if n.endswith(("_SERVICE", "_ACTION"))]
 FRAMES = [getattr(names, n) for n in names.__all__ if n.endswith("_FRAME")]
 
 
 def test_topic_names_are_valid_unique_and_relative() -> None:
     """The cell's own topics resolve in the node's namespace (two cells on one domain stay apart);
     only the camera driver's topic, which lives outside the cell, is absolute."""
-    assert len(TOPICS) == 15 and len(set(TOPICS)) == len(TOPICS)
+    assert len(TOPICS) == 12 and len(set(TOPICS)) == len(TOPICS)
     for topic in TOPICS:
         assert validate_full_topic_name("/" + topic.lstrip("/")) is True
     assert [t for t in TOPICS if t.startswith("/")] == [names.REALSENSE_CLOUD_TOPIC]
+
+
+def test_service_and_action_names_are_valid_relative_and_apart_from_the_topics() -> None:
+    assert len(SERVICES) == 4 and not set(SERVICES) & set(TOPICS)
+    for name in SERVICES:
+        assert not name.startswith("/") and validate_full_topic_name("/" + name) is True
 
 
 def test_frame_names_have_no_leading_slash() -> None:

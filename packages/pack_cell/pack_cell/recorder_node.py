@@ -43,6 +43,7 @@ CELL_TOPICS = [
     names.PLACE_RESULT_TOPIC,
     names.PACK_ITEM_RESULT_TOPIC,
     names.PACK_RESULT_TOPIC,
+    names.MARKERS_TOPIC,
 ]
 """The cell's topics a recording holds by default (relative: the recorder's namespace)."""
 RECORD_DEPTH = 50
