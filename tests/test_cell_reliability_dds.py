@@ -331,6 +331,7 @@ def test_a_restarted_sim_fails_the_order_clearly(cell: Cell, listener: Listener,
         report_dir=str(tmp_path),
         place_timeout_s=20.0,
         prediction_timeout_s=10.0,
+        present_timeout_s=20.0,  # a present sent to the killed sim is not answered
     )
     assert listener.spin_until(lambda: bool(items), 180.0), cell.log(packer)
     assert sim.proc is not None
