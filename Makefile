@@ -24,9 +24,10 @@ CHECKPOINTS := packages/pack_affordance/pack_affordance/checkpoints
 setup:
 	bash scripts/setup.sh
 
-# The cell's nodes (sim, affordance, packer) as separate processes pack the order over DDS.
+# The cell's nodes (sim, affordance, packer) as separate processes pack the order over DDS; the
+# order's 3D view (a Rerun recording) goes beside its report, and pack_cell prints how to open it.
 demo: setup
-	$(VENV)/bin/pack_cell $(if $(DEMO_ITEMS),--order $(DEMO_ITEMS)) --order-id thesis_order --report-dir $(OUT)
+	$(VENV)/bin/pack_cell $(if $(DEMO_ITEMS),--order $(DEMO_ITEMS)) --order-id thesis_order --report-dir $(OUT) --view-recording
 	@echo "demo report: $(OUT)/thesis_order/report.md (node logs: $(OUT)/logs)"
 
 test: setup

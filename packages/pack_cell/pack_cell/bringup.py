@@ -12,6 +12,8 @@ to this terminal. Every launch argument is an option here (scene_source -> --sce
     pack_cell --checkpoint baseline --seed 3 --scene-items cracker_box,orange
     pack_cell --scene-source realsense_bag --bag-path box.bag --order apple
     pack_cell --serve                           # no order: the cell waits for pack_order goals
+    pack_cell --view                            # a live 3D view (Rerun; the web viewer without a display)
+    pack_cell --view-recording                  # <report-dir>/<order-id>/cell.rrd: rerun cell.rrd opens it
 
 Exit status: 0 every item of the order was placed (--serve: stopped with Ctrl-C); 2 some were not;
 3 a node died before the order was done (the message names it and says how it ended); 1 no
@@ -35,6 +37,7 @@ from typing import Any
 
 import yaml
 
+from pack_cell.cell_view import VIEW_FILE, LiveViewer, open_command
 from pack_cell.config import CellConfig, CellConfigError, load_cell_config
 from pack_cell.launch_plan import NodeLaunch, cell_nodes
 from pack_msgs_py import PACK_ORDER_ACTION
@@ -178,6 +181,12 @@ def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, CellC
         action="store_true",
         help="no start-up order: keep the cell up for orders sent with pack_order (Ctrl-C stops it)",
     )
+    ap.add_argument(
+        "--view",
+        action="store_true",
+        help="watch the order live in 3D: the Rerun viewer's window, or without a display its web viewer"
+        " on localhost (the address is printed; after the order it serves until Ctrl-C)",
+    )
     return ap.parse_args(argv), config
 
 
@@ -222,8 +231,50 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pack_cell: {exc}", file=sys.stderr)
         return 1
     packer_params = next(n for n in nodes_plan if n.executable == "packer_node").parameters
-    if args.serve:
-        return serve(args, nodes_plan, Path(packer_params["report_dir"]))
+    viewer = None
+    if args.view:
+        viewer = start_viewer(Path(packer_params["report_dir"]) / "logs")
+        if viewer is None:
+            return 1
+        packer_params["view_url"] = viewer.grpc_url
+    try:
+        if args.serve:
+            return serve(args, nodes_plan, Path(packer_params["report_dir"]))
+        status = pack(args, nodes_plan, packer_params)
+        if viewer is not None and viewer.web and status != 1:
+            keep_serving(viewer)
+        return status
+    finally:
+        if viewer is not None and viewer.web:
+            viewer.stop()  # (a viewer window stays open for the user to close)
+
+
+def start_viewer(logs: Path) -> LiveViewer | None:
+    """The live viewer of ``--view``, started and accepting data; None (with the reason) if not."""
+    viewer = LiveViewer().start(logs / "viewer.log")
+    if not viewer.wait_ready(60.0):
+        viewer.stop()
+        print(f"pack_cell: the Rerun viewer did not start (see {logs / 'viewer.log'})", file=sys.stderr)
+        return None
+    if viewer.web:
+        print(f"pack_cell: live 3D view: open {viewer.web_url}", flush=True)
+    else:
+        print("pack_cell: live 3D view in the Rerun viewer's window", flush=True)
+    return viewer
+
+
+def keep_serving(viewer: LiveViewer) -> None:
+    """After the order, the web viewer serves it until Ctrl-C (or until the viewer ends)."""
+    print(f"pack_cell: the order stays at {viewer.web_url} (Ctrl-C stops the viewer)", flush=True)
+    try:
+        while viewer.proc is not None and viewer.proc.poll() is None:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+
+
+def pack(args: argparse.Namespace, nodes_plan: list[NodeLaunch], packer_params: dict[str, Any]) -> int:
+    """The start-up order: the nodes up, the order packed, the nodes stopped; the exit status."""
     if not packer_params["order"]:
         print("pack_cell: --order is empty", file=sys.stderr)
         return 1
@@ -264,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
             packer.stop()
             died.append(f"packer node {how_it_ended(code)}: {last_lines(packer.log_path)}")
         status = _summarise(report_dir / order_id, time.monotonic() - t0, len(packer_params["order"]))
+        if views := sorted((report_dir / order_id).glob(VIEW_FILE.replace(".", "*."))):
+            print(f"pack_cell: 3D view of the order: {open_command(' '.join(map(str, views)))}")
         for line in died:
             print(f"pack_cell: {line}", file=sys.stderr)
         if died:

@@ -173,6 +173,7 @@ def cell_nodes(config: CellConfig, values: Mapping[str, Any] | None = None) -> l
                 reset_seed=v["seed"],
                 reset_items=v["scene_items"],
                 retries=v["retries"],
+                view_recording=bool(v.get("view_recording", False)),  # (a config copy made before it)
                 **items,
                 **box,
             ),

@@ -56,6 +56,7 @@ from visualization_msgs.msg import MarkerArray
 
 from pack_affordance.inference.heatmap import Heatmap
 from pack_cell.box_record import BoxRecord
+from pack_cell.cell_view import VIEW_FILE, CellView, free_path
 from pack_cell.markers import box_view
 from pack_cell.order_journal import (
     JournalError,
@@ -181,6 +182,17 @@ PARAMETERS = (
         limits=(0.1, 86400),
     ),
     Param("heatmap_png", True, "Save the heatmap of every step as a PNG in the report."),
+    Param(
+        "view_recording",
+        False,
+        f"Write each order as a Rerun recording in its report folder ({VIEW_FILE}; pack_cell.cell_view).",
+    ),
+    Param(
+        "view_url",
+        "",
+        "Stream each order to a running Rerun viewer at this gRPC address (pack_cell --view sets it);"
+        " empty = none.",
+    ),
     Param(
         "verify",
         True,
@@ -319,6 +331,8 @@ class PackerNode(Node):
         self.done = threading.Event()  # set when exit_when_done has finished the orders (run_node stops)
         self._scene_stamp = 0.0  # the scene state the current item is placed into
         self._step_heatmap: PointCloud2 | None = None
+        self._view: CellView | None = None  # the order's 3D recording (view_recording, view_url)
+        self._viewed: tuple[Any, Any] = (None, None)  # the heatmap and prediction a step logged
         # the order being packed (id, report folder, items so far), for the result of an abort
         self._packing: tuple[str, Path, list[PackedItem]] | None = None
         self._before_drop: Callable[[PlacementCommand], None] | None = None  # journals the intent
@@ -585,6 +599,7 @@ class PackerNode(Node):
                 result = self._abort(order, str(exc))
             except Exception as exc:  # keep serving later orders whatever went wrong with this one
                 result = self._abort(order, f"{type(exc).__name__}: {exc}")
+            self._close_view()
             self._job = None
             self._answer(job, result)
         if self.p["exit_when_done"] and not self._stopping:
@@ -660,6 +675,7 @@ class PackerNode(Node):
             items = []
             start = 0
         self._packing = (order_id, folder, items)
+        self._open_view(order_id, folder)
         self.get_logger().info(f"order {order_id}: {len(order.items)} items -> {folder}")
         heatmaps: list[tuple[int, str, PointCloud2]] = []
         restarted = lambda: self._sim_restarted(header["generation"])  # noqa: E731
@@ -685,6 +701,7 @@ class PackerNode(Node):
             if self._verifier() is None and item.placed:  # (the verifier records its own releases)
                 self.record.release(item.item, item.x, item.y, item.yaw)
             self._publish_markers(executed=(item.x, item.y, item.yaw) if item.placed else None)
+            self._view_step(item)
             journal.add_item(item)
             try:  # the journal holds the item; the report is written again after the order
                 report.write(order.items, items, {"seconds": time.perf_counter() - t0})
@@ -719,10 +736,14 @@ class PackerNode(Node):
         for index, name, msg in heatmaps:
             try:
                 figures.append(self._heatmap_figure(report, index, name, msg))
+                self._view_figure(index, figures[-1])
             except OSError as exc:
                 unwritten.append(f"step {index + 1}: {exc}")
         try:
-            figures += self._final_figure(report, items)
+            final = self._final_figure(report, items)
+            figures += final
+            if final and items:
+                self._view_figure(items[-1].index, final[0], "figure/packed_box")
         except OSError as exc:
             unwritten.append(f"packed box: {exc}")
         figures = [f for f in figures if f]
@@ -964,7 +985,7 @@ class PackerNode(Node):
                     f"{presented_s:.1f} s): is affordance_node running?"
                 )
                 continue
-            wanted = self.cfg["heatmap_png"] or verifier is not None
+            wanted = self.cfg["heatmap_png"] or verifier is not None or self._view is not None
             self._step_heatmap = self._heatmap_for(prediction) if wanted else None
             scene_xyz = self._scene_xyz_for(prediction) if verifier is not None else None
             heatmap = self._decoded_heatmap(self._step_heatmap) if verifier is not None else None
@@ -1042,6 +1063,77 @@ class PackerNode(Node):
             )
         except Exception as exc:  # a picture never stops the cell
             self.get_logger().warning(f"markers not published: {type(exc).__name__}: {exc}")
+
+    # --- the 3D view (pack_cell.cell_view): never fails an order -------------------------------------
+
+    def _open_view(self, order_id: str, folder: Path) -> None:
+        self._view, self._viewed = None, (None, None)
+        path = free_path(folder) if self.cfg["view_recording"] else None
+        if path is None and not self.cfg["view_url"]:
+            return
+        try:
+            self._view = CellView(order_id, self.box, path=path, url=self.cfg["view_url"])
+        except Exception as exc:  # rerun-sdk missing, a bad url: the order packs without a view
+            self.get_logger().warning(f"order {order_id}: no 3D view: {type(exc).__name__}: {exc}")
+            return
+        self.get_logger().info(f"order {order_id}: 3D view -> {path or ''} {self.cfg['view_url']}".rstrip())
+
+    def _view_step(self, item: PackedItem) -> None:
+        """The step of ``item``: the scene cloud now (after its drop), the heatmap and candidates of
+        its prediction (if this step had one), the item where the packer placed it."""
+        view = self._view
+        if view is None:
+            return
+        try:
+            msg, prediction = self._step_heatmap, self.prediction
+            msg = None if msg is self._viewed[0] else msg  # an item not packed had no prediction
+            prediction = None if msg is None and prediction is self._viewed[1] else prediction
+            self._viewed = (msg or self._viewed[0], prediction or self._viewed[1])
+            heatmap = None
+            if msg is not None:
+                cloud = msg_to_cloud(msg, fields=("affordance",))
+                heatmap = (cloud.xyz, cloud.fields["affordance"])
+            scene = None
+            try:  # the cloud of the state after the drop (published with it), else the latest
+                scene_msg = self._wait(self._scene_cloud_now, 2.0, "the scene cloud after the drop")
+            except WaitTimeout:
+                scene_msg = self.scene_cloud
+            if scene_msg is not None:
+                cloud = msg_to_cloud(scene_msg)
+                scene = (cloud.xyz, cloud.rgb)
+            spec = self.library.spec(item.item)
+            view.step(
+                item,
+                size=spec.size,
+                colors=spec.colors,
+                scene=scene,
+                heatmap=heatmap,
+                candidates=prediction.candidates if prediction is not None else (),
+            )
+        except Exception as exc:  # a picture never stops the cell
+            what = f"{type(exc).__name__}: {exc}"
+            self.get_logger().warning(f"3D view: step {item.index + 1} not logged: {what}")
+
+    def _scene_cloud_now(self) -> PointCloud2 | None:
+        msg, state = self.scene_cloud, self.state
+        if msg is None or state is None:
+            return None
+        return msg if stamp_seconds(msg.header.stamp) >= state.stamp - STAMP_TOLERANCE_S else None
+
+    def _view_figure(self, index: int, png: str, entity: str = "figure/step") -> None:
+        if self._view is not None and png:
+            try:
+                self._view.figure(index, png, entity)
+            except Exception as exc:
+                self.get_logger().warning(f"3D view: figure {png} not logged: {type(exc).__name__}: {exc}")
+
+    def _close_view(self) -> None:
+        view, self._view = self._view, None
+        if view is not None:
+            try:
+                view.close()
+            except Exception as exc:
+                self.get_logger().warning(f"3D view not closed cleanly: {type(exc).__name__}: {exc}")
 
     # --- figures -------------------------------------------------------------------------------------
 

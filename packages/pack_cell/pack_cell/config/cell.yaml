@@ -67,6 +67,11 @@ arguments:
     description: >-
       Record the cell's topics into a ROS 2 bag (MCAP) beside the report, for Foxglove and
       `ros2 bag play`: <report_dir>/recordings/<order_id> (recorder_node).
+  view_recording:
+    default: false
+    description: >-
+      Write each order as a Rerun recording, <report_dir>/<order_id>/cell.rrd: the 3D view without
+      ROS (`rerun cell.rrd` opens it; pack_cell.cell_view).
 
 # Parameters per node that differ from the node's own defaults (docs/cell.md lists every node's
 # parameters and defaults); the launch arguments above set the ones they name. The scoring settings
