@@ -281,3 +281,44 @@ def test_a_resumed_order_refuses_a_box_that_was_reset_in_between(
     assert [i.name for i in states[-1].items] == ["peach"]  # nothing packed
     assert [i.index for i in OrderJournal(reports / "d1").read().items] == [0, 1]  # the journal as it was
     assert third.stop() == 0, cell.log(third)[-3000:]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="packer_node's PackOrder ActionServer uses rclpy's default service QoS (keep last 10): "
+    "of a burst of 30 goals about 12 are answered, the rest dropped (the fix: goal, result and cancel "
+    "service QoS command_qos(), which answers all 30)",
+)
+def test_a_burst_of_goals_gets_an_answer_for_every_one(
+    cell: Cell, listener: Listener, tmp_path: Path
+) -> None:
+    """Every command is answered (issue 16) holds for goals too: 30 goals sent at once from one
+    client (each of an unknown item, so each is answered at once with the reason) get 30 goal
+    responses and 30 results. The String order topic queued them (keep all); a goal beyond the
+    service queue's depth is lost, and its sender waits forever. The client keeps all too (with
+    rclpy's default its own response queue drops all but the last 10 answers of a burst)."""
+    from rclpy.action import ActionClient
+
+    from pack_msgs_py import PACK_ORDER_ACTION
+
+    packer = cell.start("pack_cell.packer_node", report_dir=str(tmp_path / "reports"))
+    assert listener.spin_until(lambda: "ready" in cell.log(packer), WAIT_S), cell.log(packer)[-3000:]
+    q = command_qos()
+    client = ActionClient(
+        listener.main,
+        PackOrder,
+        PACK_ORDER_ACTION,
+        goal_service_qos_profile=q,
+        result_service_qos_profile=q,
+        cancel_service_qos_profile=q,
+    )
+    assert listener.spin_until(client.server_is_ready, 60.0), cell.log(packer)[-3000:]
+    goals = [client.send_goal_async(PackOrder.Goal(items=["durian"], order_id=f"g{k}")) for k in range(30)]
+    listener.spin_until(lambda: all(g.done() for g in goals), 60.0)
+    assert [k for k, g in enumerate(goals) if not g.done()] == [], "goals never answered"
+    results = [g.result().get_result_async() for g in goals]
+    assert listener.spin_until(lambda: all(r.done() for r in results), 60.0)
+    for k, r in enumerate(results):
+        answer = r.result().result.result
+        assert answer.order_id == f"g{k}" and "order.items[0]: unknown item 'durian'" in answer.error
+    assert packer.stop() == 0, cell.log(packer)[-3000:]
