@@ -283,19 +283,14 @@ def test_a_resumed_order_refuses_a_box_that_was_reset_in_between(
     assert third.stop() == 0, cell.log(third)[-3000:]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="packer_node's PackOrder ActionServer uses rclpy's default service QoS (keep last 10): "
-    "of a burst of 30 goals about 12 are answered, the rest dropped (the fix: goal, result and cancel "
-    "service QoS command_qos(), which answers all 30)",
-)
 def test_a_burst_of_goals_gets_an_answer_for_every_one(
     cell: Cell, listener: Listener, tmp_path: Path
 ) -> None:
     """Every command is answered (issue 16) holds for goals too: 30 goals sent at once from one
     client (each of an unknown item, so each is answered at once with the reason) get 30 goal
-    responses and 30 results. The String order topic queued them (keep all); a goal beyond the
-    service queue's depth is lost, and its sender waits forever. The client keeps all too (with
+    responses and 30 results. The String order topic queued them (keep all); with rclpy's default
+    service QoS (keep last 10) about 12 of 30 were answered and the rest lost, their senders waiting
+    forever: the packer's action services keep all (command_qos). The client keeps all too (with
     rclpy's default its own response queue drops all but the last 10 answers of a burst)."""
     from rclpy.action import ActionClient
 

@@ -355,6 +355,10 @@ class PackerNode(Node):
             execute_callback=self._execute,
             goal_callback=lambda goal: GoalResponse.ACCEPT,  # a bad one too: its result says why
             cancel_callback=self._on_cancel,
+            # keep all: a burst of goals queues (rclpy's default, keep last 10, drops the rest unanswered)
+            goal_service_qos_profile=command_qos(),
+            result_service_qos_profile=command_qos(),
+            cancel_service_qos_profile=command_qos(),
         )
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -539,20 +543,27 @@ class PackerNode(Node):
                 self._cond.wait(timeout=min(left, 0.5))
 
     def _call(self, client: Any, request: Any, timeout_s: float, node: str, what: str) -> Any:
-        """Call a service and wait for its answer, or raise WaitTimeout naming the node."""
+        """Call one of the simulator's services and wait for its answer, or raise WaitTimeout naming
+        the node; a simulator that restarts meanwhile (a new generation) never answers: say so at
+        once instead of waiting out the timeout."""
         self._wait(
             lambda: True if client.service_is_ready() else None,
             SERVICE_WAIT_S,
             f"{client.srv_name} service (is {node} running?)",
         )
+        generation = self.state.generation if self.state is not None else ""
         future = client.call_async(request)
         future.add_done_callback(lambda _: self._store(lambda: None))
+
+        def answered() -> Any:
+            if future.done():
+                return future.result()
+            if why := self._sim_restarted(generation):
+                raise WaitTimeout(f"no answer from {node} to {what}: {why}")
+            return None
+
         try:
-            return self._wait(
-                lambda: future.result() if future.done() else None,
-                timeout_s,
-                f"answer from {node} to {what}",
-            )
+            return self._wait(answered, timeout_s, f"answer from {node} to {what}")
         finally:
             if not future.done():
                 client.remove_pending_request(future)

@@ -115,10 +115,11 @@ def cloud_subscription_qos(
 
 
 def command_qos() -> QoSProfile:
-    """Reliable, volatile, keep all: for result topics every one of which counts (packed items,
-    placement results).
+    """Reliable, volatile, keep all: for the sim's services and the packer's action (a burst of
+    requests queues; rclpy's default service QoS, keep last 10, drops the rest unanswered) and for
+    result topics every one of which counts (packed items, placement results).
 
-    Every result must arrive (reliable, and keep all: a burst of commands is
+    Every request and result must arrive (reliable, and keep all: a burst of commands is
     queued, never overwritten as a keep-last queue would), but a node that starts later must not
     act on an old one (volatile: no replay).
     """
