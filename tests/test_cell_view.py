@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -33,6 +34,7 @@ from pack_cell.cell_view import (
     free_path,
     open_command,
     recording_steps,
+    rerun_binary,
     rerun_executable,
     viewer_env,
 )
@@ -107,7 +109,7 @@ def _received(
     """What a client of the running viewer receives (``rerun --connect URL --save FILE``), read back
     once it holds ``want_steps`` steps (or at the timeout)."""
     saver = subprocess.Popen(
-        [rerun_executable(), "--connect", viewer.grpc_url, "--save", str(out)],
+        [rerun_binary(), "--connect", viewer.grpc_url, "--save", str(out)],
         env=viewer_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.STDOUT,
@@ -202,6 +204,9 @@ def test_pack_cell_view_serves_the_web_viewer_without_a_display(
         assert not (tmp_path / "reports" / "live" / VIEW_FILE).exists()  # streamed only: no file asked for
         proc.send_signal(signal.SIGINT)  # Ctrl-C: the viewer stops, the order's status stands
         assert proc.wait(timeout=30) == 0, text
+        web_port = urllib.parse.urlparse(page).port
+        with socket.socket() as s:  # the viewer itself is gone (no orphan left serving)
+            assert s.connect_ex(("127.0.0.1", web_port)) != 0
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -209,3 +214,42 @@ def test_pack_cell_view_serves_the_web_viewer_without_a_display(
         assert proc.stdout is not None
         proc.stdout.close()
     assert os.environ.get("DISPLAY") == cell_env.get("DISPLAY")  # the test's own environment untouched
+
+
+def test_the_evaluation_records_the_whole_orders_that_failed(tmp_path: Path) -> None:
+    """``evaluate_affordance ... --record``: order_run writes a recording of an order that failed
+    (the baseline model on the thesis order's first three items: one step per item, the model's
+    heatmap and candidates, the scene rendered after each drop) and none of one that did not (the
+    oracle)."""
+    from pack_affordance.inference.predictor import AffordancePredictor
+    from pack_affordance.network.checkpoint import resolve_checkpoint
+    from pack_cell.config import load_cell_config
+    from pack_cell.evaluation.experiments import Evaluation
+    from pack_cell.evaluation.orders import order_run
+    from pack_cell.evaluation.placers import ModelPlacer, OraclePlacer
+    from pack_sim.packing_sim import PackingSim
+
+    config = load_cell_config()
+    sim = PackingSim(box=config.box)
+    baseline = ModelPlacer(
+        "baseline",
+        AffordancePredictor(resolve_checkpoint("baseline"), threads=2),
+        config.placement_settings(),
+    )
+    ev = Evaluation(sim, {"baseline": baseline}, {}, tmp_path, quick=True, record=tmp_path / "recordings")
+    thesis = list(config.thesis_order)[:3]  # sugar box, apple, bleach cleanser: the baseline fails them
+    failed = order_run(ev, baseline, thesis, 0)
+    assert not failed["completed"], failed["success"]
+    path = tmp_path / failed["recording"]
+    assert path.parent == tmp_path / "recordings" / "baseline" and path.suffix == ".rrd"
+    steps = recording_steps(path)
+    every = list(range(len(thesis)))
+    for entity in ("scene/cloud", "heatmap", "candidates", "step"):
+        assert steps[entity] == every, (entity, steps)
+    assert not list(path.parent.glob(".*.part"))  # staged, then moved under its name
+
+    done = order_run(ev, OraclePlacer(), ["apple", "lemon"], 1)
+    assert done["completed"] and "recording" not in done
+    assert not (tmp_path / "recordings" / "oracle").exists() or not any(
+        (tmp_path / "recordings" / "oracle").iterdir()
+    )

@@ -337,6 +337,19 @@ def rerun_executable() -> str:
     return str(here) if here.exists() else (shutil.which("rerun") or "rerun")
 
 
+def rerun_binary() -> str:
+    """The viewer's own binary (rerun-sdk's rerun_cli): what the cell starts, so that stopping the
+    process stops the viewer (the venv's ``rerun`` is a Python wrapper that runs it as a child)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        binary = Path(spec.origin).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+        if binary.is_file():
+            return str(binary)
+    return rerun_executable()
+
+
 def open_command(path: str | Path, display: bool | None = None) -> str:
     """The command that opens a recording: the viewer's window, or with no display the web viewer
     on localhost (it prints the address to open)."""
@@ -370,7 +383,7 @@ class LiveViewer:
         self.grpc_port = grpc_port or free_port()
         self.web_port = (web_port or free_port()) if self.web else 0
         self.grpc_url = f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
-        argv = [rerun_executable(), "--port", str(self.grpc_port), "--hide-welcome-screen"]
+        argv = [rerun_binary(), "--port", str(self.grpc_port), "--hide-welcome-screen"]
         if self.web:
             argv += ["--serve-web", "--web-viewer-port", str(self.web_port)]
         self.argv = argv

@@ -50,6 +50,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         metavar="PATH:ITEM",
         help="a user recording (.bag file or ROS 2 bag folder) and the item to score in it (real)",
     )
+    ap.add_argument(
+        "--record",
+        action="store_true",
+        help="orders: a Rerun recording of each whole order that failed, <out>/recordings/<placer>/"
+        "order_<index>_<items>.rrd (rerun FILE opens it; local engine; orders reused from the journal are "
+        "not packed again, so not recorded)",
+    )
     ap.add_argument("--threads", type=int, default=0, help="torch threads per model (0: torch's default)")
     add_box_turns_option(ap, "both models'")
     ap.add_argument(
@@ -128,7 +135,10 @@ def run(args: argparse.Namespace) -> Path:
         settings=cell_config.placement_settings(),
         twin=not args.no_twin,
     )
+    if args.record and args.engine != "local":
+        raise ValueError("--record needs the local engine (Ray workers write no recordings)")
     ev, rate_placers, order_placers = build(setup, out)
+    ev.record = out / "recordings" if args.record else None
     for _, item in recordings:
         ev.sim.library.spec(item)  # unknown item: fail before any work
     runner = RayRunner(setup, args.address, args.workers) if args.engine == "ray" else None

@@ -59,6 +59,7 @@ class Evaluation:
     out: Path
     quick: bool = False
     seed: int = 0
+    record: Path | None = None  # --record: a 3D recording of every whole order that failed, here
 
     def figure(self, name: str) -> Path:
         (self.out / "figures").mkdir(parents=True, exist_ok=True)

@@ -7,13 +7,18 @@ many before the first failure, whether the first item went into a corner. An ord
 cannot complete counts as infeasible; the models' completion is reported against the feasible
 orders. ``order_run`` is the unit of work (one order, one placer: the cell's one order loop,
 ``placement_loop.pack_order``, with the placer placing each item), a plain function of its
-indices, so a Ray cluster can run the orders (pack_cell.evaluation.fanout).
+indices, so a Ray cluster can run the orders (pack_cell.evaluation.fanout). With ``ev.record``
+(``--record``) each order that failed is also a 3D recording (``pack_cell.cell_view``) of its items,
+as the packer writes one: ``<out>/recordings/<placer>/order_<index>_<items>.rrd``.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -25,11 +30,11 @@ from pack_cell.evaluation.experiment_figures import (
 )
 from pack_cell.evaluation.experiments import Evaluation, Section, Table
 from pack_cell.evaluation.journal import Journal, NoJournal
-from pack_cell.evaluation.placers import Placer
+from pack_cell.evaluation.placers import Placement, Placer
 from pack_cell.evaluation.rates import against, cell, rate_with_interval
 from pack_cell.evaluation.statistics import mean_interval
 from pack_cell.evaluation.twin_placers import FIDELITY_COLUMNS, FIDELITY_NOTE, fidelity, fidelity_table_rows
-from pack_cell.placement_loop import pack_order
+from pack_cell.placement_loop import failed_item, pack_order
 from pack_sim.assets.catalogue import TRAINING_ITEMS
 from pack_sim.geometry import wall_gaps
 from pack_sim.plausibility import RuleConfig, SceneItem
@@ -60,18 +65,26 @@ def order_run(ev: Evaluation, placer: Placer, items: Sequence[str], index: int) 
     ev.sim.reset(seed=ev.seed + ORDER_SEED + index, items=[])
     placer.begin([])
     gap: list[float | None] = [None]
+    view = OrderView(ev, placer.name, items, index) if ev.record is not None else None
+    placed: list[Placement] = []
+
+    def place(i: int, item: str) -> dict:
+        placed.append(placer.place(ev.sim, item, ev.seed + ORDER_SEED + 100 * index + i))
+        return placed[-1].row()
 
     def after(i: int, _row: dict) -> None:
         if i == 0:
             gap[0] = first_wall_gap(ev)
+        if view is not None:
+            view.step(i, placed[-1])
 
-    rows, _ = pack_order(
-        items,
-        lambda i, item: placer.place(ev.sim, item, ev.seed + ORDER_SEED + 100 * index + i).row(),
-        on_item=after,
-    )
+    try:
+        rows, _ = pack_order(items, place, on_item=after)
+    finally:
+        ok_so_far = [p.success for p in placed]
+        recording = view.finish(keep=not all(ok_so_far) or len(placed) < len(items)) if view else ""
     ok = [r["stable"] and r["plausible"] for r in rows]
-    return {
+    return ({"recording": recording} if recording else {}) | {
         "order": list(items),
         "success": ok,
         "before_failure": ok.index(False) if False in ok else len(ok),
@@ -80,6 +93,79 @@ def order_run(ev: Evaluation, placer: Placer, items: Sequence[str], index: int) 
         "first_wall_gap": gap[0],
         "rows": rows,
     }
+
+
+class OrderView:
+    """One whole order's 3D recording, written aside while it packs and kept only if it failed."""
+
+    def __init__(self, ev: Evaluation, placer: str, items: Sequence[str], index: int) -> None:
+        from pack_cell.cell_view import CellView
+
+        assert ev.record is not None
+        digest = hashlib.sha1("-".join(items).encode()).hexdigest()[:6]
+        folder = ev.record / placer.replace("/", "_")
+        self.path = folder / f"order_{index:02d}_{digest}.rrd"
+        self.staging = folder / f".{self.path.name}.part"
+        self.ev, self.placer, self.index = ev, placer, index
+        self.order_id = f"{placer}/order_{index:02d}"
+        self.view = CellView(self.order_id, ev.sim.world.box, path=self.staging)
+
+    def step(self, i: int, p: Placement) -> None:
+        """Item ``i`` as placed: the scene cloud after its drop (rendered), its heatmap and top
+        candidates where the placer is a model, the item where it came to rest."""
+        sim = self.ev.sim
+        spec = sim.library.spec(p.item)
+        item = dataclasses.replace(
+            failed_item(self.order_id, i, spec, "", 0.0),
+            placed=True,
+            x=p.xy[0],
+            y=p.xy[1],
+            yaw=p.yaw,
+            score=0.0,
+            stable=p.stable,
+            plausible=p.plausible,
+            clause=p.clause,
+            ms=p.distances.ms,
+            md=p.distances.md,
+            ms_lt_md=p.distances.ms_lt_md,
+            final_position=tuple(p.outcome.final_position),
+            error="" if p.success else f"{'unstable' if not p.stable else 'not plausible'} ({p.clause})",
+        )
+        cloud = sim.observe(seed=i, instances=False).cloud
+        heatmap, candidates = None, ()
+        if p.heatmap is not None:
+            heatmap = (p.heatmap.xyz, p.heatmap.scores)
+            candidates = p.heatmap.candidates(5)
+            item = dataclasses.replace(item, score=float(candidates[0].score) if candidates else 0.0)
+        text = (
+            f"### {i + 1}. {p.item} ({'hard' if p.hard else 'soft'}), {self.placer}\n\n"
+            f"- at ({p.xy[0]:+.3f}, {p.xy[1]:+.3f}) m: **{'right' if p.success else 'WRONG'}**, "
+            f"{'stable' if p.stable else 'unstable'}, {'plausible' if p.plausible else 'not plausible'} "
+            f"({p.clause or '-'}), support {p.outcome.support or '-'}"
+        )
+        self.view.step(
+            item,
+            size=spec.size,
+            colors=spec.colors,
+            scene=(cloud.xyz, cloud.rgb),
+            heatmap=heatmap,
+            candidates=candidates,
+            text=text,
+        )
+
+    def finish(self, keep: bool) -> str:
+        """Close the recording; keep it under its name (failed orders) or drop it. Its path
+        relative to the evaluation's folder, or ""."""
+        self.view.close()
+        if not keep:
+            self.staging.unlink(missing_ok=True)
+            return ""
+        self.staging.replace(self.path)
+        return (
+            str(Path(self.path).relative_to(self.ev.out))
+            if self.path.is_relative_to(self.ev.out)
+            else str(self.path)
+        )
 
 
 RunOrders = Callable[[str, list[tuple[int, list[str]]]], Iterable[dict]]
