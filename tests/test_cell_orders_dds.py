@@ -82,6 +82,7 @@ def test_a_torn_journal_line_neither_loses_an_item_nor_packs_one_twice(
     torn = json.dumps(
         {"type": "packed_item", **failed_item("torn", 2, get_item("cracker_box"), "", 1.0).to_dict()}
     )
+    torn_line = len(journal.path.read_bytes().splitlines()) + 1  # header, then intent and record per item
     with open(journal.path, "ab") as fh:  # the third item's record, cut short: it was not placed
         fh.write(torn[: len(torn) // 2].encode())
 
@@ -89,7 +90,8 @@ def test_a_torn_journal_line_neither_loses_an_item_nor_packs_one_twice(
     assert listener.spin_until(lambda: 3 in _indexes(items), WAIT_S), cell.log(second)[-3000:]
     _kill(second)
     log = cell.log(second)
-    assert f"{journal.path} line 4: damaged" in log and "resuming after item 2/5" in log, log[-3000:]
+    assert f"{journal.path} line {torn_line}: damaged" in log, log[-3000:]
+    assert "resuming after item 2/5" in log, log[-3000:]
     assert [i.index for i in journal.read().items] == [0, 1, 2, 3]
 
     third = cell.start("pack_cell.packer_node", name="packer_third", **args)
