@@ -31,6 +31,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -101,6 +102,17 @@ def how_it_ended(code: int | None) -> str:
         except ValueError:
             return f"killed by signal {-code}"
     return f"exited with status {code}"
+
+
+def ended(nodes: Iterable[NodeProcess]) -> list[str]:
+    """How each of ``nodes`` that has ended by itself ended, with its log's last lines (it is
+    stopped first, so that its output reaches the log); [] while all run."""
+    lines = []
+    for n in nodes:
+        if n.proc is not None and n.proc.poll() is not None:
+            n.stop()
+            lines.append(f"{n.name} node {how_it_ended(n.proc.returncode)}: {last_lines(n.log_path)}")
+    return lines
 
 
 def last_lines(path: Path, n: int = 3) -> str:
@@ -299,11 +311,7 @@ def pack(args: argparse.Namespace, nodes_plan: list[NodeLaunch], packer_params: 
         deadline = t0 + args.timeout
         timed_out = False
         while packer.proc is not None and packer.proc.poll() is None:
-            dead = [n for n in nodes if n.proc is not None and n.proc.poll() is not None]
-            if dead:
-                for n in dead:
-                    n.stop()  # let its output reach the log
-                    died.append(f"{n.name} node {how_it_ended(n.proc.returncode)}: {last_lines(n.log_path)}")
+            if died := ended(nodes):
                 break
             if time.monotonic() > deadline:
                 print(f"pack_cell: timed out after {args.timeout:.0f} s", file=sys.stderr)
@@ -366,15 +374,9 @@ def serve(args: argparse.Namespace, nodes_plan: list[NodeLaunch], report_dir: Pa
             node.start(env)
         print(f"pack_cell: serving orders on {action} (pack_order apple lemon ...; Ctrl-C stops the cell)")
         while True:
-            dead = [n for n in procs.values() if n.proc is not None and n.proc.poll() is not None]
-            if dead:
-                for n in dead:
-                    n.stop()
-                    code = n.proc.returncode if n.proc is not None else None
-                    print(
-                        f"pack_cell: {n.name} node {how_it_ended(code)}: {last_lines(n.log_path)}",
-                        file=sys.stderr,
-                    )
+            if died := ended(procs.values()):
+                for line in died:
+                    print(f"pack_cell: {line}", file=sys.stderr)
                 print(f"pack_cell: node logs in {logs}", file=sys.stderr)
                 status = NODE_DIED
                 break

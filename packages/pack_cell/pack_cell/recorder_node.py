@@ -29,7 +29,7 @@ from rclpy.node import Node
 
 from pack_msgs_py import names
 from pack_msgs_py.node_support import Health, Param, declare_parameters, guarded, publish_health, run_node
-from pack_msgs_py.topic_tool import choose_qos
+from pack_msgs_py.topic_tool import choose_qos, import_message_type
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 CELL_TOPICS = [
@@ -137,7 +137,7 @@ class RecorderNode(Node):
             msgtype = graph[topic][0]
             try:
                 connection = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
-                msg_class = _message_class(msgtype)
+                msg_class = import_message_type(msgtype)
             except Exception as exc:  # a type rosbags or this venv does not know: say so, keep recording
                 self.health.problem(f"{topic} ({msgtype}) not recorded: {exc}")
                 self.get_logger().warning(f"{topic} ({msgtype}) not recorded: {exc}")
@@ -197,13 +197,6 @@ class RecorderNode(Node):
             f"recorded {total} messages on {sum(1 for c in self.counts.values() if c)} topics "
             f"({size:.1f} MB) into {self.final}"
         )
-
-
-def _message_class(msgtype: str) -> type:
-    import importlib
-
-    package, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -34,8 +34,14 @@ def to_time_msg(stamp: StampLike = None) -> Time:
     if isinstance(stamp, (int, float)) and not isinstance(stamp, bool):
         if not math.isfinite(stamp):
             raise ValueError(f"stamp seconds must be finite, got {stamp!r}")
-        total_ns = round(float(stamp) * 1e9) if isinstance(stamp, float) else int(stamp) * 1_000_000_000
-        sec, nanosec = divmod(total_ns, 1_000_000_000)
+        if isinstance(stamp, int):
+            return Time(sec=stamp, nanosec=0)
+        # whole seconds, then the rest in nanoseconds (not seconds * 1e9, which at ~1.8e18 ns keeps
+        # only 256 ns steps): the Time gives the same float seconds back
+        sec = math.floor(stamp)
+        nanosec = round((stamp - sec) * 1e9)
+        if nanosec >= 1_000_000_000:
+            sec, nanosec = sec + 1, nanosec - 1_000_000_000
         return Time(sec=int(sec), nanosec=int(nanosec))
     raise TypeError(f"unsupported stamp type {type(stamp).__name__}")
 

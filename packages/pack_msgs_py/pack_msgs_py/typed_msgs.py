@@ -21,7 +21,6 @@ import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from pack_interfaces import msg as im
 from pack_interfaces.action import PackOrder
@@ -45,22 +44,13 @@ from .payloads import (
     SceneItemState,
     SceneState,
 )
+from .stamps import to_time_msg as seconds_to_time  # float seconds as a Time (and back exactly)
 
 __all__ = ["from_msg", "message_type", "seconds_to_time", "time_to_seconds", "to_msg"]
 
 P = TypeVar("P", bound=Payload)
 
 # --- field helpers ------------------------------------------------------------------------------
-
-
-def seconds_to_time(seconds: float) -> Time:
-    """Float seconds as a Time: whole seconds, then the rest in nanoseconds (not seconds * 1e9,
-    which at ~1.8e18 ns keeps only 256 ns steps); the Time gives the same seconds back."""
-    whole = math.floor(seconds)
-    nanosec = round((seconds - whole) * 1e9)
-    if nanosec >= 1_000_000_000:
-        whole, nanosec = whole + 1, nanosec - 1_000_000_000
-    return Time(sec=int(whole), nanosec=int(nanosec))
 
 
 def _point(xyz: tuple[float, float, float]) -> Point:
